@@ -1,0 +1,126 @@
+"""Read the machine-readable header of an emitted cellocc script.
+
+This is the only part of the compiler that verification, upload and logging
+use: they consume the script, not the compiler's internals.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from compiler.errors import ScriptError
+
+HEADER_VERSION = 1
+NOTE_COLUMNS = ("index", "pitch", "name", "string", "bowing", "onset_s", "duration_s", "bar", "beat")
+
+
+@dataclass(frozen=True, slots=True)
+class NoteRow:
+    """One row of the script's note table (score clock, seconds)."""
+
+    index: int
+    pitch: int
+    name: str
+    string: str
+    bowing: str
+    onset_s: float
+    duration_s: float
+    bar: int
+    beat: float
+
+    @property
+    def end_s(self) -> float:
+        return self.onset_s + self.duration_s
+
+
+@dataclass(frozen=True, slots=True)
+class EventCode:
+    code: int
+    kind: str
+    detail: str
+
+
+@dataclass(frozen=True, slots=True)
+class ScriptHeader:
+    """What a cellocc script says about itself."""
+
+    program_name: str
+    fields: dict[str, str]
+    notes: tuple[NoteRow, ...]
+    events: tuple[EventCode, ...]
+
+    @property
+    def rtde_frequency_hz(self) -> float:
+        return float(self.fields["rtde-frequency-hz"])
+
+    @property
+    def rtde_fields(self) -> tuple[str, ...]:
+        return tuple(f for f in self.fields["rtde-fields"].split(",") if f)
+
+    @property
+    def register_note_index(self) -> int:
+        return int(self.fields["register-note-index"])
+
+    @property
+    def register_event(self) -> int:
+        return int(self.fields["register-event"])
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.fields["duration-s"])
+
+    @property
+    def program_start_s(self) -> float:
+        return float(self.fields["program-start-s"])
+
+    def event(self, code: int) -> EventCode | None:
+        for e in self.events:
+            if e.code == code:
+                return e
+        return None
+
+
+def is_cellocc_script(text: str) -> bool:
+    lines = text.splitlines()
+    return len(lines) > 2 and lines[0].startswith("def ") and lines[1].strip() == f"# cellocc-header: {HEADER_VERSION}"
+
+
+def parse_header(text: str, path: str = "<script>") -> ScriptHeader:
+    """Parse the `# key: value` header of a cellocc script; raises ScriptError naming the line."""
+    lines = text.splitlines()
+    if not lines or not lines[0].startswith("def ") or not lines[0].rstrip().endswith("():"):
+        raise ScriptError("not a URScript program: the first line must be 'def <name>():'", path=path)
+    name = lines[0][4:].rstrip()[:-3].strip()
+    if len(lines) < 2 or lines[1].strip() != f"# cellocc-header: {HEADER_VERSION}":
+        raise ScriptError(f"not a cellocc script (line 2 must be '# cellocc-header: {HEADER_VERSION}')", path=path)
+    fields: dict[str, str] = {}
+    notes: list[NoteRow] = []
+    events: list[EventCode] = []
+    for lineno, raw in enumerate(lines[1:], start=2):
+        line = raw.strip()
+        if line == "# end-header":
+            break
+        if not line.startswith("# ") or ":" not in line:
+            raise ScriptError(f"line {lineno}: malformed header line {line!r}", path=path)
+        key, _, value = line[2:].partition(":")
+        key, value = key.strip(), value.strip()
+        try:
+            if key == "note":
+                cols = value.split()
+                if len(cols) != len(NOTE_COLUMNS):
+                    raise ValueError(f"expected {len(NOTE_COLUMNS)} columns, got {len(cols)}")
+                notes.append(NoteRow(int(cols[0]), int(cols[1]), cols[2], cols[3], cols[4],
+                                     float(cols[5]), float(cols[6]), int(cols[7]), float(cols[8])))
+            elif key == "event":
+                code, kind, *detail = value.split()
+                events.append(EventCode(int(code), kind, " ".join(detail)))
+            else:
+                fields[key] = value
+        except ValueError as exc:
+            raise ScriptError(f"line {lineno}: bad {key!r} header line: {exc}", path=path) from None
+    else:
+        raise ScriptError("header has no '# end-header' line", path=path)
+    for required in ("rtde-frequency-hz", "rtde-fields", "register-note-index", "register-event",
+                     "duration-s", "program-start-s"):
+        if required not in fields:
+            raise ScriptError(f"header lacks '{required}'", path=path)
+    return ScriptHeader(name, fields, tuple(notes), tuple(events))

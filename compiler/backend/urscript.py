@@ -1,0 +1,158 @@
+"""Motion IR -> URScript text through jinja2 templates.
+
+One Environment (StrictUndefined: a misspelt variable must fail, not print
+nothing into a robot program); numbers, poses and all text that reaches a
+comment are formatted by the Python filters below, never in templates.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import jinja2
+import numpy as np
+
+from compiler import __version__
+from compiler.backend.header import HEADER_VERSION
+from compiler.errors import BackendError, Diagnostic, Level
+from compiler.ir.motion import Comment, Mark, MotionProgram, Move, MoveKind, Wait
+from compiler.resources import data_dir
+
+REGISTER_NOTE_INDEX = 24  # UR reserves output registers 24-47 for external RTDE clients
+REGISTER_EVENT = 25
+RTDE_FREQUENCY_HZ = 500
+RTDE_FIELDS = ("timestamp", "target_q", "actual_q", "actual_qd", "actual_TCP_pose", "actual_TCP_speed",
+               "runtime_state", "robot_mode", "safety_mode", "speed_scaling",
+               f"output_int_register_{REGISTER_NOTE_INDEX}", f"output_int_register_{REGISTER_EVENT}")
+# Programs beyond this many lines are reported: UR controllers compile a
+# script before running it, and users report long compile pauses and
+# sluggish pendants with programs of tens of thousands of lines (no official
+# limit is published). The threshold is deliberately conservative.
+MAX_SCRIPT_LINES = 20_000
+MAX_COMMENT_CHARS = 100
+MAX_HEADER_CHARS = 2000
+
+_ENV: jinja2.Environment | None = None
+
+
+def fmt_num(x: float, digits: int = 6) -> str:
+    """Fixed-point, trailing zeros trimmed, no '-0': deterministic across platforms."""
+    x = float(x)
+    if not np.isfinite(x):
+        raise BackendError(f"non-finite number {x} cannot be written to a robot program")
+    s = f"{x:.{digits}f}".rstrip("0").rstrip(".")
+    return "0" if s in ("-0", "") else s
+
+
+def fmt_vec(v, digits: int = 6) -> str:
+    return "[" + ", ".join(fmt_num(x, digits) for x in v) + "]"
+
+
+def fmt_pose(v) -> str:
+    return "p" + fmt_vec(v)
+
+
+def sanitise_comment(text, max_chars: int = MAX_COMMENT_CHARS) -> str:
+    """Text safe inside a `#` comment: printable ASCII, one line, bounded length.
+
+    Every comment passes through here, so text from a MIDI file (track names,
+    lyrics, markers) can never start a new line of code."""
+    s = "".join(c if 32 <= ord(c) < 127 else " " for c in str(text))
+    s = re.sub(r"\s+", " ", s).strip()
+    return s[:max_chars]
+
+
+def header_value(text) -> str:
+    """A header field: sanitised like a comment; long machine fields (the recipe) stay whole."""
+    return sanitise_comment(text, MAX_HEADER_CHARS)
+
+
+def program_name(stem: str) -> str:
+    """A safe URScript identifier from a file name: [a-z0-9_], starting with a letter."""
+    base = re.sub(r"[^a-z0-9_]+", "_", stem.lower()).strip("_")[:40] or "piece"
+    return f"cellocc_{base}"
+
+
+def environment() -> jinja2.Environment:
+    """The one template environment, shared by the compiler and the tests."""
+    global _ENV
+    if _ENV is None:
+        env = jinja2.Environment(
+            loader=jinja2.FileSystemLoader(str(data_dir("templates"))),
+            undefined=jinja2.StrictUndefined,
+            trim_blocks=True,
+            lstrip_blocks=True,
+            keep_trailing_newline=True,
+            autoescape=False,
+        )
+        env.filters.update(num=fmt_num, vec=fmt_vec, pose=fmt_pose, comment=sanitise_comment,
+                           header=header_value)
+        _ENV = env
+    return _ENV
+
+
+@dataclass(frozen=True, slots=True)
+class _Op:
+    """A flattened instruction for the template: `op` selects the macro."""
+
+    op: str
+    args: dict
+
+
+def _ops(prog: MotionProgram) -> list[_Op]:
+    ops = []
+    for ins in prog.instrs:
+        if isinstance(ins, Move):
+            target = fmt_pose(ins.pose_target) if ins.kind is MoveKind.MOVEL else fmt_vec(ins.q_target_rad)
+            ops.append(_Op(ins.kind.value, {"target": target, "a": fmt_num(ins.accel, 4),
+                                            "v": fmt_num(ins.speed, 5),
+                                            "t": fmt_num(ins.duration_ticks * prog.period_s, 3)}))
+        elif isinstance(ins, Wait):
+            ops.append(_Op("sleep", {"t": fmt_num(ins.duration_ticks * prog.period_s, 3)}))
+        elif isinstance(ins, Mark):
+            ops.append(_Op("mark", {"note": ins.note_index, "event": ins.event}))
+        elif isinstance(ins, Comment):
+            ops.append(_Op("comment", {"text": ins.text}))
+        else:
+            raise BackendError(f"no template for {type(ins).__name__}")
+    return ops
+
+
+def render(prog: MotionProgram, header: list[tuple[str, str]], events, notes, diags: list[Diagnostic],
+           *, max_lines: int = MAX_SCRIPT_LINES, refuse_large: bool = False) -> str:
+    """The complete script text (ASCII, `def`/`end`, every inner line indented)."""
+    tmpl = environment().get_template("program.script.j2")
+    text = tmpl.render(
+        name=prog.name, header_version=HEADER_VERSION, header=header, events=events, notes=notes,
+        tcp=fmt_pose(prog.tcp_pose), payload_kg=fmt_num(prog.payload_kg), cog=fmt_vec(prog.payload_cog_m),
+        reg_note=REGISTER_NOTE_INDEX, reg_event=REGISTER_EVENT, ops=_ops(prog),
+    )
+    _check_structure(text)
+    n_lines = text.count("\n")
+    if n_lines > max_lines:
+        msg = (f"the program has {n_lines} lines, more than the {max_lines} that UR controllers handle "
+               "comfortably (long compile pauses)")
+        if refuse_large:
+            raise BackendError(msg + "; remove --refuse-large or split the piece")
+        diags.append(Diagnostic(Level.WARNING, "large-program", msg))
+    return text
+
+
+def _check_structure(text: str) -> None:
+    """The socket/pendant rules: `def name():` in column 1, all else indented, `end` last, ASCII."""
+    try:
+        text.encode("ascii")
+    except UnicodeEncodeError as exc:
+        raise BackendError(f"internal error: non-ASCII character at offset {exc.start} of the program") from None
+    lines = text.split("\n")
+    if lines[-1] == "":
+        lines = lines[:-1]
+    if not re.fullmatch(r"def [a-z][a-z0-9_]*\(\):", lines[0]) or lines[-1] != "end":
+        raise BackendError("internal error: the program is not a single def ... end block")
+    for i, line in enumerate(lines[1:-1], start=2):
+        if not line.startswith(" "):
+            raise BackendError(f"internal error: line {i} of the program is not indented")
+
+
+__all__ = ["render", "environment", "fmt_num", "fmt_pose", "fmt_vec", "sanitise_comment", "program_name",
+           "REGISTER_EVENT", "REGISTER_NOTE_INDEX", "RTDE_FIELDS", "RTDE_FREQUENCY_HZ", "__version__"]

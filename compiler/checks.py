@@ -1,0 +1,190 @@
+"""Prove the emitted motion is within the rig's limits before the script is written.
+
+The check runs on the motion program (what becomes the script), through the
+controller's own profile (compiler.motion_model): peak joint speed, joint
+acceleration and TCP speed of every move, and the IK branch along every
+straight tool move. Strokes all lie on a string's taught line, so their
+joint-space derivatives along the line are computed once per string and
+bound every stroke on it; transitions and lifts are sampled one by one.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from compiler.errors import Diagnostic, KinematicsError, TimingError, Where
+from compiler.ir.common import String
+from compiler.ir.motion import Mark, MotionProgram, Move, MoveKind
+from compiler.ir.performance import Performance
+from compiler.kinematics.pose import interpolate_pose, pose_to_matrix
+from compiler.motion_model import move_profile, movej_distance, movel_distance
+from compiler.planning import Planner
+from compiler.rig import Rig
+
+# Samples of one non-stroke move when it is checked (enough to resolve the
+# trapezoid's phases; the derivatives are analytic in the path parameter).
+MOVE_SAMPLES = 41
+LINE_SAMPLES = 401
+
+
+@dataclass(frozen=True, slots=True)
+class MotionCheck:
+    max_joint_speed_rad_s: float
+    max_joint_accel_rad_s2: float
+    max_tcp_speed_m_s: float
+    ik_branch_flips: int
+    min_clearance_m: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class _LineDerivs:
+    """dq/ds and d2q/ds2 along a string's line, s in metres, sampled at LINE_SAMPLES u values."""
+
+    dq_ds: np.ndarray  # (LINE_SAMPLES, 6) [rad/m], signed, s increasing frog -> tip
+    d2q_ds2: np.ndarray  # (LINE_SAMPLES, 6) [rad/m^2]
+    length_m: float
+
+    def stroke_peaks(self, u0: float, u1: float, prof, duration_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Per-joint peak |qd| [rad/s] and |qdd| [rad/s^2] (6,) of a stroke u0 -> u1 run with `prof`.
+
+        qd = dq/ds * sd and qdd = dq/ds * sdd + d2q/ds2 * sd^2, sampled in time on the
+        controller's profile (the signs of dq/ds are kept, so terms may cancel)."""
+        t = np.linspace(0.0, duration_s, MOVE_SAMPLES)
+        sign = 1.0 if u1 >= u0 else -1.0
+        u = u0 + sign * prof.s(t) / self.length_m
+        grid = np.linspace(0.0, 1.0, LINE_SAMPLES)
+        d1 = np.stack([np.interp(u, grid, self.dq_ds[:, j]) for j in range(6)], axis=1) * sign
+        d2 = np.stack([np.interp(u, grid, self.d2q_ds2[:, j]) for j in range(6)], axis=1)
+        sd, sdd = prof.sd(t)[:, None], prof.sdd(t)[:, None]
+        return np.abs(d1 * sd).max(0), np.abs(d1 * sdd + d2 * sd ** 2).max(0)
+
+
+def _line_derivs(pl: Planner, s: String) -> _LineDerivs:
+    line = pl.rig.line(s)
+    u = np.linspace(0.0, 1.0, LINE_SAMPLES)
+    res = pl.model.ik_path(line.pose_at(u), pl.q_ref(s))
+    ds = line.length_m / (LINE_SAMPLES - 1)
+    d1 = np.gradient(res.q, ds, axis=0)
+    d2 = np.gradient(d1, ds, axis=0)
+    return _LineDerivs(d1, d2, line.length_m)
+
+
+def _on_line(move: Move, pl: Planner) -> String | None:
+    """The string whose line holds this movel's target (a stroke), if any."""
+    for s in String:
+        line = pl.rig.line(s)
+        rel = move.pose_target[:3] - line.frog_pose[:3]
+        along = float(rel @ line.direction)
+        if np.linalg.norm(rel - along * line.direction) < 1e-6 and -1e-6 <= along <= line.length_m + 1e-6:
+            return s
+    return None
+
+
+def _sample_move(move: Move, q0: np.ndarray, pose0: np.ndarray | None, pl: Planner, mode: str):
+    """(q (n,6), qd, qdd, tcp speed (n,)) of one move sampled in time through the controller's profile."""
+    T = move.duration_ticks * pl.rig.limits.control_period_s
+    t = np.linspace(0.0, T, MOVE_SAMPLES)
+    if move.kind is MoveKind.MOVEJ:
+        dist = movej_distance(q0, move.q_target_rad)
+        prof = move_profile(dist, move.accel, move.speed, T)
+        dq = (move.q_target_rad - q0) / dist
+        q = q0 + np.outer(prof.s(t), dq)
+        qd = np.outer(prof.sd(t), dq)
+        qdd = np.outer(prof.sdd(t), dq)
+        J = np.stack([pl.model.jacobian(qi)[:3] for qi in q[:: max(1, MOVE_SAMPLES // 10)]])
+        qd_s = qd[:: max(1, MOVE_SAMPLES // 10)]
+        tcp = np.linalg.norm(np.einsum("nij,nj->ni", J, qd_s), axis=1)
+        return q, qd, qdd, tcp
+    dist, _ = movel_distance(pose0, move.pose_target)
+    prof = move_profile(dist, move.accel, move.speed, T)
+    # Sample the path parameter densely, solve IK, and take derivatives along it.
+    u = np.linspace(0.0, 1.0, MOVE_SAMPLES)
+    poses = interpolate_pose(pose0, move.pose_target, u)
+    res = pl.model.ik_path(poses, q0)
+    ds = dist / (MOVE_SAMPLES - 1)
+    d1 = np.gradient(res.q, ds, axis=0)
+    d2 = np.gradient(d1, ds, axis=0)
+    s_t = prof.s(t)
+    idx = np.clip(np.round(s_t / ds).astype(int), 0, MOVE_SAMPLES - 1) if dist > 0 else np.zeros_like(t, int)
+    sd, sdd = prof.sd(t), prof.sdd(t)
+    qd = d1[idx] * sd[:, None]
+    qdd = d2[idx] * (sd ** 2)[:, None] + d1[idx] * sdd[:, None]
+    return res.q, qd, qdd, np.array([prof.cruise_speed]), len(res.branch_flips)
+
+
+def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig,
+                 diags: list[Diagnostic]) -> MotionCheck:
+    """Peak joint speed/acceleration and TCP speed of every move; raises at the first violation."""
+    lim = rig.limits
+    qd_max, qdd_max = lim.joint_speed_max_rad_s, lim.joint_accel_max_rad_s2
+    derivs: dict[String, _LineDerivs] = {}
+    peak_qd = np.zeros(6)
+    peak_qdd = np.zeros(6)
+    peak_tcp = 0.0
+    flips = 0
+    q = prog.q_start_rad
+    pose = pl.model.fk(q)
+    note = -1
+    for ins in prog.instrs:
+        if isinstance(ins, Mark):
+            note = ins.note_index
+            continue
+        if not isinstance(ins, Move):
+            continue
+        T = ins.duration_ticks * lim.control_period_s
+        s = _on_line(ins, pl) if ins.kind is MoveKind.MOVEL else None
+        if s is not None and _on_line_pose(pose, pl, s):
+            if s not in derivs:
+                derivs[s] = _line_derivs(pl, s)
+            dist, _ = movel_distance(pose, ins.pose_target)
+            prof = move_profile(dist, ins.accel, ins.speed, T)
+            line = pl.rig.line(s)
+            u0 = float((pose[:3] - line.frog_pose[:3]) @ line.direction) / line.length_m
+            u1 = float((ins.pose_target[:3] - line.frog_pose[:3]) @ line.direction) / line.length_m
+            qd_m, qdd_m = derivs[s].stroke_peaks(u0, u1, prof, T)
+            tcp = prof.cruise_speed
+        elif ins.kind is MoveKind.MOVEJ:
+            _, qd, qdd, tcp_s = _sample_move(ins, q, pose, pl, "j")
+            qd_m, qdd_m, tcp = np.abs(qd).max(0), np.abs(qdd).max(0), float(tcp_s.max())
+        else:
+            _, qd, qdd, tcp_s, nflip = _sample_move(ins, q, pose, pl, "l")
+            flips += nflip
+            qd_m, qdd_m, tcp = np.abs(qd).max(0), np.abs(qdd).max(0), float(tcp_s.max())
+            if nflip:
+                raise KinematicsError(f"{ins.label}: the IK branch flips along this straight move",
+                                      where=_where(perf, note))
+        over_v = qd_m > qd_max * (1 + 1e-9)
+        over_a = qdd_m > qdd_max * (1 + 1e-9)
+        if over_v.any() or over_a.any() or tcp > lim.tcp_speed_max_m_s * (1 + 1e-9):
+            j = int(np.argmax(np.r_[qd_m / qd_max, qdd_m / qdd_max]) % 6)
+            raise TimingError(
+                f"{ins.label} ({T:.3f} s) exceeds the rig's limits: joint {j + 1} at "
+                f"{qd_m[j]:.2f} rad/s (max {qd_max[j]:g}) and {qdd_m[j]:.1f} rad/s^2 (max {qdd_max[j]:g}), "
+                f"TCP {tcp:.3f} m/s (max {lim.tcp_speed_max_m_s:g})", path=perf.score.source_path,
+                where=_where(perf, note))
+        peak_qd = np.maximum(peak_qd, qd_m)
+        peak_qdd = np.maximum(peak_qdd, qdd_m)
+        peak_tcp = max(peak_tcp, tcp)
+        q = ins.q_target_rad
+        if ins.pose_target is not None:
+            pose = ins.pose_target
+        else:
+            pose = pl.model.fk(q)
+    return MotionCheck(float(peak_qd.max()), float(peak_qdd.max()), peak_tcp, flips, None)
+
+
+def _on_line_pose(pose: np.ndarray, pl: Planner, s: String) -> bool:
+    line = pl.rig.line(s)
+    rel = pose[:3] - line.frog_pose[:3]
+    along = float(rel @ line.direction)
+    return bool(np.linalg.norm(rel - along * line.direction) < 1e-6)
+
+
+def _where(perf: Performance, note: int) -> Where | None:
+    if 0 <= note < len(perf.score.notes):
+        return perf.score.notes[note].where
+    return None
+
+
+__all__ = ["check_motion", "MotionCheck", "pose_to_matrix"]

@@ -1,0 +1,288 @@
+"""The compile pipeline: MIDI -> score -> performance -> motion -> URScript.
+
+The driver runs the passes in order, verifies the IR after each one, can
+dump it after any pass, and times them. It raises CelloccError on bad input
+and returns diagnostics as data; it never chooses an exit status.
+"""
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from compiler import __version__
+from compiler.backend import urscript
+from compiler.checks import MotionCheck, check_motion
+from compiler.errors import CelloccError, Diagnostic, Level, TimingError
+from compiler.frontend.bowings import load_bowings
+from compiler.frontend.midi import read_midi
+from compiler.ir.common import note_name
+from compiler.ir.dump import dump
+from compiler.ir.motion import Mark, MotionProgram
+from compiler.ir.performance import Performance, Stage, TransitionKind
+from compiler.ir.score import Score
+from compiler.passes.bowing import AssignBowing
+from compiler.passes.crossings import InsertTransitions
+from compiler.passes.lowering import EVENT_NOTE_START, Lower, event_table
+from compiler.passes.stroke_sizing import SizeStrokes
+from compiler.passes.strings import AssignStrings
+from compiler.passes.timing import REPORT_THRESHOLD_S, ScheduleTiming, summarise
+from compiler.planning import Planner
+from compiler.resources import default_target
+from compiler.rig import Rig, load_rig
+
+PROFILES = ("default", "paper")
+PASS_NAMES = ("frontend", "strings", "bowing", "strokes", "crossings", "timing", "lowering")
+MAX_SIZING_ROUNDS = 4
+MIN_TEMPO_SCALE = 0.1
+SIZING_TOLERANCE_S = 0.002
+
+
+@dataclass(frozen=True)
+class CompileOptions:
+    target: str | None = None
+    bowings: str | None = None
+    profile: str = "default"
+    track: str | None = None
+    chords: str = "error"
+    timing: str = "recover"
+    tempo_scale: float = 1.0
+    dump_ir_after: str | None = None
+    refuse_large: bool = False
+
+
+@dataclass
+class CompileResult:
+    script: str
+    report: dict
+    diagnostics: list[Diagnostic]
+    dumps: list[tuple[str, str]] = field(default_factory=list)
+    pass_seconds: dict[str, float] = field(default_factory=dict)
+
+
+def compile_score(score_path: str | Path, opts: CompileOptions = CompileOptions(),
+                  on_dump: Callable[[str, str], None] | None = None) -> CompileResult:
+    """Compile a MIDI file into a URScript program and its report."""
+    if opts.profile not in PROFILES:
+        raise CelloccError(f"unknown profile {opts.profile!r}; valid: {', '.join(PROFILES)}")
+    if opts.dump_ir_after is not None and opts.dump_ir_after not in PASS_NAMES:
+        raise CelloccError(f"--dump-ir-after {opts.dump_ir_after!r}: no such pass; valid: {', '.join(PASS_NAMES)}")
+    diags: list[Diagnostic] = []
+    dumps: list[tuple[str, str]] = []
+    timings: dict[str, float] = {}
+
+    latest: dict[str, object] = {}
+
+    def after(name: str, ir, t0: float) -> None:
+        timings[name] = timings.get(name, 0.0) + time.perf_counter() - t0
+        latest[name] = ir  # the sizing rounds repeat passes: the last round's IR is dumped
+
+    rig = load_rig(opts.target or default_target())
+    bowings = load_bowings(opts.bowings) if opts.bowings else None
+
+    planner = Planner(rig, opts.profile)
+    score, perf = _plan(score_path, opts, rig, bowings, planner, diags, after)
+    summary = summarise(perf, rig)
+    held_scale: float | None = opts.tempo_scale
+    if summary.late_notes:
+        scale = held_scale = suggest_tempo_scale(score_path, opts, rig, bowings, planner, summary)
+        late = [pn for pn in perf.notes if pn.sounding.start_s - round(pn.note.onset_s / rig.limits.control_period_s)
+                * rig.limits.control_period_s > REPORT_THRESHOLD_S]
+        hint = (f"every onset holds at --tempo-scale {_fmt_scale(scale)}" if scale is not None
+                else "no tempo scale down to 0.1 holds every onset")
+        if opts.timing == "strict":
+            p = rig.limits.control_period_s
+            listing = ", ".join(f"note {pn.note.index} (bar {pn.note.bar} beat {pn.note.beat:g}) "
+                                f"{(pn.sounding.start_s - round(pn.note.onset_s / p) * p) * 1000:.0f} ms late"
+                                for pn in late[:8])
+            more = f" and {len(late) - 8} more" if len(late) > 8 else ""
+            raise TimingError(f"{len(late)} notes cannot start on time: {listing}{more}; {hint}",
+                              path=str(score_path), where=late[0].note.where)
+        diags.append(Diagnostic(Level.WARNING, "tempo",
+                                f"{len(late)} notes start late (at most {summary.max_lateness_s * 1000:.0f} ms"
+                                f"{', not recovered by the end' if summary.end_lateness_s > REPORT_THRESHOLD_S else ', each recovered'}"
+                                f"); {hint}"))
+
+    t0 = time.perf_counter()
+    prog = Lower(planner).run(perf, rig, diags)
+    prog = replace(prog, name=urscript.program_name(Path(score_path).stem))
+    prog.verify()
+    after("lowering", prog, t0)
+    diags += planner.diags
+
+    if opts.dump_ir_after is not None:
+        text = dump(latest[opts.dump_ir_after])
+        dumps.append((opts.dump_ir_after, text))
+        if on_dump:
+            on_dump(opts.dump_ir_after, text)
+
+    t0 = time.perf_counter()
+    check = check_motion(prog, perf, planner, rig, diags)
+    timings["checks"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    header, notes = _header(score_path, score, rig, perf, prog, opts)
+    script = urscript.render(prog, header, event_table(), notes, diags, refuse_large=opts.refuse_large)
+    timings["backend"] = time.perf_counter() - t0
+    report = build_report(score_path, score, rig, perf, prog, check, diags, opts, held_scale)
+    return CompileResult(script, report, diags, dumps, timings)
+
+
+def _plan(score_path, opts: CompileOptions, rig: Rig, bowings, planner: Planner, diags: list[Diagnostic],
+          after: Callable[[str, object, float], None]) -> tuple[Score, Performance]:
+    """Frontend and performance passes up to timing, verified after each pass."""
+    t0 = time.perf_counter()
+    score, fe_diags = read_midi(score_path, track=opts.track, chords=opts.chords, tempo_scale=opts.tempo_scale)
+    diags += fe_diags
+    score.verify()
+    after("frontend", score, t0)
+    t0 = time.perf_counter()
+    perf = AssignStrings().run(score, rig, opts.profile, diags)
+    perf.verify(Stage.STRINGS)
+    after("strings", perf, t0)
+    t0 = time.perf_counter()
+    bowed = AssignBowing(bowings).run(perf, rig, diags)
+    bowed.verify(Stage.BOWING)
+    after("bowing", bowed, t0)
+    # default profile: size strokes by how long the bow is really drawn, which the
+    # timing pass knows only after the crossings are placed; iterate to a fixed point.
+    bow_time: tuple[float, ...] | None = None
+    round_diags: list[Diagnostic] = []
+    for _ in range(MAX_SIZING_ROUNDS):
+        round_diags = []
+        perf = bowed
+        for p in (SizeStrokes(bow_time), InsertTransitions(), ScheduleTiming(planner, opts.timing)):
+            t0 = time.perf_counter()
+            perf = p.run(perf, rig, round_diags)
+            perf.verify(p.stage)
+            after(p.name, perf, t0)
+        if opts.profile == "paper":
+            break
+        new = tuple(pn.sounding.duration_s for pn in perf.notes)
+        if bow_time is not None and max(abs(a - b) for a, b in zip(new, bow_time)) < SIZING_TOLERANCE_S:
+            break
+        bow_time = new
+    diags += round_diags
+    return score, perf
+
+
+def suggest_tempo_scale(score_path, opts: CompileOptions, rig: Rig, bowings, planner: Planner,
+                        summary) -> float | None:
+    """The highest tempo scale (two decimals) at which a whole re-plan has no late note.
+
+    The timing pass's first-order estimate ignores that a slower tempo changes the
+    strokes and so the crossings; each candidate is therefore planned and checked."""
+    def on_time(scale: float) -> bool:
+        trial = replace(opts, tempo_scale=opts.tempo_scale * scale, dump_ir_after=None)
+        _, perf = _plan(score_path, trial, rig, bowings, planner, [], lambda *a: None)
+        return summarise(perf, rig).late_notes == 0
+
+    hi = 1.0
+    lo = math.floor(max(min(summary.max_tempo_scale, 0.99), MIN_TEMPO_SCALE) * 100) / 100
+    while not on_time(lo):
+        hi = lo
+        lo = math.floor(lo * 0.8 * 100) / 100
+        if lo < MIN_TEMPO_SCALE:
+            return None
+    while hi - lo > 0.011:  # bisect to the hundredth
+        mid = math.floor((lo + hi) / 2 * 100) / 100
+        if mid <= lo:
+            break
+        lo, hi = (mid, hi) if on_time(mid) else (lo, mid)
+    return round(lo * opts.tempo_scale, 4)
+
+
+def _fmt_scale(x: float) -> str:
+    return f"{x:.2f}".rstrip("0").rstrip(".")
+
+
+def _note_rows(perf: Performance) -> list[list[str]]:
+    f = urscript.fmt_num
+    return [[str(pn.note.index), str(pn.note.pitch), note_name(pn.note.pitch), pn.string.value,
+             pn.strokes[0].bow.value, f"{pn.note.onset_s:.6f}", f"{pn.note.duration_s:.6f}", str(pn.note.bar),
+             f(pn.note.beat, 4)] for pn in perf.notes]
+
+
+def _header(score_path, score, rig: Rig, perf: Performance, prog: MotionProgram, opts: CompileOptions):
+    p = prog.period_s
+    planned_end = perf.notes[-1].sounding.end_s
+    header = [
+        ("cellocc-version", __version__),
+        ("score", Path(score_path).name),
+        ("score-sha256", score.source_sha256),
+        ("title", urscript.sanitise_comment(score.title) or "-"),
+        ("track", f"{score.track} {urscript.sanitise_comment(score.track_name) or '-'}"),
+        ("target", rig.name),
+        ("target-sha256", rig.sha256),
+        ("profile", opts.profile),
+        ("timing-policy", perf.timing_policy),
+        ("tempo-scale", urscript.fmt_num(opts.tempo_scale)),
+        ("duration-s", f"{planned_end:.6f}"),
+        ("program-start-s", f"{prog.program_start_tick * p:.6f}"),
+        ("program-duration-s", f"{prog.end_tick * p:.6f}"),
+        ("start-joints-rad", urscript.fmt_vec(prog.q_start_rad)),
+        ("rtde-frequency-hz", str(urscript.RTDE_FREQUENCY_HZ)),
+        ("rtde-fields", ",".join(urscript.RTDE_FIELDS)),
+        ("register-note-index", str(urscript.REGISTER_NOTE_INDEX)),
+        ("register-event", str(urscript.REGISTER_EVENT)),
+    ]
+    return header, _note_rows(perf)
+
+
+def _onsets_s(prog: MotionProgram) -> dict[int, float]:
+    """Program-clock onset of each note relative to score time 0, from its note-start mark."""
+    starts = set(EVENT_NOTE_START.values())
+    return {m.note_index: (m.tick - prog.program_start_tick) * prog.period_s
+            for m in prog.instrs if isinstance(m, Mark) and m.event in starts}
+
+
+def build_report(score_path, score, rig: Rig, perf: Performance, prog: MotionProgram, check: MotionCheck,
+                 diags: list[Diagnostic], opts: CompileOptions, held_scale: float | None) -> dict:
+    onsets = _onsets_s(prog)
+    errors = [abs(onsets[n.index] - n.onset_s) for n in score.notes]
+    crossings = [t for t in perf.transitions if t.kind is TransitionKind.CROSSING]
+    ctimes = [t.span.duration_s for t in crossings]
+    adjacent = [t.span.duration_s for t in crossings if abs(t.from_string.order - t.to_string.order) == 1]
+    bounds = [t.lower_bound_s for t in perf.transitions if t.lower_bound_s is not None]
+    strokes = [st for pn in perf.notes for st in pn.strokes]
+    summary = summarise(perf, rig)
+    return {
+        "cellocc_version": __version__,
+        "score": {"path": str(score_path), "sha256": score.source_sha256, "notes": len(score.notes),
+                  "duration_s": round(score.duration_s, 6), "tempo_scale": opts.tempo_scale},
+        "target": {"name": rig.name, "path": rig.path, "sha256": rig.sha256},
+        "profile": opts.profile,
+        "timing_policy": perf.timing_policy,
+        "notes": len(score.notes),
+        "fingered_notes": sum(pn.fingered for pn in perf.notes),
+        "crossings": len(crossings),
+        "retakes": sum(t.kind is TransitionKind.RETAKE for t in perf.transitions),
+        "rests": len(perf.rests),
+        "bows": len(strokes),
+        "bow_changes": sum(1 for a, b in zip(strokes, strokes[1:]) if a.bow is not b.bow),
+        "performance_duration_s": round(perf.notes[-1].sounding.end_s, 6),
+        "program_duration_s": round(prog.end_tick * prog.period_s, 6),
+        "max_onset_error_s": round(max(errors), 6),
+        "late_notes": summary.late_notes,
+        "shortened_notes": summary.shortened_notes,
+        # the highest tempo scale, checked by re-planning, at which every onset holds
+        "max_tempo_scale": held_scale,
+        "crossing_time_s": {"max": _r(max(ctimes, default=None)), "median": _r(statistics.median(ctimes) if ctimes else None),
+                            "adjacent_max": _r(max(adjacent, default=None))},
+        "crossing_lower_bound_s": {"max": _r(max(bounds, default=None))},
+        "min_clearance_m": _r(check.min_clearance_m),
+        "max_joint_speed_rad_s": _r(check.max_joint_speed_rad_s),
+        "max_joint_accel_rad_s2": _r(check.max_joint_accel_rad_s2),
+        "max_tcp_speed_m_s": _r(check.max_tcp_speed_m_s),
+        "ik_branch_flips": check.ik_branch_flips,
+        "diagnostics": [d.to_json() for d in diags],
+    }
+
+
+def _r(x):
+    return None if x is None else round(float(x), 6)

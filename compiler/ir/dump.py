@@ -1,0 +1,70 @@
+"""Short, stable text dumps of each IR level (for --dump-ir-after and pass tests)."""
+from __future__ import annotations
+
+from compiler.ir.motion import Comment, Mark, MotionProgram, Move, Wait
+from compiler.ir.performance import Performance, PerfNote, PerfRest, Transition
+from compiler.ir.score import Score
+
+
+def _f(x: float | None, digits: int = 3) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
+def dump_score(score: Score) -> str:
+    lines = [f"score {score.source_path!s} track={score.track} notes={len(score.notes)} "
+             f"duration_s={_f(score.duration_s)} tempo_scale={score.tempo_scale:g}"]
+    for n in score.notes:
+        lines.append(f"  note {n.index} {n.name} pitch={n.pitch} vel={n.velocity} onset_s={_f(n.onset_s)} "
+                     f"duration_s={_f(n.duration_s)} bar={n.bar} beat={n.beat:g}")
+    return "\n".join(lines) + "\n"
+
+
+def dump_performance(perf: Performance) -> str:
+    lines = [f"performance profile={perf.profile} timing={perf.timing_policy} items={len(perf.items)}"]
+    for it in perf.items:
+        if isinstance(it, PerfNote):
+            n = it.note
+            head = (f"  note {n.index} {n.name} on {it.string.value if it.string else '?'}"
+                    f"{' fingered' if it.fingered else ''} mark={it.bow_mark.value if it.bow_mark else '-'}")
+            if it.sounding:
+                head += f" sounds {_f(it.sounding.start_s)}..{_f(it.sounding.end_s)}"
+            lines.append(head)
+            for st in it.strokes:
+                lines.append(f"    stroke {st.bow.value} u {st.u_start:.4f}->{st.u_end:.4f} "
+                             f"length_m={st.length_m:.4f} share={st.share:.3f} {st.case.value}")
+        elif isinstance(it, Transition):
+            span = f" {_f(it.span.start_s)}..{_f(it.span.end_s)}" if it.span else ""
+            lb = f" lower_bound_s={_f(it.lower_bound_s)}" if it.lower_bound_s is not None else ""
+            lines.append(f"  {it.kind.value} {it.from_string.value}->{it.to_string.value} "
+                         f"u {it.u_from:.4f}->{it.u_to:.4f} before note {it.before_note}{span}{lb}")
+        elif isinstance(it, PerfRest):
+            span = f" planned {_f(it.span.start_s)}..{_f(it.span.end_s)}" if it.span else ""
+            lines.append(f"  rest after note {it.after_note} written {_f(it.written.start_s)}.."
+                         f"{_f(it.written.end_s)}{' lifted' if it.lifted else ''}{span}")
+    return "\n".join(lines) + "\n"
+
+
+def dump_motion(prog: MotionProgram) -> str:
+    p = prog.period_s
+    lines = [f"motion {prog.name} ticks={prog.end_tick} period_s={p:g} start_tick={prog.program_start_tick}"]
+    for ins in prog.instrs:
+        if isinstance(ins, Move):
+            lines.append(f"  @{ins.start_tick * p:.3f} {ins.kind.value} t={ins.duration_ticks * p:.3f} "
+                         f"a={ins.accel:.4g} v={ins.speed:.4g} {ins.label}")
+        elif isinstance(ins, Wait):
+            lines.append(f"  @{ins.start_tick * p:.3f} sleep t={ins.duration_ticks * p:.3f} {ins.label}")
+        elif isinstance(ins, Mark):
+            lines.append(f"  @{ins.tick * p:.3f} mark note={ins.note_index} event={ins.event}")
+        elif isinstance(ins, Comment):
+            lines.append(f"  # {ins.text}")
+    return "\n".join(lines) + "\n"
+
+
+def dump(ir) -> str:
+    if isinstance(ir, Score):
+        return dump_score(ir)
+    if isinstance(ir, Performance):
+        return dump_performance(ir)
+    if isinstance(ir, MotionProgram):
+        return dump_motion(ir)
+    raise TypeError(f"no dump for {type(ir).__name__}")

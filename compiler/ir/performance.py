@@ -1,0 +1,215 @@
+"""Performance IR: how each note is bowed, and what happens between notes.
+
+Items are in time order. Passes fill it in stage by stage (strings, bowing,
+strokes, transitions, timing); `Performance.verify(stage)` checks the
+invariants each stage guarantees. Bow position is the fraction u of the bow
+line, 0 at the frog and 1 at the tip.
+"""
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from typing import Union
+
+from compiler.errors import IRVerificationError, Where
+from compiler.ir.common import Bow, BowMark, ScoreSeconds, String
+from compiler.ir.score import Score, ScoreNote
+
+_EPS = 1e-9
+
+
+class SizingCase(enum.Enum):
+    """How the stroke sizing rule placed a stroke (the paper's three cases, plus multi-bow)."""
+
+    NORMAL = "normal"  # the whole planned length fits in the bow direction
+    FINISH = "finish"  # short by at most the tolerance: ends at the frog/tip
+    FLIP = "flip"  # the direction was reversed to find enough bow
+    RESET = "reset"  # the bow was retaken to the frog (down) or tip (up)
+    MULTI = "multi"  # one of several bows of a note longer than the bow cap
+
+
+@dataclass(frozen=True, slots=True)
+class Span:
+    """An interval on the score's clock [s]."""
+
+    start_s: ScoreSeconds
+    end_s: ScoreSeconds
+
+    def __post_init__(self) -> None:
+        if self.end_s < self.start_s - _EPS:
+            raise IRVerificationError(f"span ends before it starts: {self.start_s} .. {self.end_s}")
+
+    @property
+    def duration_s(self) -> float:
+        return self.end_s - self.start_s
+
+
+@dataclass(frozen=True, slots=True)
+class Stroke:
+    """One bow stroke: a straight move along the string's line at constant direction."""
+
+    bow: Bow
+    u_start: float
+    u_end: float
+    length_m: float  # positional length along the string's line
+    share: float  # fraction of the note's sounding time this stroke takes, (0, 1]
+    case: SizingCase
+
+    def __post_init__(self) -> None:
+        for name, u in (("u_start", self.u_start), ("u_end", self.u_end)):
+            if not -_EPS <= u <= 1 + _EPS:
+                raise IRVerificationError(f"stroke {name} = {u} leaves the bow [0, 1]")
+        if (self.u_end - self.u_start) * (1 if self.bow is Bow.DOWN else -1) < -_EPS:
+            raise IRVerificationError(f"{self.bow.value}-bow stroke runs backwards: {self.u_start} -> {self.u_end}")
+        if not 0 < self.share <= 1 + _EPS:
+            raise IRVerificationError(f"stroke share {self.share} outside (0, 1]")
+
+
+@dataclass(frozen=True, slots=True)
+class PerfNote:
+    """A note as performed: string, bowing, strokes and, after timing, when it sounds."""
+
+    note: ScoreNote
+    string: String | None = None
+    fingered: bool = False  # not an open string: the left hand is missing
+    bow_mark: BowMark | None = None
+    bow_explicit: bool = False  # the bowings file fixed the direction
+    strokes: tuple[Stroke, ...] = ()
+    sounding: Span | None = None  # planned, score clock
+
+    @property
+    def where(self) -> Where:
+        return self.note.where
+
+    @property
+    def u_start(self) -> float:
+        return self.strokes[0].u_start
+
+    @property
+    def u_end(self) -> float:
+        return self.strokes[-1].u_end
+
+
+class TransitionKind(enum.Enum):
+    CROSSING = "crossing"  # to another string
+    RETAKE = "retake"  # same string, bow moved back in the air (a reset)
+
+
+@dataclass(frozen=True, slots=True)
+class Transition:
+    """The bow leaves the string, moves, and reseats before note `before_note`."""
+
+    kind: TransitionKind
+    from_string: String
+    to_string: String
+    u_from: float
+    u_to: float
+    before_note: int
+    span: Span | None = None  # planned, score clock
+    lower_bound_s: float | None = None  # minimum time of the motion (timing pass)
+
+    def __post_init__(self) -> None:
+        if (self.kind is TransitionKind.CROSSING) == (self.from_string is self.to_string):
+            raise IRVerificationError(f"{self.kind.value} from {self.from_string.value} to {self.to_string.value}")
+
+
+@dataclass(frozen=True, slots=True)
+class PerfRest:
+    """Written silence after note `after_note`; the bow stops on the string or lifts clear."""
+
+    written: Span
+    after_note: int
+    lifted: bool
+    span: Span | None = None  # planned, what remains of the rest after transitions
+
+
+Item = Union[PerfNote, Transition, PerfRest]
+
+
+class Stage(enum.IntEnum):
+    """What has been filled in: each pass raises the stage by one."""
+
+    STRINGS = 1
+    BOWING = 2
+    STROKES = 3
+    TRANSITIONS = 4
+    TIMING = 5
+
+
+@dataclass(frozen=True, slots=True)
+class Performance:
+    score: Score
+    items: tuple[Item, ...]
+    profile: str
+    timing_policy: str = "recover"
+
+    @property
+    def notes(self) -> tuple[PerfNote, ...]:
+        return tuple(i for i in self.items if isinstance(i, PerfNote))
+
+    @property
+    def transitions(self) -> tuple[Transition, ...]:
+        return tuple(i for i in self.items if isinstance(i, Transition))
+
+    @property
+    def rests(self) -> tuple[PerfRest, ...]:
+        return tuple(i for i in self.items if isinstance(i, PerfRest))
+
+    def verify(self, stage: Stage) -> None:
+        """Check the invariants that hold once `stage` is reached; raises IRVerificationError."""
+        notes = self.notes
+        if len(notes) != len(self.score.notes):
+            raise IRVerificationError(f"{len(notes)} performed notes for {len(self.score.notes)} written")
+        for pn, sn in zip(notes, self.score.notes):
+            if pn.note is not sn and pn.note != sn:
+                raise IRVerificationError(f"note {sn.index}: performance and score disagree")
+            if pn.string is None:
+                raise IRVerificationError(f"note {sn.index} has no string after string assignment")
+            if stage >= Stage.BOWING and pn.bow_mark is None:
+                raise IRVerificationError(f"note {sn.index} has no bowing after bowing assignment")
+            if stage >= Stage.STROKES:
+                if not pn.strokes:
+                    raise IRVerificationError(f"note {sn.index} has no stroke after stroke sizing")
+                total = sum(s.share for s in pn.strokes)
+                if abs(total - 1.0) > 1e-6:
+                    raise IRVerificationError(f"note {sn.index}: stroke shares sum to {total}")
+                for a, b in zip(pn.strokes, pn.strokes[1:]):
+                    if abs(a.u_end - b.u_start) > 1e-9:
+                        raise IRVerificationError(f"note {sn.index}: bow jumps between its strokes")
+            if stage >= Stage.TIMING and pn.sounding is None:
+                raise IRVerificationError(f"note {sn.index} has no planned time after timing")
+        if stage >= Stage.TRANSITIONS:
+            self._verify_continuity()
+        if stage >= Stage.TIMING:
+            self._verify_times()
+
+    def _verify_continuity(self) -> None:
+        prev: PerfNote | None = None
+        pending: Transition | None = None
+        for item in self.items:
+            if isinstance(item, Transition):
+                if prev is None or pending is not None:
+                    raise IRVerificationError(f"transition before note {item.before_note} is misplaced")
+                if item.from_string is not prev.string or abs(item.u_from - prev.u_end) > 1e-9:
+                    raise IRVerificationError(f"transition before note {item.before_note} does not start where note {prev.note.index} ends")
+                pending = item
+            elif isinstance(item, PerfNote):
+                if prev is not None:
+                    string, u = (pending.to_string, pending.u_to) if pending else (prev.string, prev.u_end)
+                    if item.string is not string or abs(item.u_start - u) > 1e-9:
+                        raise IRVerificationError(
+                            f"note {item.note.index} starts on {item.string.value} at u={item.u_start:.4f} "
+                            f"but the bow is on {string.value} at u={u:.4f}: a transition is missing")
+                    if pending and pending.before_note != item.note.index:
+                        raise IRVerificationError(f"transition names note {pending.before_note}, precedes {item.note.index}")
+                prev, pending = item, None
+
+    def _verify_times(self) -> None:
+        t = -_EPS
+        for item in self.items:
+            span = item.sounding if isinstance(item, PerfNote) else item.span
+            if span is None:
+                raise IRVerificationError(f"{type(item).__name__} has no planned time after timing")
+            if span.start_s < t - 1e-6:
+                raise IRVerificationError(f"{type(item).__name__} at {span.start_s:.6f} s overlaps what comes before it ({t:.6f} s)")
+            t = span.end_s

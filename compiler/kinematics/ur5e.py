@@ -1,0 +1,375 @@
+"""The project's UR5e model: Pinocchio for FK, Jacobians and dynamics, closed-form IK.
+
+Frames: `base` is the controller's base frame (the frame of `actual_TCP_pose`
+and of every pose in a rig file), `flange` the tool flange, `tcp` the rig's
+TCP (flange->TCP pose as set with `set_tcp`). Joint vectors are [rad],
+ordered base, shoulder, elbow, wrist 1, wrist 2, wrist 3. Gravity is -z of the
+base frame (the arm stands upright).
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from compiler.errors import KinematicsError, RigError
+from compiler.kinematics import ur_ik
+from compiler.kinematics.pose import matrix_to_pose, pose_to_matrix
+from compiler.kinematics.ur5e_urdf import TCP_FRAME, UR5E_Q_MAX_RAD, UR5E_Q_MIN_RAD, ur5e_urdf
+
+# |det J| [m^3] below which a configuration counts as near-singular. For a UR,
+# det J = a2·a3·sin θ3·sin θ5·(a2 cos θ2 + a3 cos θ23 + d5 sin θ234): elbow,
+# wrist and shoulder singularities, independent of the TCP. The eight taught
+# waypoints of the reference rig lie in 0.022..0.107 m^3 (G tip lowest, A frog
+# 0.052 with the elbow at 0.37 rad) and the real arm crossed A->D at 0.021;
+# 0.01 is half of that and is reached, holding a waypoint's other joints,
+# with the elbow within 4-7° of straight (docs/kinematics.md).
+MANIPULABILITY_MIN_M3 = 0.01
+# Largest joint step [rad] (any joint) between adjacent samples of a dense
+# path that still counts as continuous: a flip jumps by ~1 rad or more.
+DEFAULT_MAX_STEP_RAD = 0.2
+_UNIT_WEIGHTS = np.ones(6)
+
+
+def _as_T(x: ArrayLike, what: str) -> NDArray[np.float64]:
+    """A pose (..., 6) or a transform (..., 4, 4) -> transforms (..., 4, 4)."""
+    a = np.asarray(x, dtype=float)
+    if a.shape[-1:] == (6,):
+        return pose_to_matrix(a)
+    if a.shape[-2:] == (4, 4):
+        return a
+    raise KinematicsError(f"{what} must be a pose (..., 6) or a transform (..., 4, 4), got shape {a.shape}")
+
+
+def _as_q(q: ArrayLike, what: str = "q") -> NDArray[np.float64]:
+    a = np.asarray(q, dtype=float)
+    if a.shape[-1:] != (6,):
+        raise KinematicsError(f"{what} must have shape (..., 6), got {a.shape}")
+    return a
+
+
+@dataclass(frozen=True, slots=True)
+class IKPathResult:
+    """Joint path for a densely sampled tool path.
+
+    q: (n, 6) [rad] solutions continuous with q_start. branch_flips: sample
+    indices i where sample i is not reached continuously from sample i-1
+    (branch change, or a step above the threshold). max_step_rad: largest
+    joint change between adjacent samples. min_manipulability: smallest
+    |det J| [m^3] along the path, at sample argmin_manipulability.
+    """
+
+    q: NDArray[np.float64]
+    branch_flips: list[int]
+    max_step_rad: float
+    min_manipulability: float
+    argmin_manipulability: int
+
+    def __post_init__(self) -> None:
+        self.q.flags.writeable = False
+
+    @property
+    def ok(self) -> bool:
+        return not self.branch_flips and self.min_manipulability >= MANIPULABILITY_MIN_M3
+
+
+class UR5eModel:
+    """A UR5e with a TCP and payload. Not thread-safe (one Pinocchio Data)."""
+
+    __slots__ = ("_model", "_data", "_tcp_id", "_T_flange_tcp", "_T_tcp_flange", "_q_min", "_q_max", "_tcp_pose")
+
+    def __init__(
+        self,
+        tcp_pose: ArrayLike,
+        payload_kg: float,
+        payload_cog_m: ArrayLike,
+        q_min_rad: ArrayLike = UR5E_Q_MIN_RAD,
+        q_max_rad: ArrayLike = UR5E_Q_MAX_RAD,
+    ):
+        tcp = np.asarray(tcp_pose, dtype=float)
+        cog = np.asarray(payload_cog_m, dtype=float)
+        q_min = np.asarray(q_min_rad, dtype=float)
+        q_max = np.asarray(q_max_rad, dtype=float)
+        if tcp.shape != (6,) or cog.shape != (3,) or q_min.shape != (6,) or q_max.shape != (6,):
+            raise KinematicsError("tcp_pose must be (6,), payload_cog_m (3,), joint limits (6,)")
+        if not 0.0 <= payload_kg <= 5.0:
+            raise KinematicsError(f"payload {payload_kg} kg outside the UR5e's 0..5 kg")
+        if np.any(q_min >= q_max):
+            raise KinematicsError(f"joint limits need q_min < q_max, got {q_min} / {q_max}")
+        self._model = pin.buildModelFromXML(ur5e_urdf(tcp, payload_kg, cog))
+        self._data = self._model.createData()
+        self._tcp_id = self._model.getFrameId(TCP_FRAME)
+        self._tcp_pose = tcp
+        self._T_flange_tcp = pose_to_matrix(tcp)
+        self._T_tcp_flange = np.linalg.inv(self._T_flange_tcp)
+        self._q_min = q_min
+        self._q_max = q_max
+        for a in (self._tcp_pose, self._T_flange_tcp, self._T_tcp_flange, self._q_min, self._q_max):
+            a.flags.writeable = False
+
+    @classmethod
+    def from_rig(cls, tcp_pose: ArrayLike, payload_kg: float, payload_cog_m: ArrayLike) -> UR5eModel:
+        """Model with the flange->TCP pose [m, rad], payload mass [kg] and CoG in the flange frame [m]."""
+        return cls(tcp_pose, payload_kg, payload_cog_m)
+
+    @classmethod
+    def from_rig_dict(cls, rig: Mapping[str, Any]) -> UR5eModel:
+        """Model from a parsed rig yaml: `tool:` (tcp_pose, payload_kg, payload_cog_m) and,
+        if present, `robot:` joint_position_min_rad / joint_position_max_rad."""
+        try:
+            tool = rig["tool"]
+            args = (tool["tcp_pose"], float(tool["payload_kg"]), tool["payload_cog_m"])
+            robot = rig.get("robot", {}) or {}
+            q_min = robot.get("joint_position_min_rad", UR5E_Q_MIN_RAD)
+            q_max = robot.get("joint_position_max_rad", UR5E_Q_MAX_RAD)
+        except (KeyError, TypeError) as e:
+            raise RigError(f"rig needs tool: tcp_pose, payload_kg, payload_cog_m (missing {e})") from None
+        return cls(*args, q_min_rad=q_min, q_max_rad=q_max)
+
+    # -- properties ---------------------------------------------------------
+    @property
+    def pin_model(self) -> pin.Model:
+        return self._model
+
+    @property
+    def tcp_pose(self) -> NDArray[np.float64]:
+        """flange->TCP pose (6,) [m, rad]."""
+        return self._tcp_pose
+
+    @property
+    def T_flange_tcp(self) -> NDArray[np.float64]:
+        return self._T_flange_tcp
+
+    @property
+    def q_min_rad(self) -> NDArray[np.float64]:
+        return self._q_min
+
+    @property
+    def q_max_rad(self) -> NDArray[np.float64]:
+        return self._q_max
+
+    # -- forward kinematics --------------------------------------------------
+    def fk_matrix(self, q: ArrayLike) -> NDArray[np.float64]:
+        """T_base_tcp (4, 4) for joints (6,) [rad] (Pinocchio)."""
+        q = _as_q(q)
+        pin.framesForwardKinematics(self._model, self._data, q)
+        return self._data.oMf[self._tcp_id].homogeneous.copy()
+
+    def fk(self, q: ArrayLike) -> NDArray[np.float64]:
+        """TCP pose (6,) [m, rad] in the base frame for joints (6,) [rad], |r| <= π, as `get_actual_tcp_pose()`."""
+        return matrix_to_pose(self.fk_matrix(q))
+
+    def fk_batch(self, Q: ArrayLike) -> NDArray[np.float64]:
+        """T_base_tcp (n, 4, 4) for joints (n, 6) [rad] (vectorised DH, equal to fk_matrix)."""
+        return ur_ik.fk_flange(_as_q(Q, "Q")) @ self._T_flange_tcp
+
+    # -- differential kinematics ---------------------------------------------
+    def jacobian(self, q: ArrayLike) -> NDArray[np.float64]:
+        """TCP Jacobian (6, 6) at joints (6,) [rad]: rows [v; ω] [m/s, rad/s] per joint rate, in base-frame axes."""
+        q = _as_q(q)
+        return pin.computeFrameJacobian(
+            self._model, self._data, q, self._tcp_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        ).copy()
+
+    def manipulability(self, q: ArrayLike) -> float:
+        """Yoshikawa's sqrt(det(J Jᵀ)) = |det J| [m^3] of the full 6x6 Jacobian.
+
+        The full Jacobian catches the elbow, wrist and shoulder singularities
+        (the position Jacobian misses the wrist one) and its determinant does
+        not depend on the TCP offset. Compare with MANIPULABILITY_MIN_M3.
+        """
+        return float(manipulability_batch(_as_q(q)[None])[0])
+
+    # -- inverse kinematics --------------------------------------------------
+    def _wrap_into_limits(self, q: NDArray[np.float64], q_ref: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Pick each angle's 2π-equivalent nearest q_ref inside the limits; NaN if none is."""
+        w = q + 2 * np.pi * np.round((q_ref - q) / (2 * np.pi))
+        w = np.where(w > self._q_max, w - 2 * np.pi, w)
+        w = np.where(w < self._q_min, w + 2 * np.pi, w)
+        inside = (w >= self._q_min) & (w <= self._q_max)
+        return np.where(inside, w, np.nan)
+
+    def ik_all_batch(
+        self, T_base_tcp: ArrayLike, q_ref: ArrayLike | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """All 8 branches for poses (n, 6) or transforms (n, 4, 4).
+
+        Returns q (n, 8, 6) [rad], each joint the 2π-equivalent nearest
+        q_ref [rad] ((6,) or (n, 6); default zeros) within the joint limits, and
+        valid (n, 8). Branch k has signs ur_ik.BRANCH_SIGNS[k] (shoulder, wrist, elbow).
+        """
+        T = _as_T(T_base_tcp, "T_base_tcp")
+        if T.ndim != 3:
+            raise KinematicsError(f"ik_all_batch takes (n, 4, 4) or (n, 6), got {T.shape}")
+        n = T.shape[0]
+        q_ref = np.zeros((n, 6)) if q_ref is None else np.broadcast_to(_as_q(q_ref, "q_ref"), (n, 6))
+        raw, valid = ur_ik.ik_flange(T @ self._T_tcp_flange, q_ref[:, 5])
+        q = self._wrap_into_limits(raw, q_ref[:, None, :])
+        valid = valid & ~np.isnan(q).any(-1)
+        return q, valid
+
+    def _solve_one(self, T_base_tcp: NDArray[np.float64], q_ref: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+        """ik_all_batch for one pose (4, 4): q (8, 6), valid (8,), in scalar maths."""
+        raw, valid = ur_ik.ik_flange_one(T_base_tcp @ self._T_tcp_flange, float(q_ref[5]))
+        q = self._wrap_into_limits(raw, q_ref)
+        return q, valid & ~np.isnan(q).any(-1)
+
+    def ik_all(self, T_base_tcp: ArrayLike, q_ref: ArrayLike | None = None) -> NDArray[np.float64]:
+        """All valid solutions (k, 6) [rad], k <= 8, for one pose (6,) or T_base_tcp (4, 4); see ik_all_batch."""
+        T = _as_T(T_base_tcp, "T_base_tcp")
+        if T.shape != (4, 4):
+            raise KinematicsError(f"ik_all takes one pose; use ik_all_batch for shape {T.shape}")
+        q, valid = self._solve_one(T, np.zeros(6) if q_ref is None else _as_q(q_ref, "q_ref"))
+        return q[valid]
+
+    def ik_near_batch(
+        self, T_base_tcp: ArrayLike, q_near: ArrayLike, weights: ArrayLike | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """Solutions (n, 6) nearest q_near ((6,) or (n, 6)) in weighted squared joint
+        distance (the controller's `get_inverse_kin` rule), and reached (n,); NaN rows where not."""
+        T = _as_T(T_base_tcp, "T_base_tcp")
+        q_near = _as_q(q_near, "q_near")
+        q, valid = self.ik_all_batch(T, q_near)
+        w = _UNIT_WEIGHTS if weights is None else np.asarray(weights, dtype=float)
+        dist = np.where(valid, np.sum(w * (q - np.broadcast_to(q_near, (len(T), 6))[:, None]) ** 2, -1), np.inf)
+        best = np.argmin(dist, axis=1)
+        out = q[np.arange(len(T)), best]
+        ok = valid.any(1)
+        out[~ok] = np.nan
+        return out, ok
+
+    def ik_near(self, T_base_tcp: ArrayLike, q_near: ArrayLike, weights: ArrayLike | None = None) -> NDArray[np.float64]:
+        """The solution (6,) [rad] nearest q_near (6,) [rad] in weighted squared joint distance;
+        KinematicsError if the pose (6,) or T (4, 4) is unreachable within the joint limits."""
+        T = _as_T(T_base_tcp, "T_base_tcp")
+        if T.shape != (4, 4):
+            raise KinematicsError(f"ik_near takes one pose; use ik_near_batch for shape {T.shape}")
+        q_near = _as_q(q_near, "q_near")
+        q, valid = self._solve_one(T, q_near)
+        if not valid.any():
+            raise KinematicsError(f"pose {np.round(matrix_to_pose(T), 4).tolist()} is out of reach ({self._reach_note(T)})")
+        dist = (q - q_near) ** 2 @ (_UNIT_WEIGHTS if weights is None else np.asarray(weights, dtype=float))
+        dist[~valid] = np.inf
+        return q[int(np.argmin(dist))]
+
+    def _reach_note(self, T: NDArray[np.float64]) -> str:
+        p05 = (T @ self._T_tcp_flange)[:3, 3] - ur_ik.UR5E_DH.d_m[5] * (T @ self._T_tcp_flange)[:3, 2]
+        return f"wrist centre {np.linalg.norm(p05 - [0, 0, ur_ik.UR5E_DH.d_m[0]]):.3f} m from the shoulder, max ~0.85 m"
+
+    def branch_of(self, q: ArrayLike) -> int:
+        """Index 0..7 of the IK branch (signs ur_ik.BRANCH_SIGNS) that joints (6,) [rad] lie on."""
+        q = _as_q(q)
+        raw, valid = ur_ik.ik_flange(ur_ik.fk_flange(q)[None], q[5])
+        d = np.where(valid[0], np.sum(np.angle(np.exp(1j * (raw[0] - q))) ** 2, -1), np.inf)
+        return int(np.argmin(d))
+
+    def reachable(self, T_base_tcp: ArrayLike) -> bool:
+        """Whether any branch reaches the pose (6,) or T (4, 4) within the joint limits."""
+        return bool(self.ik_all(T_base_tcp).shape[0])
+
+    def ik_path(
+        self,
+        poses: ArrayLike,
+        q_start: ArrayLike,
+        *,
+        max_step_rad: float = DEFAULT_MAX_STEP_RAD,
+    ) -> IKPathResult:
+        """Joint path for a dense tool path (n, 6) or (n, 4, 4), continuous with q_start (6,) [rad].
+
+        Sample 0 takes the solution nearest q_start; each later sample stays
+        on that branch, unwrapped against the previous sample, the way the
+        controller's incremental IK follows a movel. Sample i is a flip when
+        the branch loses the pose, when another branch is nearer the previous
+        joints (a singularity was crossed), or when a joint steps more than
+        max_step_rad. After a lost branch, samples take the nearest valid
+        solution. Raises KinematicsError when a sample is out of reach.
+        """
+        T = _as_T(poses, "poses")
+        if T.ndim != 3 or T.shape[0] < 1:
+            raise KinematicsError(f"ik_path takes poses (n, 6) or (n, 4, 4), got {T.shape}")
+        q_start = _as_q(q_start, "q_start")
+        raw, valid = ur_ik.ik_flange(T @ self._T_tcp_flange, q_start[5])
+        unreachable = ~valid.any(1)
+        if unreachable.any():
+            i = int(np.argmax(unreachable))
+            raise KinematicsError(f"path sample {i} of {len(T)} is out of reach ({self._reach_note(T[i])})")
+        q0 = self._wrap_into_limits(raw[0], q_start)
+        d0 = np.where(valid[0] & ~np.isnan(q0).any(-1), np.sum((q0 - q_start) ** 2, -1), np.inf)
+        if not np.isfinite(d0).any():
+            raise KinematicsError("path sample 0 has no solution within the joint limits")
+        k0 = int(np.argmin(d0))
+        # Follow branch k0: unwrap each joint along the path from its start value.
+        branch = raw[:, k0, :]
+        lost = np.isnan(branch).any(-1)
+        q = self._follow(branch, q0[k0], lost, raw, valid)
+        step = np.abs(np.diff(q, axis=0))
+        flips = lost[1:] | (step.max(-1, initial=0.0) > max_step_rad) if len(T) > 1 else np.zeros(0, bool)
+        if len(T) > 1:
+            # Another branch nearer the previous joints than the followed one: a singularity was crossed.
+            cand = raw[1:] + 2 * np.pi * np.round((q[:-1, None, :] - raw[1:]) / (2 * np.pi))
+            dist = np.where(valid[1:], np.sum((cand - q[:-1, None, :]) ** 2, -1), np.inf)
+            own = np.sum((q[1:] - q[:-1]) ** 2, -1)
+            flips |= dist.min(-1) < own - 1e-12
+        outside = ((q < self._q_min) | (q > self._q_max)).any(-1)
+        if outside.any():
+            i = int(np.argmax(outside))
+            raise KinematicsError(
+                f"path sample {i} needs joints {np.round(q[i], 3).tolist()} outside the limits "
+                f"{np.round(self._q_min, 3).tolist()}..{np.round(self._q_max, 3).tolist()} rad"
+            )
+        manip = manipulability_batch(q)
+        i_min = int(np.argmin(manip))
+        return IKPathResult(
+            q=q,
+            branch_flips=[int(i) + 1 for i in np.flatnonzero(flips)],
+            max_step_rad=float(step.max()) if step.size else 0.0,
+            min_manipulability=float(manip[i_min]),
+            argmin_manipulability=i_min,
+        )
+
+    @staticmethod
+    def _follow(
+        branch: NDArray[np.float64],
+        q0: NDArray[np.float64],
+        lost: NDArray[np.bool_],
+        raw: NDArray[np.float64],
+        valid: NDArray[np.bool_],
+    ) -> NDArray[np.float64]:
+        """Unwrap the followed branch (n, 6) from q0; fill lost samples with the nearest valid solution."""
+        if not lost.any():
+            steps = np.angle(np.exp(1j * np.diff(branch, axis=0)))
+            return q0 + np.vstack([np.zeros(6), np.cumsum(steps, axis=0)])
+        q = np.empty_like(branch)
+        q[0] = q0
+        for i in range(1, len(branch)):
+            cand = raw[i] + 2 * np.pi * np.round((q[i - 1] - raw[i]) / (2 * np.pi))
+            if lost[i]:
+                d = np.where(valid[i], np.sum((cand - q[i - 1]) ** 2, -1), np.inf)
+                q[i] = cand[int(np.argmin(d))]
+            else:
+                q[i] = q[i - 1] + np.angle(np.exp(1j * (branch[i] - q[i - 1])))
+        return q
+
+    # -- dynamics --------------------------------------------------------------
+    def rnea(self, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike) -> NDArray[np.float64]:
+        """Joint torques (6,) [N m] for q [rad], qd [rad/s], qdd [rad/s^2] (6,), with gravity and the payload."""
+        return pin.rnea(self._model, self._data, _as_q(q), _as_q(qd, "qd"), _as_q(qdd, "qdd")).copy()
+
+    def rnea_batch(self, Q: ArrayLike, QD: ArrayLike, QDD: ArrayLike) -> NDArray[np.float64]:
+        """Joint torques (n, 6) [N m] along a trajectory: Q [rad], QD [rad/s], QDD [rad/s^2], each (n, 6)."""
+        Q, QD, QDD = (np.ascontiguousarray(_as_q(x)) for x in (Q, QD, QDD))
+        return np.array([pin.rnea(self._model, self._data, q, v, a) for q, v, a in zip(Q, QD, QDD)]).reshape(-1, 6)
+
+
+def manipulability_batch(Q: ArrayLike) -> NDArray[np.float64]:
+    """|det J| [m^3] for joints (n, 6) [rad]: |a2·a3·sin θ3·sin θ5·(a2 cos θ2 + a3 cos θ23 + d5 sin θ234)|."""
+    Q = _as_q(Q, "Q")
+    dh = ur_ik.UR5E_DH
+    a2, a3, d5 = dh.a_m[1], dh.a_m[2], dh.d_m[4]
+    t2, t3, t4, t5 = Q[..., 1], Q[..., 2], Q[..., 3], Q[..., 4]
+    shoulder = a2 * np.cos(t2) + a3 * np.cos(t2 + t3) + d5 * np.sin(t2 + t3 + t4)
+    return np.abs(a2 * a3 * np.sin(t3) * np.sin(t5) * shoulder)

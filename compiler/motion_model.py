@@ -1,0 +1,152 @@
+"""How the UR controller times `movej` and `movel`: one model, shared by the
+compiler's timing pass and the URScript interpreter.
+
+Each move follows a path parameter s from 0 to `distance` with a trapezoid
+speed profile (a triangle when the cruise speed is never reached):
+accelerate at `accel`, cruise at `cruise_speed`, decelerate at `accel`,
+symmetric. The path parameter is the leading joint's angle for movej [rad]
+(all joints move in proportion, so they start and stop together) and the
+TCP's path length for movel [m] (the rotation angle [rad] if the position
+does not change).
+
+With t = 0 the profile is the fastest one within `a` and `v`. With t > 0 the
+controller keeps the *shape* of that profile and stretches it in time to
+last exactly t: every phase is scaled by k = t / T_fastest, so the speed
+scales by 1/k and the acceleration by 1/k². This holds whether t is longer
+than the fastest move (k > 1: gentler than a, v) or shorter (k < 1: faster
+than a and v, as the controller's "t takes priority" says). The real UR5e's
+RTDE logs bear this out, not the alternative that keeps `a` and lowers the
+cruise speed (docs/interpreter.md, tests/motion_model/test_reference_log.py).
+
+Time is on the move's clock: 0 at the start, `duration_s` at the end. The
+controller samples a move on its 2 ms grid, see `tick_times`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from compiler.kinematics.pose import rotation_angle_between
+
+# movel's path is its rotation angle when the TCP moves less than this [m].
+MOVEL_POSITION_EPS_M = 1e-5
+# Slack [s] when cutting a duration into control periods, so that 0.5 s is 250 periods of 2 ms, not 251.
+_TICK_SLACK_S = 1e-9
+
+
+@dataclass(frozen=True, slots=True)
+class MoveProfile:
+    """Speed profile of one move along a path of length `distance`.
+
+    distance: path length [rad] (movej) or [m] (movel). duration_s: total [s].
+    cruise_speed: peak path speed [rad/s or m/s]. accel: path acceleration
+    magnitude in the ramps [rad/s² or m/s²]. t_accel_s: length of each ramp [s]
+    (duration_s / 2 for a triangle).
+    """
+
+    distance: float
+    duration_s: float
+    cruise_speed: float
+    accel: float
+    t_accel_s: float
+
+    @property
+    def is_triangle(self) -> bool:
+        return 2.0 * self.t_accel_s >= self.duration_s - 1e-12
+
+    def s(self, t_s: ArrayLike) -> NDArray[np.float64] | float:
+        """Path position at move time t_s [s] (any shape), clipped to [0, distance]."""
+        t = np.clip(np.asarray(t_s, dtype=float), 0.0, self.duration_s)
+        ta, T, a = self.t_accel_s, self.duration_s, self.accel
+        ramp_up = 0.5 * a * t**2
+        cruise = 0.5 * a * ta**2 + self.cruise_speed * (t - ta)
+        ramp_down = self.distance - 0.5 * a * (T - t) ** 2
+        out = np.where(t <= ta, ramp_up, np.where(t < T - ta, cruise, ramp_down))
+        out = np.clip(out, 0.0, self.distance)
+        return float(out) if out.ndim == 0 else out
+
+    def sd(self, t_s: ArrayLike) -> NDArray[np.float64] | float:
+        """Path speed at move time t_s [s]; 0 outside [0, duration_s]."""
+        t = np.asarray(t_s, dtype=float)
+        ta, T, a = self.t_accel_s, self.duration_s, self.accel
+        out = np.where(t <= ta, a * t, np.where(t < T - ta, self.cruise_speed, a * (T - t)))
+        out = np.where((t < 0.0) | (t > T), 0.0, np.clip(out, 0.0, self.cruise_speed))
+        return float(out) if out.ndim == 0 else out
+
+    def sdd(self, t_s: ArrayLike) -> NDArray[np.float64] | float:
+        """Path acceleration at move time t_s [s] (+accel, 0, -accel by phase; 0 outside the move)."""
+        t = np.asarray(t_s, dtype=float)
+        ta, T, a = self.t_accel_s, self.duration_s, self.accel
+        out = np.where(t < ta, a, np.where(t < T - ta, 0.0, -a))
+        out = np.where((t < 0.0) | (t > T) | (self.distance == 0.0), 0.0, out)
+        return float(out) if out.ndim == 0 else out
+
+
+def move_profile(distance: float, a: float, v: float, t: float = 0.0) -> MoveProfile:
+    """The controller's profile for a move of `distance` >= 0 with accel `a` > 0, speed `v` > 0
+    (units of the path: rad or m) and, if `t` > 0, a fixed duration t [s]."""
+    for name, x in (("distance", distance), ("a", a), ("v", v), ("t", t)):
+        if not math.isfinite(x):
+            raise ValueError(f"move_profile: {name} must be finite, got {x}")
+    if distance < 0 or a <= 0 or v <= 0 or t < 0:
+        raise ValueError(f"move_profile needs distance >= 0, a > 0, v > 0, t >= 0; got {distance}, {a}, {v}, {t}")
+    if distance == 0.0:
+        return MoveProfile(0.0, float(t), 0.0, 0.0, 0.0)
+    if distance * a >= v * v:  # cruise speed is reached
+        t_accel, peak = v / a, v
+        fastest = distance / v + v / a
+    else:
+        t_accel = math.sqrt(distance / a)
+        peak = a * t_accel
+        fastest = 2.0 * t_accel
+    if t == 0.0:
+        return MoveProfile(float(distance), fastest, peak, float(a), t_accel)
+    k = t / fastest
+    return MoveProfile(float(distance), float(t), peak / k, a / (k * k), t_accel * k)
+
+
+def movej_distance(q_from_rad: ArrayLike, q_to_rad: ArrayLike) -> float:
+    """movej's path length: the leading (largest) joint displacement [rad] between (6,) vectors."""
+    dq = np.asarray(q_to_rad, dtype=float) - np.asarray(q_from_rad, dtype=float)
+    return float(np.max(np.abs(dq)))
+
+
+def movej_joint_peaks(
+    q_from_rad: ArrayLike, q_to_rad: ArrayLike, profile: MoveProfile
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Each joint's peak speed [rad/s] and acceleration [rad/s²], (6,) each, in a movej with `profile`
+    (joints move in proportion to their displacement, the leading one at the profile's rates)."""
+    dq = np.abs(np.asarray(q_to_rad, dtype=float) - np.asarray(q_from_rad, dtype=float))
+    share = dq / profile.distance if profile.distance > 0 else np.zeros_like(dq)
+    return share * profile.cruise_speed, share * profile.accel
+
+
+def movel_distance(p_from: ArrayLike, p_to: ArrayLike) -> tuple[float, bool]:
+    """movel's path length between TCP poses (6,): (distance, is_rotation).
+
+    The TCP's travel [m]; below MOVEL_POSITION_EPS_M the rotation angle [rad]
+    instead, and is_rotation is True (a, v then act as rad/s², rad/s).
+    """
+    p0 = np.asarray(p_from, dtype=float)
+    p1 = np.asarray(p_to, dtype=float)
+    d = float(np.linalg.norm(p1[:3] - p0[:3]))
+    if d >= MOVEL_POSITION_EPS_M:
+        return d, False
+    return float(rotation_angle_between(p0[3:], p1[3:])), True
+
+
+def n_ticks(duration_s: float, period_s: float) -> int:
+    """Number of control periods a blocking command of duration_s [s] occupies (ceil, with slack)."""
+    return max(0, math.ceil(duration_s / period_s - _TICK_SLACK_S / period_s))
+
+
+def tick_times(duration_s: float, period_s: float) -> NDArray[np.float64]:
+    """Move times [s] of the controller's samples: period, 2·period, ..., clipped to duration_s.
+
+    Shape (n_ticks,): the last sample is the end of the move.
+    """
+    n = n_ticks(duration_s, period_s)
+    return np.minimum(np.arange(1, n + 1) * period_s, duration_s)

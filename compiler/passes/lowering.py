@@ -1,0 +1,200 @@
+"""Lowering: the timed performance becomes the robot program (motion IR)."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from compiler.errors import Diagnostic, IRVerificationError
+from compiler.ir.common import String
+from compiler.ir.motion import Comment, Instr, Mark, MotionProgram, Move, MoveKind, Wait
+from compiler.ir.performance import Performance, PerfNote, PerfRest, Transition, TransitionKind
+from compiler.planning import (JOINT_RAMP_FRACTION, MIN_DISTANCE, STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S,
+                               Planner, trapezoid_av, trapezoid_time)
+from compiler.rig import Rig
+
+# Event codes written to the event register (docs/script-format.md).
+EVENT_PROGRAM_START = 0
+EVENT_NOTE_START = {String.A: 1, String.D: 3, String.G: 5, String.C: 7}
+EVENT_REST = 201
+EVENT_REST_LIFTED = 203
+EVENT_BOW_CHANGE = 205
+EVENT_RETAKE = 207
+EVENT_APPROACH = 301
+EVENT_RETREAT = 303
+EVENT_END = 399
+CROSSING_PAIRS = tuple((a, b) for a in String for b in String if a is not b)
+
+
+def crossing_event(a: String, b: String) -> int:
+    """101 + 2k for the k-th ordered pair (A,D), (A,G), ...; 101 is A->D."""
+    return 101 + 2 * CROSSING_PAIRS.index((a, b))
+
+
+def event_table() -> tuple[tuple[int, str, str], ...]:
+    rows = [(EVENT_PROGRAM_START, "program_start", "")]
+    rows += [(c, "note_start", s.value) for s, c in EVENT_NOTE_START.items()]
+    rows += [(crossing_event(a, b), "crossing_start", f"{a.value}->{b.value}") for a, b in CROSSING_PAIRS]
+    rows += [(EVENT_REST, "rest_start", "on_string"), (EVENT_REST_LIFTED, "rest_start", "lifted"),
+             (EVENT_BOW_CHANGE, "bow_change", ""), (EVENT_RETAKE, "retake_start", ""),
+             (EVENT_APPROACH, "approach_start", ""), (EVENT_RETREAT, "retreat_start", ""),
+             (EVENT_END, "program_end", "")]
+    return tuple(rows)
+
+
+@dataclass
+class _Builder:
+    period_s: float
+    instrs: list
+    tick: int = 0
+    q: np.ndarray | None = None
+    pose: np.ndarray | None = None
+
+    def mark(self, note: int, event: int, label: str) -> None:
+        self.instrs.append(Mark(self.tick, note, event, label))
+
+    def move(self, kind: MoveKind, q: np.ndarray, pose: np.ndarray | None, end_tick: int, label: str,
+             ramp_fraction: float, ramp_max_s: float = math.inf) -> None:
+        ticks = end_tick - self.tick
+        if ticks <= 0:
+            raise IRVerificationError(f"{label}: no time left for the move (tick {self.tick} -> {end_tick})")
+        dur = ticks * self.period_s
+        if kind is MoveKind.MOVEL:
+            dist = float(np.linalg.norm(pose[:3] - self.pose[:3]))
+        else:
+            dist = float(np.max(np.abs(q - self.q)))
+        if dist < MIN_DISTANCE:
+            self.instrs.append(Wait(self.tick, ticks, label))
+        else:
+            a, v = trapezoid_av(dist, dur, min(ramp_fraction * dur, ramp_max_s))
+            self.instrs.append(Move(kind, self.tick, ticks, q.copy(), None if pose is None else pose.copy(),
+                                    a, v, label))
+        self.tick = end_tick
+        self.q = q
+        if pose is not None:
+            self.pose = pose
+
+    def wait(self, end_tick: int, label: str) -> None:
+        if end_tick > self.tick:
+            self.instrs.append(Wait(self.tick, end_tick - self.tick, label))
+            self.tick = end_tick
+
+
+@dataclass(frozen=True)
+class Lower:
+    """Needs timing; guarantees back-to-back moves on the tick grid whose starts match the planned times."""
+
+    planner: Planner
+    name = "lowering"
+
+    def run(self, perf: Performance, rig: Rig, diags: list[Diagnostic]) -> MotionProgram:
+        pl = self.planner
+        period = rig.limits.control_period_s
+        lim = rig.limits
+        b = _Builder(period, [], 0, rig.safe_joints_rad.copy(), None)
+        first = perf.notes[0]
+        for s in {pn.string for pn in perf.notes}:
+            pl.check_line(s)
+
+        # Approach: from the safe pose, unhurried, to just above the first note, then seat.
+        b.mark(-1, EVENT_PROGRAM_START, "program start")
+        b.mark(-1, EVENT_APPROACH, "approach")
+        seat = pl.pose_on(first.string, first.u_start)
+        above = seat.copy()
+        above[:3] += rig.crossing.lift_direction * max(rig.rests.lift_clearance_m, rig.crossing.clearance_m)
+        q_above = pl.q_at(above, pl.q_ref(first.string), "approach")
+        lead = float(np.max(np.abs(q_above - b.q)))
+        t_app = trapezoid_time(lead, lim.approach_accel_rad_s2, lim.approach_speed_rad_s)
+        b.instrs.append(Comment("approach from the safe pose"))
+        b.move(MoveKind.MOVEJ, q_above, None, b.tick + max(1, math.ceil(t_app / period)), "approach",
+               JOINT_RAMP_FRACTION)
+        b.pose = above
+        q_seat = pl.q_at(seat, q_above, "seat on the first note")
+        b.move(MoveKind.MOVEL, q_seat, seat, b.tick + math.ceil(rig.rests.lift_time_s / period), "seat", 0.5)
+        start_tick = b.tick
+
+        def at(t_s: float) -> int:
+            return start_tick + round(t_s / period)
+
+        for item in perf.items:
+            if isinstance(item, PerfNote):
+                self._note(b, item, at, pl)
+            elif isinstance(item, PerfRest):
+                self._rest(b, item, at, pl, rig, perf)
+            elif isinstance(item, Transition):
+                self._transition(b, item, at, pl)
+
+        last = perf.notes[-1]
+        b.mark(-1, EVENT_RETREAT, "retreat")
+        b.instrs.append(Comment("lift clear and return to the safe pose"))
+        off = b.pose.copy()
+        off[:3] += rig.crossing.lift_direction * max(rig.rests.lift_clearance_m, rig.crossing.clearance_m)
+        q_off = pl.q_at(off, b.q, f"lift after note {last.note.index}")
+        b.move(MoveKind.MOVEL, q_off, off, b.tick + math.ceil(rig.rests.lift_time_s / period), "lift off", 0.5)
+        lead = float(np.max(np.abs(rig.safe_joints_rad - b.q)))
+        t_ret = trapezoid_time(lead, lim.approach_accel_rad_s2, lim.approach_speed_rad_s)
+        b.move(MoveKind.MOVEJ, rig.safe_joints_rad.copy(), None, b.tick + max(1, math.ceil(t_ret / period)),
+               "retreat", JOINT_RAMP_FRACTION)
+        b.mark(-1, EVENT_END, "end")
+        return MotionProgram(name="", period_s=period, q_start_rad=rig.safe_joints_rad.copy(),
+                             tcp_pose=rig.tool.tcp_pose.copy(), payload_kg=rig.tool.payload_kg,
+                             payload_cog_m=rig.tool.payload_cog_m.copy(), program_start_tick=start_tick,
+                             instrs=tuple(b.instrs))
+
+    @staticmethod
+    def _note(b: _Builder, pn: PerfNote, at, pl: Planner) -> None:
+        n = pn.note
+        b.instrs.append(Comment(f"note {n.index}: {n.name} on {pn.string.value}, bar {n.bar} beat {n.beat:g}, "
+                                f"{pn.strokes[0].bow.value}-bow"))
+        span = pn.sounding
+        b.wait(at(span.start_s), f"before note {n.index}")
+        t = span.start_s
+        for i, st in enumerate(pn.strokes):
+            end_s = t + st.share * span.duration_s
+            if i == 0:
+                b.mark(n.index, EVENT_NOTE_START[pn.string], f"note {n.index}")
+            else:
+                b.mark(n.index, EVENT_BOW_CHANGE, f"note {n.index} bow change")
+            pose = pl.pose_on(pn.string, st.u_end)
+            q = pl.q_at(pose, b.q, f"note {n.index}", n.where)
+            b.move(MoveKind.MOVEL, q, pose, at(end_s), f"note {n.index} stroke {i}",
+                   STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S)
+            t = end_s
+
+    @staticmethod
+    def _rest(b: _Builder, rest: PerfRest, at, pl: Planner, rig: Rig, perf: Performance) -> None:
+        end = at(rest.span.end_s)
+        if end <= b.tick:
+            return
+        nxt = rest.after_note + 1
+        if not rest.lifted:
+            b.mark(nxt, EVENT_REST, f"rest before note {nxt}")
+            b.wait(end, f"rest before note {nxt}")
+            return
+        b.mark(nxt, EVENT_REST_LIFTED, f"rest before note {nxt} (lifted)")
+        lift_ticks = math.ceil(rig.rests.lift_time_s / b.period_s)
+        on = b.pose.copy()
+        up = on.copy()
+        up[:3] += rig.crossing.lift_direction * rig.rests.lift_clearance_m
+        q_on = b.q
+        q_up = pl.q_at(up, q_on, f"lift for the rest before note {nxt}")
+        b.move(MoveKind.MOVEL, q_up, up, b.tick + lift_ticks, "rest lift", 0.5)
+        b.wait(end - lift_ticks, "rest")
+        b.move(MoveKind.MOVEL, q_on, on, end, "rest reseat", 0.5)
+
+    @staticmethod
+    def _transition(b: _Builder, tr: Transition, at, pl: Planner) -> None:
+        plan = pl.transition(tr)
+        b.wait(at(tr.span.start_s), f"before the {tr.kind.value} to note {tr.before_note}")
+        event = EVENT_RETAKE if tr.kind is TransitionKind.RETAKE else crossing_event(tr.from_string, tr.to_string)
+        b.mark(tr.before_note, event, f"{tr.kind.value} to note {tr.before_note}")
+        b.instrs.append(Comment(f"{tr.kind.value} {tr.from_string.value} -> {tr.to_string.value} "
+                                f"(u {tr.u_from:.3f} -> {tr.u_to:.3f})"))
+        end = at(tr.span.end_s)
+        if end - b.tick != round(plan.duration_s / b.period_s):
+            raise IRVerificationError(f"{tr.kind.value} to note {tr.before_note}: {end - b.tick} ticks planned "
+                                      f"for a {plan.duration_s:.3f} s motion")
+        for seg in plan.segments:
+            b.move(seg.kind, seg.q_target_rad, seg.pose_target, b.tick + round(seg.duration_s / b.period_s),
+                   f"{tr.kind.value} {seg.label}", seg.ramp_fraction)

@@ -1,0 +1,56 @@
+"""String assignment: builds the performance from the score."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from compiler.errors import Diagnostic, Level, ScoreError
+from compiler.ir.common import STRINGS_LOW_TO_HIGH, ScoreSeconds, String
+from compiler.ir.performance import Performance, PerfNote, PerfRest, Span, Stage
+from compiler.ir.score import Score
+from compiler.rig import Rig
+
+# Gaps shorter than this are timing jitter of the MIDI file, not written rests.
+MIN_REST_S = 0.005
+
+
+def string_for_pitch(pitch: int) -> tuple[String, bool]:
+    """(string, fingered): open-string pitches go to their string; others to the string
+    they are fingered on in first position (the highest string whose open pitch is at or
+    below the note; A for everything above)."""
+    chosen = STRINGS_LOW_TO_HIGH[0]
+    for s in STRINGS_LOW_TO_HIGH:
+        if s.open_pitch <= pitch:
+            chosen = s
+    return chosen, pitch != chosen.open_pitch
+
+
+@dataclass(frozen=True)
+class AssignStrings:
+    """Needs a score; guarantees every note has a string and every written rest is an item."""
+
+    name = "strings"
+    stage = Stage.STRINGS
+
+    def run(self, score: Score, rig: Rig, profile: str, diags: list[Diagnostic]) -> Performance:
+        items: list = []
+        lowest = String.C.open_pitch
+        for k, n in enumerate(score.notes):
+            if n.pitch < lowest:
+                raise ScoreError(f"{n.name} (MIDI {n.pitch}) is below the cello's C2 (36)",
+                                 path=score.source_path, where=n.where)
+            if n.pitch > rig.bowing.highest_pitch:
+                raise ScoreError(f"{n.name} (MIDI {n.pitch}) is above the highest playable pitch "
+                                 f"{rig.bowing.highest_pitch} (bowing.highest_pitch in the rig file)",
+                                 path=score.source_path, where=n.where)
+            string, fingered = string_for_pitch(n.pitch)
+            if fingered:
+                diags.append(Diagnostic(Level.INFO, "fingered-note",
+                                        f"{n.name} is not an open string: bowed on {string.value}, "
+                                        "the left hand is missing", n.where))
+            items.append(PerfNote(note=n, string=string, fingered=fingered))
+            if k + 1 < len(score.notes):
+                gap = score.notes[k + 1].onset_s - n.end_s
+                if gap >= MIN_REST_S:
+                    items.append(PerfRest(written=Span(ScoreSeconds(n.end_s), score.notes[k + 1].onset_s),
+                                          after_note=k, lifted=gap >= rig.rests.lift_min_s))
+        return Performance(score=score, items=tuple(items), profile=profile)

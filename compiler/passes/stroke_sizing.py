@@ -1,0 +1,121 @@
+"""Stroke sizing: the paper's stroke length rule and its three short-bow cases."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from compiler.errors import Diagnostic, Level
+from compiler.ir.common import Bow, BowMark
+from compiler.ir.performance import Performance, PerfNote, SizingCase, Stage, Stroke
+from compiler.rig import Rig
+
+# The paper caps the duration in alpha(d) at 3 s: a 3 s note takes the whole bow.
+DURATION_CAP_S = 3.0
+
+
+def alpha(duration_s: float) -> float:
+    """Fraction of the bow for a note of `duration_s` [s]: (1 - cos(pi d / 3)) / 2, d capped at 3 s."""
+    d = min(max(duration_s, 0.0), DURATION_CAP_S)
+    return (1.0 - math.cos(math.pi * d / DURATION_CAP_S)) / 2.0
+
+
+# A stroke of length D in T seconds with ramps of a quarter of T needs a tool
+# acceleration of D / (T/4 * 3T/4) = (16/3) D / T^2.
+RAMP_ACCEL_FACTOR = 16.0 / 3.0
+
+
+def stroke_fraction(duration_s: float, bow_length_m: float, profile: str, min_bow_speed_m_s: float,
+                    max_bow_accel_m_s2: float) -> float:
+    """Bow fraction for one stroke of `duration_s`: the paper's alpha, in the default profile at
+    least `min_bow_speed_m_s` (alpha gives 7 mm to a 0.25 s note), and never more than the bow can
+    cover in that time within `max_bow_accel_m_s2` (very short notes get a short stroke)."""
+    frac = alpha(duration_s)
+    if profile == "default":
+        frac = max(frac, min_bow_speed_m_s * duration_s / bow_length_m)
+    frac = min(frac, max_bow_accel_m_s2 * duration_s ** 2 / RAMP_ACCEL_FACTOR / bow_length_m)
+    return min(frac, 1.0)
+
+
+def _left(u: float, bow: Bow) -> float:
+    return 1.0 - u if bow is Bow.DOWN else u
+
+
+def _advance(u: float, bow: Bow, frac: float) -> float:
+    return min(1.0, u + frac) if bow is Bow.DOWN else max(0.0, u - frac)
+
+
+@dataclass(frozen=True)
+class SizeStrokes:
+    """Needs bowing; guarantees every note has strokes within the bow, shares summing to 1.
+
+    bow_time_s: per note, how long the bow is actually drawn (after the timing pass
+    shortened notes for crossings); None sizes by the written durations.
+    """
+
+    bow_time_s: tuple[float, ...] | None = None
+    name = "strokes"
+    stage = Stage.STROKES
+
+    def run(self, perf: Performance, rig: Rig, diags: list[Diagnostic]) -> Performance:
+        u = 0.0  # the program starts at the frog of the first note's string
+        last_bow: Bow | None = None
+        items = []
+        for item in perf.items:
+            if not isinstance(item, PerfNote):
+                items.append(item)
+                continue
+            strokes, u, last_bow = self._size_note(item, u, last_bow, rig, perf.profile, diags)
+            items.append(replace(item, strokes=strokes))
+        return replace(perf, items=tuple(items))
+
+    def _size_note(self, pn: PerfNote, u: float, last_bow: Bow | None, rig: Rig, profile: str,
+                   diags: list[Diagnostic]) -> tuple[tuple[Stroke, ...], float, Bow]:
+        line = rig.line(pn.string)
+        bow_len = line.length_m
+        tol = rig.bowing.finish_tolerance_m / bow_len
+        d = pn.note.duration_s if self.bow_time_s is None else self.bow_time_s[pn.note.index]
+        n_bows = max(1, math.ceil(d / DURATION_CAP_S - 1e-9))
+        frac = stroke_fraction(d / n_bows, bow_len, profile, rig.bowing.min_bow_speed_m_s,
+                               rig.bowing.max_bow_accel_m_s2)
+        if pn.bow_mark is BowMark.DOWN:
+            bow = Bow.DOWN
+        elif pn.bow_mark is BowMark.UP:
+            bow = Bow.UP
+        else:
+            bow = Bow.DOWN if last_bow is None else last_bow.flipped()
+
+        left = _left(u, bow)
+        if left >= frac - 1e-12:
+            case = SizingCase.NORMAL
+        elif left >= frac - tol:
+            case = SizingCase.FINISH
+        elif not pn.bow_explicit and _left(u, bow.flipped()) >= frac - tol:
+            case = SizingCase.FLIP
+            diags.append(Diagnostic(Level.INFO, "bow-flipped",
+                                    f"{bow.value}-bow has {left * bow_len * 1000:.0f} mm left of the "
+                                    f"{frac * bow_len * 1000:.0f} mm needed: played {bow.flipped().value}-bow",
+                                    pn.where))
+            bow = bow.flipped()
+        else:
+            case = SizingCase.RESET
+            start = 0.0 if bow is Bow.DOWN else 1.0
+            diags.append(Diagnostic(Level.INFO, "bow-reset",
+                                    f"{frac * bow_len * 1000:.0f} mm of bow needed, not enough either way"
+                                    f"{' (direction fixed by the bowings file)' if pn.bow_explicit else ''}: "
+                                    f"bow retaken to the {'frog' if bow is Bow.DOWN else 'tip'}", pn.where))
+            u = start
+        strokes = []
+        for i in range(n_bows):
+            if i > 0:  # a long note: change bow and continue
+                bow = bow.flipped()
+                case = SizingCase.MULTI
+            end = _advance(u, bow, frac)
+            if case is SizingCase.FINISH:
+                end = 1.0 if bow is Bow.DOWN else 0.0
+            strokes.append(Stroke(bow=bow, u_start=u, u_end=end, length_m=abs(end - u) * bow_len,
+                                  share=1.0 / n_bows, case=case))
+            u = end
+        if n_bows > 1:
+            diags.append(Diagnostic(Level.INFO, "multi-bow", f"{d:.2f} s note played with {n_bows} bows",
+                                    pn.where))
+        return tuple(strokes), u, bow

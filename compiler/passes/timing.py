@@ -1,0 +1,154 @@
+"""Timing: when every note sounds and every transition moves, on the score's clock.
+
+Policy (the musician's rule): a transition takes its time from the end of the
+note before it, so the next onset stays where the score puts it. Only when
+that would leave the note less than `min_sounding_fraction` of its written
+length does the next onset move, and the lateness is then recovered within
+the following notes (each late note still ends at its written end when it
+can). `strict` refuses instead and names every note that cannot be on time.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Protocol
+
+from compiler.errors import Diagnostic, Level, TimingError
+from compiler.ir.common import ScoreSeconds
+from compiler.ir.performance import Performance, PerfNote, PerfRest, Span, Stage, Transition
+from compiler.rig import Rig
+
+TIMING_POLICIES = ("recover", "strict")
+# A note this much late (or shortened) is worth telling the musician about.
+REPORT_THRESHOLD_S = 0.0005
+
+
+class TransitionTimer(Protocol):
+    """Where a transition's duration comes from: one place, replaceable."""
+
+    def duration_s(self, t: Transition) -> tuple[float, float | None]:
+        """(duration to plan [s], lower bound of the motion [s] or None if not computed)."""
+        ...
+
+
+def quantise_up(t_s: float, period_s: float) -> float:
+    """Round a motion time up to the controller's tick so it never gets shorter."""
+    return math.ceil(t_s / period_s - 1e-9) * period_s
+
+
+@dataclass(frozen=True, slots=True)
+class TimingSummary:
+    """What the timing pass found, for the report."""
+
+    late_notes: int
+    shortened_notes: int
+    max_lateness_s: float
+    end_lateness_s: float
+    max_tempo_scale: float  # first-order estimate of the highest tempo scale holding every onset
+
+
+@dataclass(frozen=True)
+class ScheduleTiming:
+    """Needs transitions; guarantees planned spans for every item, in order, never before the score.
+
+    Late notes become diagnostics; the driver refuses them under `strict` (it can
+    then also say which tempo scale holds, which needs whole compiles)."""
+
+    timer: TransitionTimer
+    policy: str = "recover"
+    name = "timing"
+    stage = Stage.TIMING
+
+    def run(self, perf: Performance, rig: Rig, diags: list[Diagnostic]) -> Performance:
+        if self.policy not in TIMING_POLICIES:
+            raise TimingError(f"unknown timing policy {self.policy!r}; valid: {', '.join(TIMING_POLICIES)}")
+        period = rig.limits.control_period_s
+        fmin = rig.bowing.min_sounding_fraction
+        items = list(perf.items)
+        note_pos = [i for i, it in enumerate(items) if isinstance(it, PerfNote)]
+        notes = [items[i] for i in note_pos]
+        # the transition (and rest) between note k and note k+1
+        between: dict[int, tuple[int | None, int | None]] = {}
+        for k in range(len(note_pos) - 1):
+            t_idx = r_idx = None
+            for j in range(note_pos[k] + 1, note_pos[k + 1]):
+                if isinstance(items[j], Transition):
+                    t_idx = j
+                elif isinstance(items[j], PerfRest):
+                    r_idx = j
+            between[k] = (t_idx, r_idx)
+
+        def grid(t_s: float) -> float:
+            """Score times on the controller's tick grid, so spans are whole ticks and
+            the lowering's rounding can never disagree with them."""
+            return round(t_s / period) * period
+
+        late: list[tuple[PerfNote, float, float]] = []
+        start = grid(notes[0].note.onset_s)
+        for k, pn in enumerate(notes):
+            n = pn.note
+            written_end = grid(n.end_s)
+            if k + 1 == len(notes):
+                end = max(written_end, grid(start + fmin * n.duration_s))
+                items[note_pos[k]] = replace(pn, sounding=Span(ScoreSeconds(start), ScoreSeconds(end)))
+                break
+            nxt = notes[k + 1].note
+            t_idx, r_idx = between[k]
+            cross = 0.0
+            if t_idx is not None:
+                tr: Transition = items[t_idx]
+                planned, lower = self.timer.duration_s(tr)
+                cross = quantise_up(planned, period)
+            onset_next = grid(nxt.onset_s)
+            end = min(written_end, onset_next - cross)
+            end = max(end, start + math.ceil(fmin * n.duration_s / period - 1e-9) * period)
+            if written_end - end > REPORT_THRESHOLD_S and t_idx is not None:
+                diags.append(Diagnostic(Level.INFO, "shortened",
+                                        f"{n.name} shortened by {(written_end - end) * 1000:.0f} ms for the "
+                                        f"{items[t_idx].kind.value} to note {nxt.index}", n.where))
+            next_start = max(onset_next, end + cross)
+            items[note_pos[k]] = replace(pn, sounding=Span(ScoreSeconds(start), ScoreSeconds(end)))
+            if r_idx is not None:
+                rest: PerfRest = items[r_idx]
+                rest_end = next_start - cross
+                lifted = rest.lifted and rest_end - end >= 2 * rig.rests.lift_time_s + period
+                items[r_idx] = replace(rest, span=Span(ScoreSeconds(end), ScoreSeconds(max(end, rest_end))),
+                                       lifted=lifted)
+            if t_idx is not None:
+                items[t_idx] = replace(items[t_idx], span=Span(ScoreSeconds(next_start - cross), ScoreSeconds(next_start)),
+                                       lower_bound_s=lower)
+            lateness = next_start - onset_next
+            if lateness > REPORT_THRESHOLD_S:
+                late.append((notes[k + 1], lateness, cross))
+            start = next_start
+
+        for pn, lat, cross in late:
+            why = (f"the transition before it takes {cross * 1000:.0f} ms and the note before keeps "
+                   f"{fmin:.0%} of its length" if cross > 0 else
+                   f"lateness carried from the notes before, each kept at {fmin:.0%} of its length")
+            diags.append(Diagnostic(Level.WARNING, "late", f"{pn.note.name} starts {lat * 1000:.0f} ms late: {why}",
+                                    pn.where))
+        return replace(perf, items=tuple(items), timing_policy=self.policy)
+
+
+def summarise(perf: Performance, rig: Rig) -> TimingSummary:
+    """Late/shortened counts and the tempo scale limit of a timed performance."""
+    fmin = rig.bowing.min_sounding_fraction
+    period = rig.limits.control_period_s
+    notes = perf.notes
+    # lateness beyond the tick grid's rounding of the written onset
+    late = [pn for pn in notes
+            if pn.sounding.start_s - round(pn.note.onset_s / period) * period > REPORT_THRESHOLD_S]
+    shortened = [pn for pn in notes[:-1] if pn.note.end_s - pn.sounding.end_s > REPORT_THRESHOLD_S]
+    limit = math.inf
+    for tr in perf.transitions:
+        nxt = perf.score.notes[tr.before_note]
+        prv = perf.score.notes[tr.before_note - 1]
+        gap = nxt.onset_s - prv.onset_s - fmin * prv.duration_s
+        limit = min(limit, gap / tr.span.duration_s if gap > 0 else 0.0)
+    max_late = max((pn.sounding.start_s - pn.note.onset_s for pn in notes), default=0.0)
+    return TimingSummary(len(late), len(shortened), max(0.0, max_late),
+                         max(0.0, notes[-1].sounding.start_s - notes[-1].note.onset_s),
+                         1.0 if limit == math.inf else limit)
+
+

@@ -1,0 +1,37 @@
+"""Rebuild the golden scripts: `.venv/bin/python tests/golden/regenerate.py`.
+
+Each shipped score is compiled with the default options and the shipped rig;
+the test suite compares the compiler's output with these files byte for byte.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from compiler.driver import compile_score  # noqa: E402
+from compiler.fsutil import write_atomic  # noqa: E402
+
+# etude_fast is written to be too fast for the arm; its golden is compiled at the
+# tempo scale the compiler proposes for it.
+OPTIONS = {"etude_fast": {"tempo_scale": 0.3}}
+
+
+def golden_pairs():
+    for mid in sorted((ROOT / "scores").glob("*.mid")):
+        yield mid, ROOT / "tests" / "golden" / f"{mid.stem}.script"
+
+
+def main() -> None:
+    from compiler.driver import CompileOptions
+
+    for mid, out in golden_pairs():
+        result = compile_score(mid, CompileOptions(**OPTIONS.get(mid.stem, {})))
+        write_atomic(out, result.script)
+        print(f"{out.relative_to(ROOT)}: {result.script.count(chr(10))} lines")
+
+
+if __name__ == "__main__":
+    main()
