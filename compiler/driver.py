@@ -32,6 +32,7 @@ from compiler.passes.lowering import EVENT_NOTE_START, Lower, event_table
 from compiler.passes.stroke_sizing import SizeStrokes
 from compiler.passes.strings import AssignStrings
 from compiler.passes.timing import REPORT_THRESHOLD_S, ScheduleTiming, summarise
+from compiler.kinematics.ur5e import MANIPULABILITY_MIN_M3
 from compiler.planning import Planner
 from compiler.resources import default_target
 from compiler.rig import Rig, load_rig
@@ -63,6 +64,8 @@ class CompileResult:
     diagnostics: list[Diagnostic]
     dumps: list[tuple[str, str]] = field(default_factory=list)
     pass_seconds: dict[str, float] = field(default_factory=dict)
+    performance: Performance | None = None
+    motion: MotionProgram | None = None
 
 
 def compile_score(score_path: str | Path, opts: CompileOptions = CompileOptions(),
@@ -129,8 +132,9 @@ def compile_score(score_path: str | Path, opts: CompileOptions = CompileOptions(
     header, notes = _header(score_path, score, rig, perf, prog, opts)
     script = urscript.render(prog, header, event_table(), notes, diags, refuse_large=opts.refuse_large)
     timings["backend"] = time.perf_counter() - t0
-    report = build_report(score_path, score, rig, perf, prog, check, diags, opts, held_scale)
-    return CompileResult(script, report, diags, dumps, timings)
+    report = build_report(score_path, score, rig, perf, prog, check, diags, opts, held_scale,
+                          planner.line_manipulability, planner.toppra_solves)
+    return CompileResult(script, report, diags, dumps, timings, perf, prog)
 
 
 def _plan(score_path, opts: CompileOptions, rig: Rig, bowings, planner: Planner, diags: list[Diagnostic],
@@ -242,7 +246,8 @@ def _onsets_s(prog: MotionProgram) -> dict[int, float]:
 
 
 def build_report(score_path, score, rig: Rig, perf: Performance, prog: MotionProgram, check: MotionCheck,
-                 diags: list[Diagnostic], opts: CompileOptions, held_scale: float | None) -> dict:
+                 diags: list[Diagnostic], opts: CompileOptions, held_scale: float | None,
+                 planner_manip: dict, toppra_solves: int) -> dict:
     onsets = _onsets_s(prog)
     errors = [abs(onsets[n.index] - n.onset_s) for n in score.notes]
     crossings = [t for t in perf.transitions if t.kind is TransitionKind.CROSSING]
@@ -280,6 +285,9 @@ def build_report(score_path, score, rig: Rig, perf: Performance, prog: MotionPro
         "max_joint_accel_rad_s2": _r(check.max_joint_accel_rad_s2),
         "max_tcp_speed_m_s": _r(check.max_tcp_speed_m_s),
         "ik_branch_flips": check.ik_branch_flips,
+        "min_manipulability_m3": {s.value: round(m, 6) for s, m in sorted(planner_manip.items(), key=lambda kv: kv[0].order)},
+        "manipulability_threshold_m3": MANIPULABILITY_MIN_M3,
+        "toppra_solves": toppra_solves,
         "diagnostics": [d.to_json() for d in diags],
     }
 

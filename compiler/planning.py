@@ -86,6 +86,7 @@ class Planner:
     _checked_lines: set = field(default_factory=set)
     _cache: dict = field(default_factory=dict)
     toppra_solves: int = 0
+    line_manipulability: dict = field(default_factory=dict)  # String -> smallest |det J| on its line [m^3]
 
     def __post_init__(self) -> None:
         self.model = UR5eModel(self.rig.tool.tcp_pose, self.rig.tool.payload_kg, self.rig.tool.payload_cog_m,
@@ -122,6 +123,7 @@ class Planner:
         if res.branch_flips:
             raise KinematicsError(f"string {s.value}: the IK branch flips along the bow line at "
                                   f"u={res.branch_flips[0] / (n - 1):.3f}", path=self.rig.path)
+        self.line_manipulability[s] = res.min_manipulability
         if res.min_manipulability < MANIPULABILITY_MIN_M3:
             raise KinematicsError(f"string {s.value}: near-singular at u={res.argmin_manipulability / (n - 1):.3f} "
                                   f"(manipulability {res.min_manipulability:.4f} < {MANIPULABILITY_MIN_M3})",

@@ -1,0 +1,110 @@
+"""The `cellocc verify` and `cellocc rig check` subcommands (registered by compiler.cli).
+
+Exit statuses: 0 every check holds, 1 a check fails (one line per failure on
+stdout), 2 bad input (raised as CelloccError; the CLI prints it).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from compiler.errors import CelloccError, ScriptError
+from compiler.fsutil import write_atomic
+from compiler.resources import default_target
+from compiler.rig import load_rig
+
+EXIT_OK, EXIT_FAILED = 0, 1
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    pv = subparsers.add_parser("verify", help="replay a script and check strings, timing and collisions")
+    pv.add_argument("script", nargs="?", help="the cellocc URScript program to check")
+    pv.add_argument("--target", metavar="PATH", help="rig file (default: the shipped reference UR5e rig)")
+    pv.add_argument("--report", metavar="PATH", help="write the measurements as JSON")
+    pv.add_argument("--plot", metavar="PATH.png", help="plot bow position and hair-string distances")
+    pv.add_argument("--video", metavar="PATH.gif|.mp4", help="render the replay offscreen (MP4 needs imageio)")
+    pv.add_argument("--video-fps", type=float, default=30.0, metavar="FPS", help="video frame rate (default 30)")
+    pv.add_argument("--explain-rig", action="store_true", help="print the rig fit (as `cellocc rig check`)")
+    pv.add_argument("-q", "--quiet", action="store_true", help="print only failures")
+    pv.set_defaults(run=run_verify)
+    pr = subparsers.add_parser("rig", help="rig file tools")
+    rsub = pr.add_subparsers(dest="rig_command", metavar="RIG_COMMAND")
+    pc = rsub.add_parser("check", help="print the cello geometry fit: residuals, bow axis, string spacing")
+    pc.add_argument("--target", metavar="PATH", help="rig file (default: the shipped reference UR5e rig)")
+    pc.add_argument("--write", action="store_true", help="(re)fit and store the `cello:` section in the rig file")
+    pc.set_defaults(run=run_rig_check)
+    pr.set_defaults(run=lambda args: _rig_usage(pr))
+
+
+def _rig_usage(parser: argparse.ArgumentParser) -> int:
+    parser.print_help(sys.stderr)
+    return 2
+
+
+def _target(args) -> Path:
+    return Path(args.target) if args.target else default_target()
+
+
+def run_rig_check(args) -> int:
+    from compiler.sim.rigcheck import check_rig, format_rig_check
+    from compiler.sim.rigfit import fit_rig, write_cello_section
+
+    path = _target(args)
+    rig = load_rig(path)
+    if args.write:
+        raw = {k: v for k, v in rig.raw.items() if k != "cello"}
+        write_cello_section(path, raw, fit_rig(raw))
+        rig = load_rig(path)
+        print(f"cellocc: wrote the cello: section of {path}", file=sys.stderr)
+    check = check_rig(rig.raw)
+    sys.stdout.write(format_rig_check(check, f"{path} ({rig.name})"))
+    return EXIT_OK if check.ok else EXIT_FAILED
+
+
+def run_verify(args) -> int:
+    from compiler.sim.verify import Verifier
+
+    status = EXIT_OK
+    if args.explain_rig:
+        status = run_rig_check(argparse.Namespace(target=args.target, write=False))
+        if args.script is None:
+            return status
+    if args.script is None:
+        raise CelloccError("verify needs a script (or --explain-rig alone)")
+    try:
+        text = Path(args.script).read_text(encoding="ascii")
+    except OSError as exc:
+        raise ScriptError(f"cannot read script: {exc.strerror}", path=args.script) from None
+    except UnicodeDecodeError as exc:
+        raise ScriptError(f"not ASCII (byte {exc.start}): a URScript program is ASCII only", path=args.script) from None
+    rig = load_rig(_target(args))
+    verifier = Verifier(rig.raw, rig.path)
+    result = verifier.verify(text, args.script)
+    name = Path(args.script).name
+    for f in result.failures:
+        print(f.line(name))
+    counts = result.report["failures"]
+    hidden = sum(counts.values()) - len(result.failures)
+    if hidden > 0:
+        print(f"{name}: ... and {hidden} more failure(s): {', '.join(f'{k} {v}' for k, v in counts.items())}")
+    if args.report:
+        write_atomic(args.report, json.dumps(result.report, indent=2) + "\n")
+    if args.plot:
+        from compiler.sim.render import save_plot
+
+        save_plot(result, args.plot)
+    if args.video:
+        from compiler.sim.render import save_video
+
+        save_video(verifier, result, args.video, fps=args.video_fps)
+    if not args.quiet:
+        r = result.report
+        clear = r["min_crossing_clearance_m"]
+        print(f"cellocc: {name}: {'ok' if result.ok else 'FAILED'}: {r['notes']} notes, {r['crossings']} crossings, "
+              f"{r['duration_s']:.2f} s, {r['collisions']} collisions, min note contact "
+              f"{r['min_note_contact_fraction']:.0%}, min crossing clearance "
+              f"{'-' if clear is None else f'{clear * 1000:.1f} mm'}, max onset error "
+              f"{r['max_onset_error_s'] * 1000:.0f} ms, {r['realtime_factor']:.0f}x real time", file=sys.stderr)
+    return status if (result.ok and status == EXIT_OK) else EXIT_FAILED

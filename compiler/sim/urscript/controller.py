@@ -1,0 +1,183 @@
+"""A simulated UR controller running one URScript program, one 2 ms tick at a time.
+
+Frame rule: each `step()` is one control period [t, t + period). If the
+program is not blocked, it runs first, at time t, until it blocks (a move,
+sleep or sync) or ends; the statements in between take no time. Then the
+arm advances one period and the state is that at t + period (the RTDE
+sample). So a register written just before a move shows in the move's
+first sample; the statement after a move runs in the frame that starts when
+the move has arrived, and shows one period later. A move of duration T, or
+a sleep of T, occupies ceil(T / period) frames. `stopj`/`stopl` find the arm
+at rest (every move runs to its end, there are no blends or threads) and
+return at once. The arm tracks perfectly: target_q == q.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from compiler.errors import ScriptError
+from compiler.kinematics.pose import matrix_to_pose, pose_to_matrix
+from compiler.sim.urscript.errors import URScriptRuntimeError
+from compiler.sim.urscript.interpreter import Interpreter
+from compiler.sim.urscript.moves import Hold, Kinematics, MoveInfo, Motion
+from compiler.sim.urscript.nodes import Program
+from compiler.sim.urscript.robot_functions import robot_functions
+
+N_INT_REGISTERS = 48
+N_DOUBLE_REGISTERS = 48
+N_BOOL_REGISTERS = 128
+# Statements one frame may run without blocking before the program is stopped.
+MAX_STATEMENTS_PER_TICK = 100_000
+
+
+class Controller:
+    """Runs `program` on an arm model `kinematics` starting at joints q_init (6,) [rad].
+
+    State after each tick (arrays (6,), read-only): time_s, q, qd, qdd, target_q
+    [rad, rad/s, rad/s²], tcp_pose [m, rad] and tcp_speed [m/s, rad/s] of the
+    active TCP in the base frame; int/double/bool output registers; tcp_offset
+    (flange->TCP pose set by set_tcp, initially the model's TCP), payload_kg,
+    payload_cog_m (3,); messages [(time_s, text)] from textmsg and popup;
+    current_move (the MoveInfo whose sample this tick is, or None); finished;
+    error (a URScriptRuntimeError with line and time, or None).
+    """
+
+    def __init__(
+        self,
+        program: Program,
+        kinematics: Kinematics,
+        q_init: ArrayLike,
+        period_s: float = 0.002,
+        *,
+        payload_kg: float = 0.0,
+        payload_cog_m: ArrayLike = (0.0, 0.0, 0.0),
+        max_statements_per_tick: int = MAX_STATEMENTS_PER_TICK,
+    ):
+        q0 = np.array(q_init, dtype=float)
+        if q0.shape != (6,) or not np.isfinite(q0).all():
+            raise ScriptError(f"q_init must be 6 finite joint angles [rad], got {q_init!r}")
+        if not period_s > 0:
+            raise ScriptError(f"period_s must be > 0, got {period_s}")
+        cog = np.array(payload_cog_m, dtype=float)
+        if cog.shape != (3,) or not np.isfinite(cog).all() or not np.isfinite(payload_kg):
+            raise ScriptError(f"payload_cog_m must be 3 finite numbers [m], got {payload_cog_m!r}")
+        self.program = program
+        self.kinematics = kinematics
+        self.period_s = float(period_s)
+        self._tick = 0
+        self.time_s = 0.0
+        self.int_registers = [0] * N_INT_REGISTERS
+        self.double_registers = [0.0] * N_DOUBLE_REGISTERS
+        self.bool_registers = [False] * N_BOOL_REGISTERS
+        self.tcp_offset = _frozen(matrix_to_pose(np.asarray(kinematics.T_flange_tcp, dtype=float)))
+        self._T_model_tcp_inv = np.linalg.inv(kinematics.T_flange_tcp)
+        self._C = np.eye(4)  # T_modeltcp_activetcp
+        self.payload_kg = float(payload_kg)
+        self.payload_cog_m = _frozen(cog)
+        self.messages: list[tuple[float, str]] = []
+        self.current_move: MoveInfo | None = None
+        self.finished = False
+        self.error: URScriptRuntimeError | None = None
+        self._zero = _frozen(np.zeros(6))
+        self.q = _frozen(q0)
+        self.target_q = self.q
+        self.qd = self.qdd = self.tcp_speed = self._zero
+        self.tcp_pose = self._pose_of(self.q)
+        self._motion: Motion | None = None
+        self._k = 0
+        self._hold_ticks = 0
+        self._program_done = False
+        self._interp = Interpreter(program, robot_functions(self), lambda: self.frame_start_s, max_statements_per_tick)
+        self._thread = self._interp.run()
+
+    # -- clock and kinematics helpers (also used by the robot functions) --------
+    @property
+    def frame_start_s(self) -> float:
+        """Program clock [s] at which statements run in the current frame."""
+        return self._tick * self.period_s
+
+    @property
+    def statement_line(self) -> int:
+        """Script line of the statement being executed (or last executed)."""
+        return self._interp.line
+
+    def _pose_of(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
+        return _frozen(matrix_to_pose(self.kinematics.fk_batch(q[None])[0] @ self._C))
+
+    def active_to_model(self, T_base_active: NDArray[np.float64]) -> NDArray[np.float64]:
+        """T_base_tcp of the active TCP (4, 4) -> T_base_tcp of the model's TCP."""
+        return T_base_active @ np.linalg.inv(self._C)
+
+    def set_active_tcp(self, tcp_pose: NDArray[np.float64]) -> None:
+        self.tcp_offset = _frozen(tcp_pose.copy())
+        self._C = self._T_model_tcp_inv @ pose_to_matrix(tcp_pose)
+        self.tcp_pose = self._pose_of(self.q)
+
+    @property
+    def tcp_correction(self) -> NDArray[np.float64]:
+        """T_modeltcp_activetcp (4, 4)."""
+        return self._C
+
+    # -- running ------------------------------------------------------------------
+    def step(self) -> bool:
+        """Advance one control period. Returns False once the program has finished (or failed)."""
+        if self.finished:
+            return False
+        if self._motion is None and self._hold_ticks == 0 and not self._program_done:
+            self._resume()
+        self._tick += 1
+        self.time_s = self._tick * self.period_s
+        m = self._motion
+        if m is not None:
+            k = self._k
+            self.q = self.target_q = m.q[k]
+            self.qd, self.qdd = m.qd[k], m.qdd[k]
+            self.tcp_pose, self.tcp_speed = m.tcp_pose[k], m.tcp_speed[k]
+            self.current_move = m.info
+            self._k = k + 1
+            if self._k == m.n_ticks:
+                self._motion = None
+        else:
+            self.qd = self.qdd = self.tcp_speed = self._zero
+            self.current_move = None
+            if self._hold_ticks:
+                self._hold_ticks -= 1
+        if self._program_done and self._motion is None and self._hold_ticks == 0:
+            self.finished = True
+        return not self.finished
+
+    def _resume(self) -> None:
+        """Run the program thread until it blocks for at least one tick, ends or fails."""
+        try:
+            while True:
+                wait = next(self._thread)
+                if isinstance(wait, Motion):
+                    if wait.n_ticks:
+                        self._motion, self._k = wait, 0
+                        return
+                elif isinstance(wait, Hold):
+                    if wait.n_ticks:
+                        self._hold_ticks = wait.n_ticks
+                        return
+        except StopIteration:
+            self._program_done = True
+        except URScriptRuntimeError as err:
+            self.error = err
+            self._program_done = True
+
+    def run(self, max_time_s: float | None = None, on_step: Callable[[Controller], None] | None = None) -> None:
+        """Step until the program finishes or time_s reaches max_time_s; on_step(self) after every tick."""
+        while not self.finished:
+            if max_time_s is not None and self.time_s >= max_time_s - 1e-9:
+                return
+            self.step()
+            if on_step is not None:
+                on_step(self)
+
+
+def _frozen(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    a.flags.writeable = False
+    return a

@@ -1,0 +1,36 @@
+"""Errors of the URScript interpreter: where in the script, and the line itself."""
+from __future__ import annotations
+
+from compiler.errors import ScriptError
+
+
+class URScriptError(ScriptError):
+    """A script problem at a source location (line and column are 1-based)."""
+
+    def __init__(self, message: str, *, path: str, line: int, col: int, source_line: str = ""):
+        self.detail = message
+        self.line = line
+        self.col = col
+        self.source_line = source_line
+        super().__init__(f"{path}:{line}:{col}: {message}", path=path)
+
+    def one_line(self) -> str:
+        return self.message.replace("\n", " ")
+
+    def __str__(self) -> str:
+        if not self.source_line:
+            return self.message
+        caret = " " * (self.col - 1) + "^"
+        return f"{self.message}\n    {self.source_line}\n    {caret}"
+
+
+class URScriptSyntaxError(URScriptError):
+    """The script cannot be parsed: the controller would refuse to compile it."""
+
+
+class URScriptRuntimeError(URScriptError):
+    """The script stopped while running, as the controller's runtime exception would stop it."""
+
+    def __init__(self, message: str, *, path: str, line: int, col: int, source_line: str = "", time_s: float = 0.0):
+        self.time_s = time_s
+        super().__init__(message, path=path, line=line, col=col, source_line=source_line)

@@ -1,0 +1,309 @@
+"""Evaluation of a parsed URScript program, as a generator of `Wait`s.
+
+`Interpreter.run()` executes the program's statements and yields each time a
+built-in blocks (a move, sleep, sync); the controller resumes it when the
+wait is over. Statements in between take no time. More than
+`max_statements_per_tick` statements without a wait is the controller's
+"infinite loop detected" runtime error.
+
+Scopes: the variables of the program's main `def` are the globals. In a
+nested function a plain assignment makes a local (unless the name already is
+a local), `global x = e` assigns the global; names are looked up in the
+locals, then the globals. Functions defined anywhere in a body are known
+from the start of that body (the controller compiles the whole program first).
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Generator, Mapping
+from typing import NoReturn
+
+from compiler.errors import CelloccError
+from compiler.sim.urscript import nodes as n
+from compiler.sim.urscript.errors import URScriptError, URScriptRuntimeError
+from compiler.sim.urscript.functions import Builtin, Wait
+from compiler.sim.urscript.values import BuiltinError, Pose, Value, is_number, to_str, type_name
+
+Gen = Generator[Wait, None, Value]
+# Nested user-function calls allowed before the program is stopped (each costs several Python frames).
+MAX_CALL_DEPTH = 100
+
+
+class _Return(Exception):
+    def __init__(self, value: Value):
+        self.value = value
+
+
+class _Break(Exception):
+    pass
+
+
+class _Continue(Exception):
+    pass
+
+
+class _Halt(Exception):
+    pass
+
+
+class Interpreter:
+    """Runs `program` with the built-ins `functions`; `now_s()` gives the controller clock for errors."""
+
+    def __init__(
+        self,
+        program: n.Program,
+        functions: Mapping[str, Builtin],
+        now_s: Callable[[], float],
+        max_statements_per_tick: int,
+    ):
+        self.program = program
+        self.functions = functions
+        self.now_s = now_s
+        self.max_statements_per_tick = max_statements_per_tick
+        self.globals: dict[str, Value] = {}
+        self.user_functions: dict[str, n.FuncDef] = {}
+        self.statements_this_tick = 0
+        self.call_depth = 0
+        self.line = program.main.line  # line of the statement being executed
+
+    def fail(self, node: object, message: str) -> NoReturn:
+        line, col = getattr(node, "line", self.line), getattr(node, "col", 1)
+        raise URScriptRuntimeError(message, path=self.program.path, line=line, col=col,
+                                   source_line=self.program.source_line(line), time_s=self.now_s())
+
+    def run(self) -> Generator[Wait, None, None]:
+        """Execute the main function; returns at its end, `halt` or a top-level `return`."""
+        self.hoist(self.program.main.body)
+        try:
+            yield from self.block(self.program.main.body, None)
+        except (_Halt, _Return):
+            return
+
+    def hoist(self, body: tuple[n.Stmt, ...]) -> None:
+        for s in body:
+            if isinstance(s, n.FuncDef):
+                if s.name in self.functions:
+                    self.fail(s, f"function {s.name!r} redefines a built-in function")
+                self.user_functions[s.name] = s
+
+    # -- statements -------------------------------------------------------------
+    def block(self, body: tuple[n.Stmt, ...], local: dict[str, Value] | None) -> Generator[Wait, None, None]:
+        for s in body:
+            self.line = s.line
+            self.statements_this_tick += 1
+            if self.statements_this_tick > self.max_statements_per_tick:
+                self.fail(s, f"infinite loop detected: more than {self.max_statements_per_tick} statements "
+                             "in one control period without a move, sleep or sync")
+            if isinstance(s, n.ExprStmt):
+                yield from self.eval(s.expr, local)
+            elif isinstance(s, n.Assign):
+                yield from self.assign(s, local)
+            elif isinstance(s, n.If):
+                for cond, branch in s.branches:
+                    if self.truth((yield from self.eval(cond, local)), cond, "if"):
+                        yield from self.block(branch, local)
+                        break
+                else:
+                    yield from self.block(s.orelse, local)
+            elif isinstance(s, n.While):
+                while self.truth((yield from self.eval(s.cond, local)), s.cond, "while"):
+                    try:
+                        yield from self.block(s.body, local)
+                    except _Break:
+                        break
+                    except _Continue:
+                        pass
+                    # Each loop check counts, so an empty-bodied busy loop is caught too.
+                    self.statements_this_tick += 1
+                    if self.statements_this_tick > self.max_statements_per_tick:
+                        self.fail(s, f"infinite loop detected: more than {self.max_statements_per_tick} statements "
+                                     "in one control period without a move, sleep or sync")
+            elif isinstance(s, n.Return):
+                value = None if s.value is None else (yield from self.eval(s.value, local))
+                raise _Return(value)
+            elif isinstance(s, n.Break):
+                raise _Break()
+            elif isinstance(s, n.Continue):
+                raise _Continue()
+            elif isinstance(s, n.Halt):
+                raise _Halt()
+            elif isinstance(s, n.FuncDef):
+                pass  # hoisted when its enclosing body started
+            else:
+                self.fail(s, f"unsupported statement {type(s).__name__}")
+
+    def assign(self, s: n.Assign, local: dict[str, Value] | None) -> Generator[Wait, None, None]:
+        value = yield from self.eval(s.value, local)
+        if isinstance(value, list):
+            value = list(value)  # URScript assigns arrays by value
+        target = s.target
+        if isinstance(target, n.Name):
+            scope = self.scope_for(target.id, s.scope, local)
+            scope[target.id] = value
+            return
+        # x[i] = v (also on a pose, which gets a new value)
+        if not isinstance(target.target, n.Name):
+            self.fail(target, "only a variable's elements can be assigned (x[i] = ...)")
+        name = target.target.id
+        container = self.lookup(target.target, local)
+        idx = yield from self.eval(target.index, local)
+        i = self.index_of(container, idx, target)
+        if isinstance(container, Pose):
+            if not is_number(value):
+                self.fail(target, f"a pose element must be a number, got {type_name(value)}")
+            vals = list(container.values)
+            vals[i] = float(value)
+            self.scope_for(name, s.scope, local)[name] = Pose(tuple(vals))
+        else:
+            container[i] = value
+
+    def scope_for(self, name: str, declared: str, local: dict[str, Value] | None) -> dict[str, Value]:
+        if local is None or declared == "global":
+            return self.globals
+        return local
+
+    def truth(self, value: Value, node: object, what: str) -> bool:
+        if not isinstance(value, bool):
+            self.fail(node, f"the {what} condition must be a bool, got {type_name(value)} {to_str(value)}")
+        return value
+
+    # -- expressions ------------------------------------------------------------
+    def lookup(self, e: n.Name, local: dict[str, Value] | None) -> Value:
+        if local is not None and e.id in local:
+            return local[e.id]
+        if e.id in self.globals:
+            return self.globals[e.id]
+        self.fail(e, f"variable {e.id!r} is not defined")
+
+    def eval(self, e: n.Expr, local: dict[str, Value] | None) -> Gen:
+        if isinstance(e, (n.Number, n.Bool, n.String)):
+            return e.value
+        if isinstance(e, n.Name):
+            return self.lookup(e, local)
+        if isinstance(e, n.Call):
+            return (yield from self.call(e, local))
+        if isinstance(e, n.PoseExpr):
+            vals = []
+            for item in e.items:
+                v = yield from self.eval(item, local)
+                if not is_number(v):
+                    self.fail(item, f"a pose element must be a number, got {type_name(v)} {to_str(v)}")
+                vals.append(float(v))
+            return Pose(tuple(vals))
+        if isinstance(e, n.ListExpr):
+            out = []
+            for item in e.items:
+                out.append((yield from self.eval(item, local)))
+            return out
+        if isinstance(e, n.Index):
+            container = yield from self.eval(e.target, local)
+            idx = yield from self.eval(e.index, local)
+            i = self.index_of(container, idx, e)
+            return container.values[i] if isinstance(container, Pose) else container[i]
+        if isinstance(e, n.Unary):
+            v = yield from self.eval(e.operand, local)
+            if e.op == "not":
+                return not self.truth(v, e, "'not'")
+            if not is_number(v):
+                self.fail(e, f"unary '-' needs a number, got {type_name(v)}")
+            return -v
+        if isinstance(e, n.Binary):
+            return (yield from self.binary(e, local))
+        self.fail(e, f"unsupported expression {type(e).__name__}")
+
+    def index_of(self, container: Value, idx: Value, node: object) -> int:
+        if not isinstance(container, (list, Pose)):
+            self.fail(node, f"cannot index a {type_name(container)}")
+        if not isinstance(idx, int) or isinstance(idx, bool):
+            self.fail(node, f"an index must be an int, got {type_name(idx)} {to_str(idx)}")
+        size = 6 if isinstance(container, Pose) else len(container)
+        if not 0 <= idx < size:
+            self.fail(node, f"index {idx} out of range for a {type_name(container)} of length {size}")
+        return idx
+
+    def binary(self, e: n.Binary, local: dict[str, Value] | None) -> Gen:
+        left = yield from self.eval(e.left, local)
+        if e.op in ("and", "or"):
+            lb = self.truth(left, e.left, f"'{e.op}'")
+            if (e.op == "and" and not lb) or (e.op == "or" and lb):
+                return lb
+            return self.truth((yield from self.eval(e.right, local)), e.right, f"'{e.op}'")
+        right = yield from self.eval(e.right, local)
+        if e.op in ("==", "!="):
+            same = (is_number(left) and is_number(right)) or type(left) is type(right)
+            if not same:
+                self.fail(e, f"cannot compare {type_name(left)} with {type_name(right)}")
+            return (left == right) == (e.op == "==")
+        if not (is_number(left) and is_number(right)):
+            self.fail(e, f"operator '{e.op}' needs numbers, got {type_name(left)} and {type_name(right)}")
+        op = e.op
+        if op == "+":
+            return left + right
+        if op == "-":
+            return left - right
+        if op == "*":
+            return left * right
+        if op in ("/", "%"):
+            if right == 0:
+                self.fail(e, "division by zero")
+            if op == "/":
+                return left / right  # always a float, also for two ints
+            return left % right
+        return {"<": left < right, "<=": left <= right, ">": left > right, ">=": left >= right}[op]
+
+    def call(self, e: n.Call, local: dict[str, Value] | None) -> Gen:
+        args = []
+        for a in e.args:
+            args.append((yield from self.eval(a, local)))
+        kwargs = {}
+        for k, a in e.kwargs:
+            kwargs[k] = yield from self.eval(a, local)
+        fdef = self.user_functions.get(e.func)
+        if fdef is not None:
+            return (yield from self.call_user(fdef, e, args, kwargs))
+        builtin = self.functions.get(e.func)
+        if builtin is None:
+            self.fail(e, f"unknown function {e.func!r}")
+        try:
+            result = builtin.fn(*builtin.bind(args, kwargs))
+        except BuiltinError as exc:
+            self.fail(e, str(exc))
+        except URScriptError:
+            raise
+        except (CelloccError, ArithmeticError) as exc:
+            self.fail(e, f"{e.func}(): {getattr(exc, 'message', None) or exc}")
+        if isinstance(result, Wait):
+            self.statements_this_tick = 0
+            yield result
+            self.statements_this_tick = 0
+            return None
+        return result
+
+    def call_user(self, fdef: n.FuncDef, e: n.Call, args: list[Value], kwargs: dict[str, Value]) -> Gen:
+        names = [p.name for p in fdef.params]
+        if len(args) > len(names):
+            self.fail(e, f"{fdef.name}() takes at most {len(names)} arguments, got {len(args)}")
+        frame: dict[str, Value] = dict(zip(names, args))
+        for k, v in kwargs.items():
+            if k not in names:
+                self.fail(e, f"{fdef.name}() has no parameter {k!r}")
+            if k in frame:
+                self.fail(e, f"{fdef.name}() got parameter {k!r} twice")
+            frame[k] = v
+        for p in fdef.params:
+            if p.name not in frame:
+                if p.default is None:
+                    self.fail(e, f"{fdef.name}() is missing its argument {p.name!r}")
+                frame[p.name] = yield from self.eval(p.default, None)
+        if self.call_depth >= MAX_CALL_DEPTH:
+            self.fail(e, f"call stack too deep: more than {MAX_CALL_DEPTH} nested function calls")
+        self.hoist(fdef.body)
+        caller_line = self.line
+        self.call_depth += 1
+        try:
+            yield from self.block(fdef.body, frame)
+        except _Return as r:
+            return r.value
+        finally:
+            self.line = caller_line
+            self.call_depth -= 1
+        return None

@@ -1,0 +1,373 @@
+"""Recursive-descent parser: URScript text -> `Program`, or URScriptSyntaxError at line:col.
+
+Grammar (the subset cellocc needs, see docs/interpreter.md):
+    program   := NEWLINE* funcdef NEWLINE* EOF
+    funcdef   := 'def' NAME '(' [param (',' param)*] ')' ':' NEWLINE block 'end'
+    param     := NAME ['=' expr]
+    block     := (stmt NEWLINE)*
+    stmt      := funcdef | if | while | 'return' [expr] | 'break' | 'continue' | 'halt'
+               | ('global' | 'local') NAME '=' expr | target '=' expr | expr
+    if        := 'if' expr ':' NEWLINE block ('elif' expr ':' NEWLINE block)* ['else' ':' NEWLINE block] 'end'
+    while     := 'while' expr ':' NEWLINE block 'end'
+    expr      := or ; or := and ('or' and)* ; and := not ('and' not)* ; not := 'not' not | cmp
+    cmp       := sum [('==' | '!=' | '<' | '<=' | '>' | '>=') sum]
+    sum       := prod (('+' | '-') prod)* ; prod := unary (('*' | '/' | '%') unary)*
+    unary     := '-' unary | postfix ; postfix := atom ('[' expr ']')*
+    atom      := NUMBER | STRING | 'True' | 'False' | NAME ['(' args ')'] | '[' items ']'
+               | 'p[' items ']' | '(' expr ')'
+"""
+from __future__ import annotations
+
+from compiler.sim.urscript import nodes as n
+from compiler.sim.urscript.errors import URScriptSyntaxError
+from compiler.sim.urscript.lexer import Tok, Token, tokenize
+
+_COMPARISONS = ("==", "!=", "<", "<=", ">", ">=")
+# Keywords of full URScript this interpreter does not run: refused at parse time, by name.
+_UNSUPPORTED = {
+    "thread": "threads ('thread') are not supported by this interpreter",
+    "sec": "secondary programs ('sec') are not supported by this interpreter",
+    "run": "threads ('run') are not supported by this interpreter",
+    "join": "threads ('join') are not supported by this interpreter",
+    "kill": "threads ('kill') are not supported by this interpreter",
+}
+_BLOCK_END = ("end", "elif", "else")
+
+
+def parse_program(text: str, path: str = "<script>") -> n.Program:
+    """Parse a whole script: one top-level `def name(): ... end`."""
+    return _Parser(text, path).program()
+
+
+def check_socket_format(text: str, path: str = "<script>") -> None:
+    """The layout a script sent to port 30002 needs (FACTS.md §1), else URScriptSyntaxError at the line.
+
+    The first line is `def name():` in column 1, every other non-blank line
+    is indented by at least one space, the last line is `end` in column 1,
+    lines end with a bare newline and the text is extended ASCII (Latin-1).
+    """
+    lines = text.split("\n")
+    if lines and lines[-1] == "":
+        lines.pop()
+
+    def fail(msg: str, i: int, col: int = 1) -> URScriptSyntaxError:
+        return URScriptSyntaxError(msg, path=path, line=i + 1, col=col, source_line=lines[i] if i < len(lines) else "")
+
+    if not lines:
+        raise URScriptSyntaxError("empty script", path=path, line=1, col=1)
+    for i, line in enumerate(lines):
+        bad = next((j for j, c in enumerate(line) if ord(c) > 0xFF or c == "\r"), None)
+        if bad is not None:
+            what = "a carriage return (lines must end with a bare newline)" if line[bad] == "\r" else \
+                f"non-ASCII character {line[bad]!r}"
+            raise fail(f"{what} is not accepted by the controller", i, bad + 1)
+    if not (lines[0].startswith("def ") and lines[0].rstrip().endswith(":")):
+        raise fail("the first line must be 'def name():' starting in column 1", 0)
+    if lines[-1] != "end":
+        raise fail("the last line must be 'end' in column 1", len(lines) - 1)
+    for i in range(1, len(lines) - 1):
+        if lines[i].strip() and not lines[i].startswith(" "):
+            raise fail("every line between 'def' and the final 'end' must be indented by at least one space", i)
+
+
+class _Parser:
+    def __init__(self, text: str, path: str):
+        self.path = path
+        self.lines = tuple(text.split("\n"))
+        self.toks = tokenize(text, path)
+        self.i = 0
+        self.loop_depth = 0  # 'break'/'continue' are only valid inside a while
+
+    # -- token helpers --------------------------------------------------------
+    @property
+    def tok(self) -> Token:
+        return self.toks[self.i]
+
+    def error(self, msg: str, tok: Token | None = None) -> URScriptSyntaxError:
+        t = tok or self.tok
+        return URScriptSyntaxError(msg, path=self.path, line=t.line, col=t.col,
+                                   source_line=self.lines[t.line - 1] if t.line <= len(self.lines) else "")
+
+    def describe(self, t: Token) -> str:
+        return t.kind.value if t.kind in (Tok.NEWLINE, Tok.EOF) else repr(t.text)
+
+    def at(self, kind: Tok, text: str | None = None) -> bool:
+        t = self.tok
+        return t.kind is kind and (text is None or t.text == text)
+
+    def at_op(self, text: str) -> bool:
+        return self.at(Tok.OP, text)
+
+    def at_kw(self, text: str) -> bool:
+        return self.at(Tok.KEYWORD, text)
+
+    def advance(self) -> Token:
+        t = self.tok
+        self.i += 1
+        return t
+
+    def expect(self, kind: Tok, text: str | None = None, what: str = "") -> Token:
+        if not self.at(kind, text):
+            wanted = what or (repr(text) if text else kind.value)
+            raise self.error(f"expected {wanted}, found {self.describe(self.tok)}")
+        return self.advance()
+
+    def skip_newlines(self) -> None:
+        while self.at(Tok.NEWLINE):
+            self.advance()
+
+    # -- program and statements ----------------------------------------------
+    def program(self) -> n.Program:
+        self.skip_newlines()
+        self.check_supported()
+        if not self.at_kw("def"):
+            raise self.error(f"expected 'def' (a script is one 'def name(): ... end'), found {self.describe(self.tok)}")
+        main = self.funcdef()
+        self.skip_newlines()
+        if not self.at(Tok.EOF):
+            raise self.error(f"expected end of file after the program's 'end', found {self.describe(self.tok)}")
+        return n.Program(self.path, main, self.lines)
+
+    def check_supported(self) -> None:
+        if self.tok.kind is Tok.KEYWORD and self.tok.text in _UNSUPPORTED:
+            raise self.error(_UNSUPPORTED[self.tok.text])
+
+    def funcdef(self) -> n.FuncDef:
+        start = self.expect(Tok.KEYWORD, "def")
+        name = self.expect(Tok.NAME, what="a function name").text
+        self.expect(Tok.OP, "(")
+        params: list[n.Param] = []
+        if not self.at_op(")"):
+            while True:
+                pname = self.expect(Tok.NAME, what="a parameter name")
+                if any(p.name == pname.text for p in params):
+                    raise self.error(f"duplicate parameter {pname.text!r}", pname)
+                default = None
+                if self.at_op("="):
+                    self.advance()
+                    default = self.expr()
+                elif params and params[-1].default is not None:
+                    raise self.error(f"parameter {pname.text!r} without a default follows one with a default", pname)
+                params.append(n.Param(pname.text, default))
+                if not self.at_op(","):
+                    break
+                self.advance()
+        self.expect(Tok.OP, ")")
+        self.expect(Tok.OP, ":")
+        self.expect(Tok.NEWLINE)
+        outer_loops, self.loop_depth = self.loop_depth, 0
+        body = self.block(start, "def")
+        self.loop_depth = outer_loops
+        self.expect_end(start, "def")
+        return n.FuncDef(name, tuple(params), body, start.line, start.col)
+
+    def expect_end(self, opener: Token, what: str) -> None:
+        if not self.at_kw("end"):
+            raise self.error(f"expected 'end' closing the '{what}' on line {opener.line}, found {self.describe(self.tok)}")
+        self.advance()
+
+    def block(self, opener: Token, what: str) -> tuple[n.Stmt, ...]:
+        body: list[n.Stmt] = []
+        while True:
+            self.skip_newlines()
+            if self.tok.kind is Tok.EOF:
+                raise self.error(f"expected 'end' closing the '{what}' on line {opener.line}, found end of file")
+            if self.tok.kind is Tok.KEYWORD and self.tok.text in _BLOCK_END:
+                return tuple(body)
+            body.append(self.statement())
+            if not self.at(Tok.NEWLINE):
+                raise self.error(f"expected end of line after the statement, found {self.describe(self.tok)}")
+
+    def statement(self) -> n.Stmt:
+        t = self.tok
+        self.check_supported()
+        if t.kind is Tok.KEYWORD:
+            if t.text == "def":
+                return self.funcdef()
+            if t.text == "if":
+                return self.if_stmt()
+            if t.text == "while":
+                self.advance()
+                cond = self.expr()
+                self.expect(Tok.OP, ":")
+                self.expect(Tok.NEWLINE)
+                self.loop_depth += 1
+                body = self.block(t, "while")
+                self.loop_depth -= 1
+                self.expect_end(t, "while")
+                return n.While(cond, body, t.line, t.col)
+            if t.text == "return":
+                self.advance()
+                value = None if self.at(Tok.NEWLINE) else self.expr()
+                return n.Return(value, t.line, t.col)
+            if t.text in ("break", "continue", "halt"):
+                if t.text != "halt" and self.loop_depth == 0:
+                    raise self.error(f"'{t.text}' outside a while loop")
+                self.advance()
+                return {"break": n.Break, "continue": n.Continue, "halt": n.Halt}[t.text](t.line, t.col)
+            if t.text in ("global", "local"):
+                self.advance()
+                name = self.expect(Tok.NAME, what="a variable name")
+                self.expect(Tok.OP, "=")
+                return n.Assign(n.Name(name.text, name.line, name.col), self.expr(), t.text, t.line, t.col)
+        expr = self.expr()
+        if self.at_op("="):
+            if not isinstance(expr, (n.Name, n.Index)):
+                raise self.error("cannot assign to this expression (only to a name or an indexed name)", t)
+            self.advance()
+            return n.Assign(expr, self.expr(), "", t.line, t.col)
+        return n.ExprStmt(expr, t.line, t.col)
+
+    def if_stmt(self) -> n.If:
+        start = self.advance()
+        branches = []
+        opener = start
+        while True:
+            cond = self.expr()
+            self.expect(Tok.OP, ":")
+            self.expect(Tok.NEWLINE)
+            branches.append((cond, self.block(opener, "if")))
+            if self.at_kw("elif"):
+                opener = self.advance()
+                continue
+            break
+        orelse: tuple[n.Stmt, ...] = ()
+        if self.at_kw("else"):
+            opener = self.advance()
+            self.expect(Tok.OP, ":")
+            self.expect(Tok.NEWLINE)
+            orelse = self.block(opener, "if")
+        self.expect_end(start, "if")
+        return n.If(tuple(branches), orelse, start.line, start.col)
+
+    # -- expressions ----------------------------------------------------------
+    def expr(self) -> n.Expr:
+        return self.or_expr()
+
+    def or_expr(self) -> n.Expr:
+        left = self.and_expr()
+        while self.at_kw("or"):
+            op = self.advance()
+            left = n.Binary("or", left, self.and_expr(), op.line, op.col)
+        return left
+
+    def and_expr(self) -> n.Expr:
+        left = self.not_expr()
+        while self.at_kw("and"):
+            op = self.advance()
+            left = n.Binary("and", left, self.not_expr(), op.line, op.col)
+        return left
+
+    def not_expr(self) -> n.Expr:
+        if self.at_kw("not"):
+            op = self.advance()
+            return n.Unary("not", self.not_expr(), op.line, op.col)
+        return self.comparison()
+
+    def comparison(self) -> n.Expr:
+        left = self.sum_expr()
+        if self.tok.kind is Tok.OP and self.tok.text in _COMPARISONS:
+            op = self.advance()
+            left = n.Binary(op.text, left, self.sum_expr(), op.line, op.col)
+            if self.tok.kind is Tok.OP and self.tok.text in _COMPARISONS:
+                raise self.error("comparisons cannot be chained; use 'and'")
+        return left
+
+    def sum_expr(self) -> n.Expr:
+        left = self.product()
+        while self.tok.kind is Tok.OP and self.tok.text in ("+", "-"):
+            op = self.advance()
+            left = n.Binary(op.text, left, self.product(), op.line, op.col)
+        return left
+
+    def product(self) -> n.Expr:
+        left = self.unary()
+        while self.tok.kind is Tok.OP and self.tok.text in ("*", "/", "%"):
+            op = self.advance()
+            left = n.Binary(op.text, left, self.unary(), op.line, op.col)
+        return left
+
+    def unary(self) -> n.Expr:
+        if self.at_op("-"):
+            op = self.advance()
+            operand = self.unary()
+            if isinstance(operand, n.Number):  # fold "-1" into a literal
+                return n.Number(-operand.value, op.line, op.col)
+            return n.Unary("-", operand, op.line, op.col)
+        return self.postfix()
+
+    def postfix(self) -> n.Expr:
+        e = self.atom()
+        while self.at_op("["):
+            op = self.advance()
+            idx = self.expr()
+            self.expect(Tok.OP, "]")
+            e = n.Index(e, idx, op.line, op.col)
+        return e
+
+    def atom(self) -> n.Expr:
+        t = self.tok
+        if t.kind is Tok.NUMBER:
+            self.advance()
+            is_float = any(c in t.text for c in ".eE")
+            return n.Number(float(t.text) if is_float else int(t.text), t.line, t.col)
+        if t.kind is Tok.STRING:
+            self.advance()
+            return n.String(t.text, t.line, t.col)
+        if t.kind is Tok.KEYWORD and t.text in ("True", "False"):
+            self.advance()
+            return n.Bool(t.text == "True", t.line, t.col)
+        if t.kind is Tok.NAME:
+            self.advance()
+            if self.at_op("("):
+                return self.call(t)
+            return n.Name(t.text, t.line, t.col)
+        if t.kind is Tok.POSE_OPEN:
+            self.advance()
+            items = self.items("]")
+            if len(items) != 6:
+                raise self.error(f"a pose p[...] has 6 elements, this one has {len(items)}", t)
+            return n.PoseExpr(items, t.line, t.col)
+        if self.at_op("["):
+            self.advance()
+            return n.ListExpr(self.items("]"), t.line, t.col)
+        if self.at_op("("):
+            self.advance()
+            e = self.expr()
+            self.expect(Tok.OP, ")")
+            return e
+        raise self.error(f"expected an expression, found {self.describe(t)}")
+
+    def items(self, close: str) -> tuple[n.Expr, ...]:
+        out: list[n.Expr] = []
+        if not self.at_op(close):
+            while True:
+                out.append(self.expr())
+                if not self.at_op(","):
+                    break
+                self.advance()
+        self.expect(Tok.OP, close)
+        return tuple(out)
+
+    def call(self, name: Token) -> n.Call:
+        self.expect(Tok.OP, "(")
+        args: list[n.Expr] = []
+        kwargs: list[tuple[str, n.Expr]] = []
+        if not self.at_op(")"):
+            while True:
+                t = self.tok
+                if t.kind is Tok.NAME and self.toks[self.i + 1].kind is Tok.OP and self.toks[self.i + 1].text == "=":
+                    self.advance()
+                    self.advance()
+                    if any(k == t.text for k, _ in kwargs):
+                        raise self.error(f"keyword argument {t.text!r} given twice", t)
+                    kwargs.append((t.text, self.expr()))
+                else:
+                    if kwargs:
+                        raise self.error("positional argument after a keyword argument", t)
+                    args.append(self.expr())
+                if not self.at_op(","):
+                    break
+                self.advance()
+        self.expect(Tok.OP, ")")
+        return n.Call(name.text, tuple(args), tuple(kwargs), name.line, name.col)

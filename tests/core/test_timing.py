@@ -1,0 +1,86 @@
+"""The timing policy on the shipped scores and on a passage the arm cannot hold."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from compiler.checks import check_motion
+from compiler.driver import CompileOptions, compile_score
+from compiler.errors import TimingError
+from compiler.ir.motion import Move, MoveKind
+from compiler.ir.performance import TransitionKind
+from compiler.planning import Planner, trapezoid_av
+from compiler.resources import default_target
+from compiler.rig import load_rig
+
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+ON_TIME = sorted(p for p in (ROOT / "scores").glob("*.mid") if p.stem != "etude_fast")
+FAST = ROOT / "scores" / "etude_fast.mid"
+
+
+@pytest.mark.parametrize("mid", ON_TIME, ids=[p.stem for p in ON_TIME])
+def test_shipped_scores_keep_every_onset(mid):
+    r = compile_score(mid, CompileOptions()).report
+    assert r["late_notes"] == 0
+    assert r["max_onset_error_s"] <= 0.001  # the 2 ms tick grid
+    assert r["performance_duration_s"] == pytest.approx(r["score"]["duration_s"], abs=0.001)
+    assert r["ik_branch_flips"] == 0
+
+
+def test_crossings_are_within_15_percent_of_their_lower_bound():
+    result = compile_score(ROOT / "scores" / "etude_crossings.mid", CompileOptions())
+    crossings = [t for t in result.performance.transitions if t.kind is TransitionKind.CROSSING]
+    assert len(crossings) == 39
+    for t in crossings:
+        assert t.lower_bound_s > 0
+        assert t.span.duration_s <= 1.15 * t.lower_bound_s, (t, t.span.duration_s)
+    # the smallest step of a C<->A crossing's leading joint alone takes longer than any adjacent one
+    r = result.report
+    assert r["crossing_time_s"]["adjacent_max"] < r["crossing_time_s"]["max"]
+
+
+def test_fast_passage_is_refused_under_strict_with_a_tempo_that_works():
+    with pytest.raises(TimingError) as exc:
+        compile_score(FAST, CompileOptions(timing="strict"))
+    msg = exc.value.message
+    assert "cannot start on time" in msg and "note 2 (bar 1 beat 2)" in msg
+    assert "--tempo-scale 0.3" in msg
+    assert exc.value.where.note == 2
+
+
+def test_default_policy_says_which_tempo_holds_and_that_tempo_plays_on_time():
+    r = compile_score(FAST, CompileOptions()).report
+    assert r["late_notes"] > 0 and r["max_tempo_scale"] == pytest.approx(0.3)
+    assert any(d["code"] == "tempo" and "--tempo-scale 0.3" in d["message"] for d in r["diagnostics"])
+    held = compile_score(FAST, CompileOptions(tempo_scale=0.3)).report
+    assert held["late_notes"] == 0 and held["max_onset_error_s"] <= 0.001
+    assert held["score"]["duration_s"] == pytest.approx(r["score"]["duration_s"] / 0.3, rel=1e-6)
+
+
+def test_the_profile_check_catches_a_too_short_move():
+    result = compile_score(ROOT / "scores" / "twinkle.mid", CompileOptions())
+    prog, perf = result.motion, result.performance
+    rig = load_rig(default_target())
+    planner = Planner(rig, "default")
+    check_motion(prog, perf, planner, rig, [])  # as compiled: within the limits
+    instrs = list(prog.instrs)
+    i = next(k for k, m in enumerate(instrs) if isinstance(m, Move) and m.kind is MoveKind.MOVEJ
+             and m.label == "crossing across")
+    m = instrs[i]
+    prev_q = next(x.q_target_rad for x in reversed(instrs[:i]) if isinstance(x, Move))
+    ticks = int(m.duration_ticks * 0.7)
+    a, v = trapezoid_av(float(np.max(np.abs(m.q_target_rad - prev_q))), ticks * 0.002, ticks * 0.002 / 3)
+    instrs[i] = Move(m.kind, m.start_tick, ticks, m.q_target_rad, None, a, v, m.label)
+    with pytest.raises(TimingError, match="exceeds the rig's limits"):
+        check_motion(type(prog)(**{**{f: getattr(prog, f) for f in prog.__dataclass_fields__},
+                                   "instrs": tuple(instrs)}), perf, planner, rig, [])
+
+
+def test_near_singular_a_frog_is_measured_against_the_threshold():
+    r = compile_score(ROOT / "scores" / "twinkle.mid", CompileOptions()).report
+    manip = r["min_manipulability_m3"]
+    assert manip["A"] < manip["D"]  # the A frog puts the elbow near full extension
+    assert manip["A"] > r["manipulability_threshold_m3"] == 0.01
