@@ -171,7 +171,9 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig,
             pose = ins.pose_target
         else:
             pose = pl.model.fk(q)
-    return MotionCheck(float(peak_qd.max()), float(peak_qdd.max()), peak_tcp, flips, None)
+    clearances = [c for c in (pl.transition(t).min_clearance_m for t in perf.transitions) if c is not None]
+    return MotionCheck(float(peak_qd.max()), float(peak_qdd.max()), peak_tcp, flips,
+                       min(clearances) if clearances else None)
 
 
 def _on_line_pose(pose: np.ndarray, pl: Planner, s: String) -> bool:

@@ -13,10 +13,12 @@ import numpy as np
 from compiler.errors import Diagnostic, KinematicsError, Level, Where
 from compiler.ir.common import String
 from compiler.ir.motion import MoveKind
-from compiler.ir.performance import Transition
+from compiler.ir.performance import Transition, TransitionKind
 from compiler.kinematics.pose import interpolate_pose, pose_to_matrix
 from compiler.kinematics.ur5e import MANIPULABILITY_MIN_M3, UR5eModel
+from compiler.errors import RigError
 from compiler.rig import Rig
+from compiler.sim.cello_geometry import CelloGeometry
 from compiler.timing.limits import JointLimits
 from compiler.timing.bounds import straight_line_time
 from compiler.timing.topp import min_time
@@ -29,6 +31,12 @@ STROKE_RAMP_FRACTION = 0.25
 STROKE_RAMP_MAX_S = 0.25
 # A movej with `t=` given: ramp time as a fraction of the move (trapezoid 1/3-1/3-1/3).
 JOINT_RAMP_FRACTION = 1.0 / 3.0
+# Every string keeps at least this distance from the bow hair while a transition
+# moves across; lifts grow by LIFT_STEP_M until it holds.
+MIN_CLEARANCE_M = 0.005
+LIFT_STEP_M = 0.004
+MAX_LIFT_M = 0.12
+CLEARANCE_SAMPLES = 25
 # Planned motions use this fraction of the rig's speed and acceleration limits.
 PLAN_MARGIN = 0.95
 # A movel's tool-space trapezoid is slower than TOPP-RA's profile on the same path.
@@ -72,6 +80,7 @@ class TransitionPlan:
     duration_s: float
     lower_bound_s: float | None
     lift_m: float
+    min_clearance_m: float | None  # hair to strings while moving across (None: no cello geometry)
 
 
 @dataclass
@@ -81,6 +90,7 @@ class Planner:
     rig: Rig
     profile: str
     model: UR5eModel = field(init=False)
+    geometry: CelloGeometry | None = field(init=False)
     diags: list[Diagnostic] = field(default_factory=list)
     _q_frog: dict[String, np.ndarray] = field(default_factory=dict)
     _checked_lines: set = field(default_factory=set)
@@ -89,6 +99,12 @@ class Planner:
     line_manipulability: dict = field(default_factory=dict)  # String -> smallest |det J| on its line [m^3]
 
     def __post_init__(self) -> None:
+        try:
+            self.geometry = CelloGeometry.from_rig_dict(self.rig.raw)
+        except RigError as exc:
+            self.geometry = None
+            self.diags.append(Diagnostic(Level.WARNING, "no-cello-geometry",
+                                         f"crossing clearance is not checked: {exc.message}"))
         self.model = UR5eModel(self.rig.tool.tcp_pose, self.rig.tool.payload_kg, self.rig.tool.payload_cog_m,
                                self.rig.limits.joint_position_min_rad, self.rig.limits.joint_position_max_rad)
 
@@ -131,45 +147,45 @@ class Planner:
         self._checked_lines.add(s)
 
     # -- lifts ----------------------------------------------------------------
-    def lift_vector(self, s: String, u: float) -> np.ndarray:
-        """Base-frame lift (3,) [m] off string s at u: the rig's clearance (default) or the
-        paper's Delta_out, shortened to what the arm reaches with a margin (paper)."""
+    def lift_vector(self, s: String, u: float, clearance_m: float | None = None) -> np.ndarray:
+        """Base-frame lift (3,) [m] off string s at u: `clearance_m` (default: the rig's) along the
+        rig's lift direction (default profile) or the paper's Delta_out, shortened to what the arm
+        reaches with a margin (paper)."""
+        c = self.rig.crossing
+        if self.profile == "default":
+            return c.lift_direction * (c.clearance_m if clearance_m is None else clearance_m)
         key = ("lift", s, round(u, 6))
         if key in self._cache:
             return self._cache[key]
-        c = self.rig.crossing
-        if self.profile == "default":
-            vec = c.lift_direction * c.clearance_m
+        full = np.asarray(c.paper_lift_m, dtype=float)
+        length = float(np.linalg.norm(full))
+        direction = full / length
+        base = self.pose_on(s, u)
+        margin = c.reach_margin_m
+
+        def ok(dist: float) -> bool:
+            p = base.copy()
+            p[:3] += direction * (dist + margin)
+            return self.model.reachable(pose_to_matrix(p))
+
+        if ok(length):
+            vec = full
         else:
-            full = np.asarray(c.paper_lift_m, dtype=float)
-            length = float(np.linalg.norm(full))
-            direction = full / length
-            base = self.pose_on(s, u)
-            margin = c.reach_margin_m
-
-            def ok(dist: float) -> bool:
-                p = base.copy()
-                p[:3] += direction * (dist + margin)
-                return self.model.reachable(pose_to_matrix(p))
-
-            if ok(length):
-                vec = full
-            else:
-                lo, hi = 0.0, length
-                for _ in range(30):
-                    mid = 0.5 * (lo + hi)
-                    lo, hi = (mid, hi) if ok(mid) else (lo, mid)
-                vec = direction * lo
-                self.diags.append(Diagnostic(
-                    Level.WARNING, "paper-lift-clipped",
-                    f"the paper's {length:.2f} m lift is out of reach from {s.value} at u={u:.2f}: lifted "
-                    f"{lo:.3f} m along it ({margin * 1000:.0f} mm reach margin)"))
+            lo, hi = 0.0, length
+            for _ in range(30):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+            vec = direction * lo
+            self.diags.append(Diagnostic(
+                Level.WARNING, "paper-lift-clipped",
+                f"the paper's {length:.2f} m lift is out of reach from {s.value} at u={u:.2f}: lifted "
+                f"{lo:.3f} m along it ({margin * 1000:.0f} mm reach margin)"))
         self._cache[key] = vec
         return vec
 
-    def lifted(self, s: String, u: float) -> np.ndarray:
+    def lifted(self, s: String, u: float, clearance_m: float | None = None) -> np.ndarray:
         p = self.pose_on(s, u).copy()
-        p[:3] += self.lift_vector(s, u)
+        p[:3] += self.lift_vector(s, u, clearance_m)
         return p
 
     # -- transitions ----------------------------------------------------------
@@ -185,33 +201,96 @@ class Planner:
         key = ("tr", self.profile, tr.from_string, tr.to_string, round(tr.u_from, 9), round(tr.u_to, 9))
         if key in self._cache:
             return self._cache[key]
-        where = None
         q_from = self.q_at(self.pose_on(tr.from_string, tr.u_from), self.q_ref(tr.from_string),
-                           f"{tr.kind.value} start", where)
+                           f"{tr.kind.value} start")
+        best = None
+        for family in (("direct", "lift_first", "cartesian") if self.profile == "default" else ("paper",)):
+            lift = self.rig.crossing.clearance_m
+            while lift <= MAX_LIFT_M + 1e-9:
+                try:
+                    segs, waypoints = self._transition_path(tr, q_from, lift, family)
+                except KinematicsError:
+                    if self.profile == "paper":
+                        raise
+                    lift += LIFT_STEP_M  # out of reach or a branch flip at this lift: try another
+                    continue
+                clearance = self._clearance(tr, segs, waypoints)
+                if clearance is None or clearance >= MIN_CLEARANCE_M or self.profile == "paper":
+                    total = sum(sg.duration_s for sg in segs)
+                    if best is None or total < best[0]:
+                        best = (total, segs, waypoints, clearance, lift)
+                    break
+                lift += LIFT_STEP_M
+        if best is None:
+            raise KinematicsError(
+                f"{tr.kind.value} {tr.from_string.value}->{tr.to_string.value} at u={tr.u_from:.2f}: no path "
+                f"keeps the hair {MIN_CLEARANCE_M * 1000:.0f} mm from every string with a lift up to "
+                f"{MAX_LIFT_M * 1000:.0f} mm")
+        total, segs, waypoints, clearance, lift = best
+        bound = self._lower_bound(tr, np.array(waypoints))
+        if total < bound - 1e-9:
+            raise KinematicsError(f"internal: {tr.kind.value} planned in {total:.3f} s, below its bound {bound:.3f} s")
+        plan = TransitionPlan(tuple(segs), total, bound, lift, clearance)
+        self._cache[key] = plan
+        return plan
+
+    def _transition_path(self, tr: Transition, q_from: np.ndarray, lift_m: float, family: str):
+        """(segments, joint waypoints) of a transition lifting `lift_m`.
+
+        direct: one joint move straight to above the target, then down (fastest);
+        lift_first: up off the string, across, down (where swinging the bow from the
+        string would sweep the hair through another string, near the tip);
+        cartesian: up, across as a straight tool move (the bow turns about its own
+        place, as a cellist's does; for C<->A at mid-bow), down; paper: the paper's
+        lift, across, reseat."""
         down = self.pose_on(tr.to_string, tr.u_to)
-        over = self.lifted(tr.to_string, tr.u_to)
-        if self.profile == "paper":
+        if family == "paper":
             up = self.lifted(tr.from_string, tr.u_from)
+            over = self.lifted(tr.to_string, tr.u_to)
             q_up = self.q_at(up, q_from, f"lift off {tr.from_string.value}")
             q_over = self.q_at(over, q_up, f"above {tr.to_string.value}")
             q_down = self.q_at(down, q_over, f"reseat on {tr.to_string.value}")
             segs = [self._tool_segment(q_from, q_up, up, "lift"),
-                    self._joint_segment(q_from=q_up, q_to=q_over, label="across"),
+                    self._joint_segment(q_up, q_over, "across"),
                     self._tool_segment(q_over, q_down, down, "reseat")]
-            waypoints = [q_from, q_up, q_over, q_down]
-        else:
+            return segs, [q_from, q_up, q_over, q_down]
+        over = self.lifted(tr.to_string, tr.u_to, lift_m)
+        if family == "direct":
             q_over = self.q_at(over, q_from, f"above {tr.to_string.value}")
             q_down = self.q_at(down, q_over, f"reseat on {tr.to_string.value}")
             segs = [self._joint_segment(q_from, q_over, "across"), self._joint_segment(q_over, q_down, "reseat")]
-            waypoints = [q_from, q_over, q_down]
-        bound = self._lower_bound(tr, np.array(waypoints))
-        total = sum(sg.duration_s for sg in segs)
-        if total < bound - 1e-9:
-            raise KinematicsError(f"internal: {tr.kind.value} planned in {total:.3f} s, below its bound {bound:.3f} s")
-        plan = TransitionPlan(tuple(segs), total, bound,
-                              float(np.linalg.norm(self.lift_vector(tr.to_string, tr.u_to))))
-        self._cache[key] = plan
-        return plan
+            return segs, [q_from, q_over, q_down]
+        up = self.lifted(tr.from_string, tr.u_from, lift_m)
+        q_up = self.q_at(up, q_from, f"lift off {tr.from_string.value}")
+        if family == "lift_first":
+            q_over = self.q_at(over, q_up, f"above {tr.to_string.value}")
+            across = self._joint_segment(q_up, q_over, "across")
+        else:
+            across = self._tool_segment(q_up, None, over, "across")
+            q_over = across.q_target_rad
+        q_down = self.q_at(down, q_over, f"reseat on {tr.to_string.value}")
+        segs = [self._joint_segment(q_from, q_up, "lift"), across, self._joint_segment(q_over, q_down, "reseat")]
+        return segs, [q_from, q_up, q_over, q_down]
+
+    def _clearance(self, tr: Transition, segs: list[Segment], waypoints: list[np.ndarray]) -> float | None:
+        """Smallest hair-string distance [m] while the bow is off the strings: from the moment the
+        hair is MIN_CLEARANCE_M off the string it leaves to the start of the final reseat (a seated
+        bow is only a few millimetres from its neighbours, so the ends are not counted)."""
+        if self.geometry is None:
+            return None
+        u = np.linspace(0.0, 1.0, CLEARANCE_SAMPLES)
+        parts = []
+        for seg, qa, qb in zip(segs[:-1], waypoints[:-2], waypoints[1:-1]):  # every move but the reseat
+            if seg.kind is MoveKind.MOVEL:  # straight in tool space
+                T = pose_to_matrix(interpolate_pose(self.model.fk(qa), seg.pose_target, u))
+            else:  # straight in joint space
+                T = self.model.fk_batch(qa + np.outer(u, qb - qa))
+            parts.append(self.geometry.hair_string_distances(T))
+        d = np.concatenate(parts)
+        left = np.flatnonzero(d[:, tr.from_string.order] >= MIN_CLEARANCE_M)
+        if left.size == 0:
+            return float(d[:, tr.from_string.order].max())
+        return float(d[left[0]:].min())
 
     def _ticks_up(self, t_s: float) -> float:
         period = self.rig.limits.control_period_s
@@ -240,17 +319,21 @@ class Planner:
         t_ramp = v / a if lead >= v * v / a else t_min / 2
         return Segment(MoveKind.MOVEJ, q_to, None, self._ticks_up(t_min), label, t_ramp / t_min)
 
-    def _tool_segment(self, q_from: np.ndarray, q_to: np.ndarray, pose_to: np.ndarray, label: str) -> Segment:
-        """A straight tool move (movel) timed by TOPP-RA on its IK path, plus the trapezoid's price."""
+    def _tool_segment(self, q_from: np.ndarray, q_to: np.ndarray | None, pose_to: np.ndarray, label: str) -> Segment:
+        """A straight tool move (movel) timed by TOPP-RA on its IK path, plus the trapezoid's price.
+        q_to: the joint target, or None for the end of the controller's incremental IK path."""
         pose_from = self.model.fk(q_from)
-        n = 21
+        n = 61
         res = self.model.ik_path(interpolate_pose(pose_from, pose_to, np.linspace(0, 1, n)), q_from)
         if res.branch_flips:
             raise KinematicsError(f"{label}: the IK branch flips along the straight tool move")
-        t = min_time(res.q, self._limits, margin=PLAN_MARGIN).duration_s
-        # movel runs a trapezoid in tool space, not TOPP-RA's profile: a triangle needs 4/3 of
-        # the bang-bang time's acceleration budget at most; give it that much more time.
-        return Segment(MoveKind.MOVEL, q_to, pose_to, self._ticks_up(t * TOOL_MOVE_SLACK), label, 0.5)
+        timed = min_time(res.q, self._limits, margin=PLAN_MARGIN)
+        if not timed.ok:
+            raise KinematicsError(f"{label}: TOPP-RA found no timing for the straight tool move ({timed.message})")
+        # movel runs a trapezoid in tool space, not TOPP-RA's profile: give it more time
+        # (the motion check then proves the executed profile is within the limits).
+        q_end = res.q[-1] if q_to is None else q_to
+        return Segment(MoveKind.MOVEL, q_end, pose_to, self._ticks_up(timed.duration_s * TOOL_MOVE_SLACK), label, 0.5)
 
     def _lower_bound(self, tr: Transition, waypoints: np.ndarray) -> float:
         """Minimum time [s] of the transition's path (straight joint segments, rest to rest) at the

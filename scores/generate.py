@@ -39,7 +39,8 @@ MINUET = ("D:1 G:0.5 G:0.5 G:0.5 G:0.5 G:1 D:1 D:1 A:1 D:0.5 D:0.5 D:0.5 D:0.5 D
           "D:1 A:0.5 A:0.5 A:0.5 A:0.5 A:1 D:1 D:1 A:1 D:0.5 D:0.5 D:0.5 D:0.5 D:1 D:1 G:1 G:3")
 LIGHTLY_ROW = ("A D D:2 D D D:2 D D D D D D D:2 A D D:2 D D D:2 D D D D D:3 r:1 "
                "D D D D D D D:2 D D D D D D D:2 A D D:2 D D D:2 D D D D D:3 r:1")
-CROSSINGS = " ".join(["D A"] * 4 + ["G D"] * 4 + ["C G"] * 4 + ["A D G C"] * 2 + ["C A"] * 4) + " D:2"
+# Neighbouring strings every second note, then C<->A jumps (the longest crossing) in half notes.
+CROSSINGS = " ".join(["D A"] * 4 + ["G D"] * 4 + ["C G"] * 4 + ["A D G C C G D A"]) + " C:2 A:2 D:2"
 FAST = " ".join(["D D A A"] * 8 + ["G G D D"] * 8) + " D:2"
 LONG_NOTES = "D:8 r:1 A:6 r:2 G:4 G:4 r:0.5 C:10 D:1 r:3 A:12"
 RESTS = "D r A r:0.5 A:0.5 A D:2 r:2 G G r:0.5 D A:2 r:4 D:4"
@@ -52,12 +53,12 @@ def main() -> None:
                               tempi=[(0, 120)], title="Twinkle Twinkle Little Star"),
         "long_long_ago": build_midi([Track("Long, Long Ago", notes(LONG_LONG_AGO))],
                                     tempi=[(0, 100)], title="Long, Long Ago (Bayley)"),
-        "minuet_g": build_midi([Track("Minuet in G", notes(MINUET))], tempi=[(0, 100)],
+        "minuet_g": build_midi([Track("Minuet in G", notes(MINUET))], tempi=[(0, 88)],
                                time_signatures=[(0, 3, 4)], title="Minuet in G (Petzold)"),
         "lightly_row": build_midi([Track("Lightly Row", notes(LIGHTLY_ROW))], tempi=[(0, 108)],
                                   title="Lightly Row"),
         # A string change every second note at a tempo the reference rig holds.
-        "etude_crossings": build_midi([Track("crossing etude", notes(CROSSINGS))], tempi=[(0, 52)],
+        "etude_crossings": build_midi([Track("crossing etude", notes(CROSSINGS))], tempi=[(0, 46)],
                                       title="Etude: string crossings"),
         # Perpetual-motion eighths at 120 bpm, changing string every second note: too fast
         # for the arm (use it with --timing strict or --tempo-scale).

@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass, replace
 from typing import Protocol
 
-from compiler.errors import Diagnostic, Level, TimingError
+from compiler.errors import CelloccError, Diagnostic, Level, TimingError
 from compiler.ir.common import ScoreSeconds
 from compiler.ir.performance import Performance, PerfNote, PerfRest, Span, Stage, Transition
 from compiler.rig import Rig
@@ -97,7 +97,13 @@ class ScheduleTiming:
             cross = 0.0
             if t_idx is not None:
                 tr: Transition = items[t_idx]
-                planned, lower = self.timer.duration_s(tr)
+                try:
+                    planned, lower = self.timer.duration_s(tr)
+                except CelloccError as exc:  # give the planner's refusal its musical place
+                    if exc.where is not None:
+                        raise
+                    raise type(exc)(f"{tr.kind.value} to {nxt.name}: {exc.message}",
+                                    path=perf.score.source_path, where=nxt.where) from None
                 cross = quantise_up(planned, period)
             onset_next = grid(nxt.onset_s)
             end = min(written_end, onset_next - cross)

@@ -33,7 +33,7 @@ def test_shipped_scores_keep_every_onset(mid):
 def test_crossings_are_within_15_percent_of_their_lower_bound():
     result = compile_score(ROOT / "scores" / "etude_crossings.mid", CompileOptions())
     crossings = [t for t in result.performance.transitions if t.kind is TransitionKind.CROSSING]
-    assert len(crossings) == 39
+    assert len(crossings) == 33
     for t in crossings:
         assert t.lower_bound_s > 0
         assert t.span.duration_s <= 1.15 * t.lower_bound_s, (t, t.span.duration_s)
@@ -42,22 +42,31 @@ def test_crossings_are_within_15_percent_of_their_lower_bound():
     assert r["crossing_time_s"]["adjacent_max"] < r["crossing_time_s"]["max"]
 
 
-def test_fast_passage_is_refused_under_strict_with_a_tempo_that_works():
+@pytest.fixture(scope="module")
+def fast_report():
+    return compile_score(FAST, CompileOptions()).report
+
+
+def test_default_policy_says_which_tempo_holds_and_that_tempo_plays_on_time(fast_report):
+    r = fast_report
+    scale = r["max_tempo_scale"]
+    assert r["late_notes"] > 0 and 0.1 <= scale < 1
+    assert any(d["code"] == "tempo" and f"--tempo-scale {scale:g}" in d["message"] for d in r["diagnostics"])
+    held = compile_score(FAST, CompileOptions(tempo_scale=scale)).report
+    assert held["late_notes"] == 0 and held["max_onset_error_s"] <= 0.001
+    assert held["score"]["duration_s"] == pytest.approx(r["score"]["duration_s"] / scale, rel=1e-6)
+    # the proposal is the highest such scale to the hundredth
+    faster = compile_score(FAST, CompileOptions(tempo_scale=scale + 0.01)).report
+    assert faster["late_notes"] > 0
+
+
+def test_fast_passage_is_refused_under_strict_with_a_tempo_that_works(fast_report):
     with pytest.raises(TimingError) as exc:
         compile_score(FAST, CompileOptions(timing="strict"))
     msg = exc.value.message
     assert "cannot start on time" in msg and "note 2 (bar 1 beat 2)" in msg
-    assert "--tempo-scale 0.3" in msg
+    assert f"--tempo-scale {fast_report['max_tempo_scale']:g}" in msg
     assert exc.value.where.note == 2
-
-
-def test_default_policy_says_which_tempo_holds_and_that_tempo_plays_on_time():
-    r = compile_score(FAST, CompileOptions()).report
-    assert r["late_notes"] > 0 and r["max_tempo_scale"] == pytest.approx(0.3)
-    assert any(d["code"] == "tempo" and "--tempo-scale 0.3" in d["message"] for d in r["diagnostics"])
-    held = compile_score(FAST, CompileOptions(tempo_scale=0.3)).report
-    assert held["late_notes"] == 0 and held["max_onset_error_s"] <= 0.001
-    assert held["score"]["duration_s"] == pytest.approx(r["score"]["duration_s"] / 0.3, rel=1e-6)
 
 
 def test_the_profile_check_catches_a_too_short_move():
