@@ -15,7 +15,7 @@ from compiler import __version__
 from compiler.driver import PASS_NAMES, PROFILES, CompileOptions, compile_score
 from compiler.errors import CelloccError, Level
 from compiler.frontend.midi import CHORD_CHOICES
-from compiler.fsutil import write_atomic
+from compiler.fsutil import write_atomic, write_atomic_many
 from compiler.passes.timing import TIMING_POLICIES
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
@@ -79,9 +79,10 @@ def run_compile(args) -> int:
         raise CelloccError("no output file: give -o OUT.script (or use `cellocc check` to compile without one)")
     result = compile_score(args.score, _options(args), on_dump=lambda name, text: sys.stdout.write(text))
     warnings = _print_diagnostics(result, args)
+    outputs = [(args.output, result.script)]
     if args.report:
-        write_atomic(args.report, json.dumps(result.report, indent=2) + "\n")
-    write_atomic(args.output, result.script)
+        outputs.append((args.report, json.dumps(result.report, indent=2) + "\n"))
+    write_atomic_many(outputs)
     if not args.quiet:
         r = result.report
         print(f"cellocc: wrote {args.output}: {r['notes']} notes, {r['crossings']} crossings, "

@@ -41,6 +41,7 @@ PROFILES = ("default", "paper")
 PASS_NAMES = ("frontend", "strings", "bowing", "strokes", "crossings", "timing", "lowering")
 MAX_SIZING_ROUNDS = 4
 MIN_TEMPO_SCALE = 0.1
+MAX_TEMPO_TRIALS = 8
 SIZING_TOLERANCE_S = 0.002
 
 
@@ -55,6 +56,7 @@ class CompileOptions:
     tempo_scale: float = 1.0
     dump_ir_after: str | None = None
     refuse_large: bool = False
+    checks: bool = True  # False only for benchmarks: skips the motion, clearance and torque checks
 
 
 @dataclass
@@ -88,7 +90,7 @@ def compile_score(score_path: str | Path, opts: CompileOptions = CompileOptions(
     rig = load_rig(opts.target or default_target())
     bowings = load_bowings(opts.bowings) if opts.bowings else None
 
-    planner = Planner(rig, opts.profile)
+    planner = Planner(rig, opts.profile, checks=opts.checks)
     score, perf = _plan(score_path, opts, rig, bowings, planner, diags, after)
     summary = summarise(perf, rig)
     held_scale: float | None = opts.tempo_scale
@@ -125,7 +127,8 @@ def compile_score(score_path: str | Path, opts: CompileOptions = CompileOptions(
             on_dump(opts.dump_ir_after, text)
 
     t0 = time.perf_counter()
-    check = check_motion(prog, perf, planner, rig, diags)
+    check = (check_motion(prog, perf, planner, rig, diags) if opts.checks
+             else MotionCheck(float("nan"), float("nan"), float("nan"), 0, None))
     timings["checks"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -180,24 +183,38 @@ def suggest_tempo_scale(score_path, opts: CompileOptions, rig: Rig, bowings, pla
     """The highest tempo scale (two decimals) at which a whole re-plan has no late note.
 
     The timing pass's first-order estimate ignores that a slower tempo changes the
-    strokes and so the crossings; each candidate is therefore planned and checked."""
-    def on_time(scale: float) -> bool:
+    strokes and so the crossings, so every candidate is planned and checked: the
+    estimate is lowered until it holds, then the gap to the last failing scale is
+    bisected to the hundredth (at most MAX_TEMPO_TRIALS plans in all)."""
+    trials = 0
+
+    def lateness(scale: float):
+        nonlocal trials
+        trials += 1
         trial = replace(opts, tempo_scale=opts.tempo_scale * scale, dump_ir_after=None)
         _, perf = _plan(score_path, trial, rig, bowings, planner, [], lambda *a: None)
-        return summarise(perf, rig).late_notes == 0
+        return summarise(perf, rig)
 
-    hi = 1.0
-    lo = math.floor(max(min(summary.max_tempo_scale, 0.99), MIN_TEMPO_SCALE) * 100) / 100
-    while not on_time(lo):
+    def floor2(x: float) -> float:
+        return math.floor(x * 100 + 1e-9) / 100
+
+    hi, lo = 1.0, floor2(max(min(summary.max_tempo_scale, 0.99), MIN_TEMPO_SCALE))
+    while True:
+        s = lateness(lo)
+        if s.late_notes == 0:
+            break
         hi = lo
-        lo = math.floor(lo * 0.8 * 100) / 100
-        if lo < MIN_TEMPO_SCALE:
+        lo = floor2(min(lo * s.max_tempo_scale, lo - 0.01))
+        if lo < MIN_TEMPO_SCALE or trials >= MAX_TEMPO_TRIALS:
             return None
-    while hi - lo > 0.011:  # bisect to the hundredth
-        mid = math.floor((lo + hi) / 2 * 100) / 100
+    while hi - lo > 0.011 and trials < MAX_TEMPO_TRIALS:
+        mid = floor2((lo + hi) / 2)
         if mid <= lo:
             break
-        lo, hi = (mid, hi) if on_time(mid) else (lo, mid)
+        if lateness(mid).late_notes == 0:
+            lo = mid
+        else:
+            hi = mid
     return round(lo * opts.tempo_scale, 4)
 
 
@@ -205,11 +222,12 @@ def _fmt_scale(x: float) -> str:
     return f"{x:.2f}".rstrip("0").rstrip(".")
 
 
-def _note_rows(perf: Performance) -> list[list[str]]:
+def _note_rows(perf: Performance, prog: MotionProgram) -> list[list[str]]:
     f = urscript.fmt_num
+    planned = _onsets_s(prog)
     return [[str(pn.note.index), str(pn.note.pitch), note_name(pn.note.pitch), pn.string.value,
              pn.strokes[0].bow.value, f"{pn.note.onset_s:.6f}", f"{pn.note.duration_s:.6f}", str(pn.note.bar),
-             f(pn.note.beat, 4)] for pn in perf.notes]
+             f(pn.note.beat, 4), f"{planned[pn.note.index]:.6f}"] for pn in perf.notes]
 
 
 def _header(score_path, score, rig: Rig, perf: Performance, prog: MotionProgram, opts: CompileOptions):
@@ -235,7 +253,7 @@ def _header(score_path, score, rig: Rig, perf: Performance, prog: MotionProgram,
         ("register-note-index", str(urscript.REGISTER_NOTE_INDEX)),
         ("register-event", str(urscript.REGISTER_EVENT)),
     ]
-    return header, _note_rows(perf)
+    return header, _note_rows(perf, prog)
 
 
 def _onsets_s(prog: MotionProgram) -> dict[int, float]:
@@ -253,7 +271,7 @@ def build_report(score_path, score, rig: Rig, perf: Performance, prog: MotionPro
     crossings = [t for t in perf.transitions if t.kind is TransitionKind.CROSSING]
     ctimes = [t.span.duration_s for t in crossings]
     adjacent = [t.span.duration_s for t in crossings if abs(t.from_string.order - t.to_string.order) == 1]
-    bounds = [t.lower_bound_s for t in perf.transitions if t.lower_bound_s is not None]
+    bounds = [t.lower_bound_s for t in crossings if t.lower_bound_s is not None]
     strokes = [st for pn in perf.notes for st in pn.strokes]
     summary = summarise(perf, rig)
     return {

@@ -1,4 +1,4 @@
-"""Atomic file output: a reader sees the old file or the whole new one, never half."""
+"""Atomic file output: a reader sees the old files or all the new ones, never half."""
 from __future__ import annotations
 
 import os
@@ -9,22 +9,35 @@ from compiler.errors import CelloccError
 
 
 def write_atomic(path: str | Path, data: str | bytes) -> None:
-    p = Path(path)
-    raw = data.encode("utf-8") if isinstance(data, str) else data
-    directory = p.parent if str(p.parent) else Path(".")
+    write_atomic_many([(path, data)])
+
+
+def write_atomic_many(outputs: list[tuple[str | Path, str | bytes]]) -> None:
+    """Write every file to a temporary beside it, then move them all into place.
+
+    If any write fails, no output is touched and no temporary is left behind."""
+    temps: list[tuple[str, Path]] = []
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=directory)
-    except OSError as exc:
-        raise CelloccError(f"cannot write output: {exc.strerror}", path=str(p)) from None
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(raw)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
-    except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
-        raise CelloccError(f"cannot write output: {exc.strerror}", path=str(p)) from None
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        for path, data in outputs:
+            p = Path(path)
+            raw = data.encode("utf-8") if isinstance(data, str) else data
+            try:
+                fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent if str(p.parent) else ".")
+            except OSError as exc:
+                raise CelloccError(f"cannot write output: {exc.strerror}", path=str(p)) from None
+            temps.append((tmp, p))
+            try:
+                with os.fdopen(fd, "wb") as f:
+                    f.write(raw)
+                    f.flush()
+                    os.fsync(f.fileno())
+            except OSError as exc:
+                raise CelloccError(f"cannot write output: {exc.strerror}", path=str(p)) from None
+        for tmp, p in temps:
+            try:
+                os.replace(tmp, p)
+            except OSError as exc:
+                raise CelloccError(f"cannot write output: {exc.strerror}", path=str(p)) from None
+    finally:
+        for tmp, _ in temps:
+            Path(tmp).unlink(missing_ok=True)

@@ -6,7 +6,7 @@ lowering pass (which emits its moves), so both use one path.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -20,6 +20,7 @@ from compiler.errors import RigError
 from compiler.rig import Rig
 from compiler.sim.cello_geometry import CelloGeometry
 from compiler.timing.limits import JointLimits
+from compiler.motion_model import move_profile
 from compiler.timing.bounds import straight_line_time
 from compiler.timing.topp import min_time
 
@@ -37,12 +38,13 @@ MIN_CLEARANCE_M = 0.005
 LIFT_STEP_M = 0.004
 MAX_LIFT_M = 0.12
 CLEARANCE_SAMPLES = 25
+TOOL_PATH_SAMPLES = 61
 # Planned motions use this fraction of the rig's speed and acceleration limits.
 PLAN_MARGIN = 0.95
 # A movel's tool-space trapezoid is slower than TOPP-RA's profile on the same path.
 TOOL_MOVE_SLACK = 1.25
-# TOPP-RA's torque check runs at this fraction of the limits (it enforces them at gridpoints only).
-TORQUE_CHECK_MARGIN = 0.95
+# Samples of a planned joint move at which the torques are screened (RNEA).
+TORQUE_SAMPLES = 15
 MIN_DISTANCE = 1e-7  # [m] or [rad]: below this a move is a wait
 
 
@@ -89,6 +91,7 @@ class Planner:
 
     rig: Rig
     profile: str
+    checks: bool = True  # False only for benchmarks: no clearance or torque verification
     model: UR5eModel = field(init=False)
     geometry: CelloGeometry | None = field(init=False)
     diags: list[Diagnostic] = field(default_factory=list)
@@ -110,8 +113,13 @@ class Planner:
 
     # -- poses and joints --------------------------------------------------
     def pose_on(self, s: String, u: float) -> np.ndarray:
-        """TCP pose (6,) on string s at bow fraction u."""
-        return self.rig.line(s).pose_at(u)
+        """TCP pose (6,) on string s at bow fraction u (memoised; callers must not modify it)."""
+        key = ("pose", s, u)
+        if key not in self._cache:
+            pose = self.rig.line(s).pose_at(u)
+            pose.flags.writeable = False
+            self._cache[key] = pose
+        return self._cache[key]
 
     def q_ref(self, s: String) -> np.ndarray:
         """The configuration at the frog of s on the branch of the rig's safe pose."""
@@ -190,13 +198,13 @@ class Planner:
 
     # -- transitions ----------------------------------------------------------
     def transition(self, tr: Transition) -> TransitionPlan:
-        """The fastest lift-across-reseat the limits allow (cached per string pair and bow place).
+        """The fastest lift-across-reseat that keeps the hair clear of the strings (memoised).
 
-        default: one joint move from the string straight to `clearance_m` above the
-        target place, then a short joint move down onto it; each segment is a
-        time-optimal trapezoid on its straight joint line (two stops are the
-        price of a path the controller executes exactly). paper: lift by the
-        paper's Delta_out (clipped to reach), move across, reseat: three moves.
+        Candidate paths (see `_transition_path`) are tried with growing lifts; the
+        geometry is checked for clearance first, and only clear candidates are timed.
+        Each joint segment is the time-optimal trapezoid on its straight joint line
+        (the stops between segments are the price of a path the controller executes
+        exactly), slowed where the joint torques would exceed the limits.
         """
         key = ("tr", self.profile, tr.from_string, tr.to_string, round(tr.u_from, 9), round(tr.u_to, 9))
         if key in self._cache:
@@ -205,92 +213,157 @@ class Planner:
                            f"{tr.kind.value} start")
         best = None
         for family in (("direct", "lift_first", "cartesian") if self.profile == "default" else ("paper",)):
-            lift = self.rig.crossing.clearance_m
-            while lift <= MAX_LIFT_M + 1e-9:
-                try:
-                    segs, waypoints = self._transition_path(tr, q_from, lift, family)
-                except KinematicsError:
-                    if self.profile == "paper":
-                        raise
-                    lift += LIFT_STEP_M  # out of reach or a branch flip at this lift: try another
-                    continue
-                clearance = self._clearance(tr, segs, waypoints)
-                if clearance is None or clearance >= MIN_CLEARANCE_M or self.profile == "paper":
-                    total = sum(sg.duration_s for sg in segs)
-                    if best is None or total < best[0]:
-                        best = (total, segs, waypoints, clearance, lift)
-                    break
-                lift += LIFT_STEP_M
+            found = self._clear_lift(tr, q_from, family)
+            if found is None:
+                continue
+            lift, moves, clearance = found
+            waypoints = [q_from] + [m[1] for m in moves]
+            # the closed-form bound screens out candidates that cannot beat the best one
+            if best is None or self._analytic_time(waypoints) < best[0]:
+                segs, bound = self._time(tr, moves, waypoints)
+                total = sum(sg.duration_s for sg in segs)
+                if best is None or total < best[0]:
+                    best = (total, segs, bound, clearance, lift)
+            if best is not None and best[4] <= self.rig.crossing.clearance_m + 1e-9:
+                break  # cleared at the rig's own lift: a path with more stops is not faster
         if best is None:
             raise KinematicsError(
                 f"{tr.kind.value} {tr.from_string.value}->{tr.to_string.value} at u={tr.u_from:.2f}: no path "
                 f"keeps the hair {MIN_CLEARANCE_M * 1000:.0f} mm from every string with a lift up to "
                 f"{MAX_LIFT_M * 1000:.0f} mm")
-        total, segs, waypoints, clearance, lift = best
-        bound = self._lower_bound(tr, np.array(waypoints))
+        total, segs, bound, clearance, lift = best
         if total < bound - 1e-9:
             raise KinematicsError(f"internal: {tr.kind.value} planned in {total:.3f} s, below its bound {bound:.3f} s")
         plan = TransitionPlan(tuple(segs), total, bound, lift, clearance)
         self._cache[key] = plan
         return plan
 
+    def _clear_lift(self, tr: Transition, q_from: np.ndarray, family: str):
+        """(lift, moves, clearance) with the smallest lift (to LIFT_STEP_M) at which `family` keeps
+        the hair clear, or None. Lifts grow geometrically, then the last step is bisected."""
+        def attempt(lift: float):
+            try:
+                moves = self._transition_path(tr, q_from, lift, family)
+            except KinematicsError:
+                if self.profile == "paper":
+                    raise
+                return None  # out of reach or a branch flip at this lift
+            clearance = self._clearance(tr, q_from, moves)
+            ok = clearance is None or clearance >= MIN_CLEARANCE_M or self.profile == "paper"
+            return (lift, moves, clearance) if ok else None
+
+        lo, lift = 0.0, self.rig.crossing.clearance_m
+        while True:
+            found = attempt(lift)
+            if found is not None or lift >= MAX_LIFT_M - 1e-9:
+                break
+            lo, lift = lift, min(MAX_LIFT_M, lift * 1.5)
+        if found is None or lo == 0.0:
+            return found
+        hi = lift
+        while hi - lo > LIFT_STEP_M:
+            mid = 0.5 * (lo + hi)
+            trial = attempt(mid)
+            if trial is not None:
+                found, hi = trial, mid
+            else:
+                lo = mid
+        return found
+
     def _transition_path(self, tr: Transition, q_from: np.ndarray, lift_m: float, family: str):
-        """(segments, joint waypoints) of a transition lifting `lift_m`.
+        """The moves [(kind, q_target, pose_target or None, label)] of a transition lifting `lift_m`.
 
         direct: one joint move straight to above the target, then down (fastest);
         lift_first: up off the string, across, down (where swinging the bow from the
         string would sweep the hair through another string, near the tip);
         cartesian: up, across as a straight tool move (the bow turns about its own
-        place, as a cellist's does; for C<->A at mid-bow), down; paper: the paper's
-        lift, across, reseat."""
+        place, as a cellist's does), down; paper: the paper's lift, across, reseat."""
         down = self.pose_on(tr.to_string, tr.u_to)
         if family == "paper":
             up = self.lifted(tr.from_string, tr.u_from)
             over = self.lifted(tr.to_string, tr.u_to)
-            q_up = self.q_at(up, q_from, f"lift off {tr.from_string.value}")
+            q_up = self._tool_path_end(q_from, up, "lift")
             q_over = self.q_at(over, q_up, f"above {tr.to_string.value}")
-            q_down = self.q_at(down, q_over, f"reseat on {tr.to_string.value}")
-            segs = [self._tool_segment(q_from, q_up, up, "lift"),
-                    self._joint_segment(q_up, q_over, "across"),
-                    self._tool_segment(q_over, q_down, down, "reseat")]
-            return segs, [q_from, q_up, q_over, q_down]
+            q_down = self._tool_path_end(q_over, down, "reseat")
+            return [(MoveKind.MOVEL, q_up, up, "lift"), (MoveKind.MOVEJ, q_over, None, "across"),
+                    (MoveKind.MOVEL, q_down, down, "reseat")]
         over = self.lifted(tr.to_string, tr.u_to, lift_m)
         if family == "direct":
             q_over = self.q_at(over, q_from, f"above {tr.to_string.value}")
             q_down = self.q_at(down, q_over, f"reseat on {tr.to_string.value}")
-            segs = [self._joint_segment(q_from, q_over, "across"), self._joint_segment(q_over, q_down, "reseat")]
-            return segs, [q_from, q_over, q_down]
+            return [(MoveKind.MOVEJ, q_over, None, "across"), (MoveKind.MOVEJ, q_down, None, "reseat")]
         up = self.lifted(tr.from_string, tr.u_from, lift_m)
         q_up = self.q_at(up, q_from, f"lift off {tr.from_string.value}")
         if family == "lift_first":
             q_over = self.q_at(over, q_up, f"above {tr.to_string.value}")
-            across = self._joint_segment(q_up, q_over, "across")
+            across = (MoveKind.MOVEJ, q_over, None, "across")
         else:
-            across = self._tool_segment(q_up, None, over, "across")
-            q_over = across.q_target_rad
+            q_over = self._tool_path_end(q_up, over, "across")
+            across = (MoveKind.MOVEL, q_over, over, "across")
         q_down = self.q_at(down, q_over, f"reseat on {tr.to_string.value}")
-        segs = [self._joint_segment(q_from, q_up, "lift"), across, self._joint_segment(q_over, q_down, "reseat")]
-        return segs, [q_from, q_up, q_over, q_down]
+        return [(MoveKind.MOVEJ, q_up, None, "lift"), across, (MoveKind.MOVEJ, q_down, None, "reseat")]
 
-    def _clearance(self, tr: Transition, segs: list[Segment], waypoints: list[np.ndarray]) -> float | None:
+    def _tool_path(self, q_from: np.ndarray, pose_to: np.ndarray, label: str):
+        """The controller's incremental IK along a straight tool move; KinematicsError on a flip."""
+        res = self.model.ik_path(interpolate_pose(self.model.fk(q_from), pose_to, np.linspace(0, 1, TOOL_PATH_SAMPLES)),
+                                 q_from)
+        if res.branch_flips:
+            raise KinematicsError(f"{label}: the IK branch flips along the straight tool move")
+        return res
+
+    def _tool_path_end(self, q_from: np.ndarray, pose_to: np.ndarray, label: str) -> np.ndarray:
+        return self._tool_path(q_from, pose_to, label).q[-1]
+
+    def _analytic_time(self, waypoints: list[np.ndarray]) -> float:
+        lim = self.rig.limits
+        return sum(straight_line_time(qb - qa, lim.joint_speed_max_rad_s, lim.joint_accel_max_rad_s2)
+                   for qa, qb in zip(waypoints, waypoints[1:]))
+
+    def _time(self, tr: Transition, moves, waypoints: list[np.ndarray]) -> tuple[list[Segment], float]:
+        segs = []
+        for (kind, q_to, pose_to, label), q_a in zip(moves, waypoints):
+            if kind is MoveKind.MOVEJ:
+                segs.append(self._joint_segment(q_a, q_to, label))
+            else:
+                segs.append(self._tool_segment(q_a, q_to, pose_to, label))
+        return self._lower_bound(tr, segs, np.array(waypoints))
+
+    def _clearance(self, tr: Transition, q_from: np.ndarray, moves) -> float | None:
         """Smallest hair-string distance [m] while the bow is off the strings: from the moment the
-        hair is MIN_CLEARANCE_M off the string it leaves to the start of the final reseat (a seated
-        bow is only a few millimetres from its neighbours, so the ends are not counted)."""
-        if self.geometry is None:
+        hair is MIN_CLEARANCE_M off the string it leaves to the start of the final reseat. Before
+        that moment, and during the reseat, no other string may come closer than it was at the
+        start (or is at the end): a seated bow is only a few millimetres from its neighbours."""
+        if self.geometry is None or not self.checks:
             return None
         u = np.linspace(0.0, 1.0, CLEARANCE_SAMPLES)
-        parts = []
-        for seg, qa, qb in zip(segs[:-1], waypoints[:-2], waypoints[1:-1]):  # every move but the reseat
-            if seg.kind is MoveKind.MOVEL:  # straight in tool space
-                T = pose_to_matrix(interpolate_pose(self.model.fk(qa), seg.pose_target, u))
+        frames = []
+        q_a, pose_a = q_from, self.model.fk(q_from)
+        for kind, q_b, pose_b, _ in moves:
+            if kind is MoveKind.MOVEL:  # straight in tool space
+                frames.append(pose_to_matrix(interpolate_pose(pose_a, pose_b, u)))
             else:  # straight in joint space
-                T = self.model.fk_batch(qa + np.outer(u, qb - qa))
-            parts.append(self.geometry.hair_string_distances(T))
-        d = np.concatenate(parts)
-        left = np.flatnonzero(d[:, tr.from_string.order] >= MIN_CLEARANCE_M)
+                frames.append(self.model.fk_batch(q_a + np.outer(u, q_b - q_a)))
+            q_a, pose_a = q_b, (pose_b if pose_b is not None else self.model.fk(q_b))
+        dist = self.geometry.hair_string_distances(np.concatenate(frames))  # one call for the whole path
+        parts = np.split(dist, len(moves))
+        reseat = parts[-1]
+        d = np.concatenate(parts[:-1])
+        i_from, i_to = tr.from_string.order, tr.to_string.order
+        left = np.flatnonzero(d[:, i_from] >= MIN_CLEARANCE_M)
         if left.size == 0:
-            return float(d[:, tr.from_string.order].max())
-        return float(d[left[0]:].min())
+            return float(d[:, i_from].max())
+        free = float(d[left[0]:].min())
+        # before leaving and while landing, the other strings keep their seated distance (or 5 mm)
+        others_start = [j for j in range(4) if j != i_from]
+        start_floor = np.minimum(d[0, others_start], MIN_CLEARANCE_M)
+        early = d[:left[0], others_start]
+        others_end = [j for j in range(4) if j != i_to]
+        end_floor = np.minimum(reseat[-1, others_end], MIN_CLEARANCE_M)
+        late = reseat[:, others_end]
+        margin = min(free - MIN_CLEARANCE_M,
+                     float((early - start_floor).min()) if early.size else np.inf,
+                     float((late - end_floor).min()))
+        return MIN_CLEARANCE_M + margin if margin < 0 else free
 
     def _ticks_up(self, t_s: float) -> float:
         period = self.rig.limits.control_period_s
@@ -319,14 +392,16 @@ class Planner:
         t_ramp = v / a if lead >= v * v / a else t_min / 2
         return Segment(MoveKind.MOVEJ, q_to, None, self._ticks_up(t_min), label, t_ramp / t_min)
 
+    def tool_move(self, q_from: np.ndarray, pose_to: np.ndarray, label: str, min_s: float) -> Segment:
+        """A straight tool move (a seat, lift or reseat) that takes at least `min_s`, longer if the
+        joint limits need it."""
+        seg = self._tool_segment(q_from, None, pose_to, label)
+        return replace(seg, duration_s=max(seg.duration_s, self._ticks_up(min_s)))
+
     def _tool_segment(self, q_from: np.ndarray, q_to: np.ndarray | None, pose_to: np.ndarray, label: str) -> Segment:
         """A straight tool move (movel) timed by TOPP-RA on its IK path, plus the trapezoid's price.
         q_to: the joint target, or None for the end of the controller's incremental IK path."""
-        pose_from = self.model.fk(q_from)
-        n = 61
-        res = self.model.ik_path(interpolate_pose(pose_from, pose_to, np.linspace(0, 1, n)), q_from)
-        if res.branch_flips:
-            raise KinematicsError(f"{label}: the IK branch flips along the straight tool move")
+        res = self._tool_path(q_from, pose_to, label)
         timed = min_time(res.q, self._limits, margin=PLAN_MARGIN)
         if not timed.ok:
             raise KinematicsError(f"{label}: TOPP-RA found no timing for the straight tool move ({timed.message})")
@@ -335,27 +410,56 @@ class Planner:
         q_end = res.q[-1] if q_to is None else q_to
         return Segment(MoveKind.MOVEL, q_end, pose_to, self._ticks_up(timed.duration_s * TOOL_MOVE_SLACK), label, 0.5)
 
-    def _lower_bound(self, tr: Transition, waypoints: np.ndarray) -> float:
-        """Minimum time [s] of the transition's path (straight joint segments, rest to rest) at the
-        full limits: the closed form TOPP-RA reproduces on straight lines. TOPP-RA with the torque
-        constraint is run per string pair and coarse bow place (memoised) to show the torques do
-        not bind; where they do, that time is the bound."""
+    def _torque_ratio(self, q_from: np.ndarray, seg: Segment) -> float:
+        """Largest |tau| / tau_max (RNEA, gravity and payload) along a planned joint move."""
+        lead = float(np.max(np.abs(seg.q_target_rad - q_from)))
+        if lead < MIN_DISTANCE:
+            return 0.0
+        a, v = trapezoid_av(lead, seg.duration_s, seg.ramp_fraction * seg.duration_s)
+        prof = move_profile(lead, a, v, seg.duration_s)
+        t = np.linspace(0.0, seg.duration_s, TORQUE_SAMPLES)
+        direction = (seg.q_target_rad - q_from) / lead
+        q = q_from + np.outer(prof.s(t), direction)
+        tau = self.model.rnea_batch(q, np.outer(prof.sd(t), direction), np.outer(prof.sdd(t), direction))
+        return float(np.max(np.abs(tau) / self.rig.limits.joint_torque_max_n_m))
+
+    def _torque_safe(self, q_from: np.ndarray, seg: Segment) -> tuple[Segment, bool]:
+        """The segment, slowed until its torques are within the limits x margin; (segment, slowed)."""
+        slowed = False
+        for _ in range(8):
+            ratio = self._torque_ratio(q_from, seg)
+            if ratio <= PLAN_MARGIN:
+                return seg, slowed
+            slowed = True
+            seg = replace(seg, duration_s=self._ticks_up(seg.duration_s * math.sqrt(ratio / PLAN_MARGIN) * 1.02))
+        raise KinematicsError(f"{seg.label}: the joint torques stay above the limits however slowly it moves "
+                              f"({ratio:.2f} of the limit): gravity alone is too much here")
+
+    def _lower_bound(self, tr: Transition, segs: list[Segment], waypoints: np.ndarray) -> tuple[list[Segment], float]:
+        """(segments made torque-safe, minimum time [s] of the transition's path).
+
+        The path is straight joint segments, rest to rest; at the full speed and acceleration
+        limits its minimum time has a closed form, which TOPP-RA reproduces on straight lines.
+        Torques are screened on the planned trapezoids (RNEA); where they bind, TOPP-RA with the
+        torque constraint gives that segment's bound (memoised per string pair and bow region)."""
         lim = self._limits
         bound = 0.0
-        for i, (qa, qb) in enumerate(zip(waypoints, waypoints[1:])):
+        out = []
+        for i, (seg, qa, qb) in enumerate(zip(segs, waypoints, waypoints[1:])):
             analytic = straight_line_time(qb - qa, lim.qd_max, lim.qdd_max)
-            key = ("torque", self.profile, tr.from_string, tr.to_string, i, round(tr.u_from * 4), round(tr.u_to * 4))
-            if key not in self._cache:
-                res = min_time(np.array([qa, qb]), lim, model=self.model, margin=TORQUE_CHECK_MARGIN)
-                if not res.ok:
-                    raise KinematicsError(f"{tr.kind.value} {tr.from_string.value}->{tr.to_string.value}: "
-                                          f"TOPP-RA found no timing within the torque limits ({res.message})")
-                # ratio to the same problem without torques: > 1 means the torque binds
-                plain = min_time(np.array([qa, qb]), lim, margin=TORQUE_CHECK_MARGIN)
-                self._cache[key] = res.duration_s / plain.duration_s if plain.duration_s > 0 else 1.0
-                self.toppra_solves += 2
-            bound += analytic * max(1.0, self._cache[key])
-        return bound
+            if seg.kind is MoveKind.MOVEJ and self.checks:
+                seg, slowed = self._torque_safe(qa, seg)
+                if slowed:
+                    key = ("torque", self.profile, tr.from_string, tr.to_string, i,
+                           round(tr.u_from * 4), round(tr.u_to * 4))
+                    if key not in self._cache:
+                        res = min_time(np.array([qa, qb]), lim, model=self.model, margin=1.0)
+                        self.toppra_solves += 1
+                        self._cache[key] = res.duration_s if res.ok else analytic
+                    analytic = max(analytic, self._cache[key])
+            bound += analytic
+            out.append(seg)
+        return out, bound
 
     @property
     def _limits(self) -> JointLimits:

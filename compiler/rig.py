@@ -184,8 +184,13 @@ def load_rig(path: str | Path) -> Rig:
         raise RigError(f"cannot read rig file: {exc.strerror}", path=p) from None
     try:
         data = yaml.safe_load(data_bytes.decode("utf-8"))
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise RigError(f"not valid YAML: {str(exc).splitlines()[0]}", path=p) from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise RigError(f"not valid YAML{where}: {problem}", path=p) from None
+    except UnicodeDecodeError:
+        raise RigError("not valid YAML: the file is not UTF-8 text", path=p) from None
     if not isinstance(data, Mapping):
         raise RigError("a rig file must be a YAML mapping", path=p)
     return rig_from_dict(data, path=p, sha256=hashlib.sha256(data_bytes).hexdigest())

@@ -92,11 +92,14 @@ safe_joints_rad: [-2.425796, -0.622472, 1.273577, -1.439409, -1.432306, -2.70367
 # --- fitted geometry (appended by compiler/sim/rigfit.py; do not edit by hand) ---
 # The taught poses fix neither the hair's place on the TCP nor the strings.
 # rigfit.py fits them (least squares): at each taught waypoint the hair
-# (a capsule fixed in the tool frame) touches its string and clears the
-# neighbours; strings nearly parallel, crossed at right angles, on the
-# bridge's arc with a cello's spacing; the bow moves along its own axis.
-# Gauges, bridge distance, string and hair lengths and the body solids are
-# those of a full-size cello. `cellocc rig check` prints the residuals.
+# (a capsule fixed in the tool frame) touches its string (0.1 mm) and clears
+# the neighbours (3 mm), and loosely (2 mm) along the taught lines; strings
+# nearly parallel, crossed at right angles, on the bridge's arc with a
+# cello's spacing; the bow moves along its own axis; the flange faces the
+# strings 15 mm behind the hair. Gauges, bridge distance, string and hair
+# lengths and the body solids are those of a full-size cello. Points are in
+# the base frame [m] unless named *_tcp_m (tool frame); solids are boxes in
+# the cello frame T_base_cello. `cellocc rig check` prints the residuals.
 cello:
   fitted_by: compiler/sim/rigfit.py (cellocc rig check --write)
   hair:

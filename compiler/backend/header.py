@@ -10,7 +10,8 @@ from dataclasses import dataclass
 from compiler.errors import ScriptError
 
 HEADER_VERSION = 1
-NOTE_COLUMNS = ("index", "pitch", "name", "string", "bowing", "onset_s", "duration_s", "bar", "beat")
+NOTE_COLUMNS = ("index", "pitch", "name", "string", "bowing", "onset_s", "duration_s", "bar", "beat",
+                "planned_onset_s")
 
 
 @dataclass(frozen=True, slots=True)
@@ -26,6 +27,7 @@ class NoteRow:
     duration_s: float
     bar: int
     beat: float
+    planned_onset_s: float | None = None  # where the program starts the note, if not on the score's onset
 
     @property
     def end_s(self) -> float:
@@ -106,10 +108,11 @@ def parse_header(text: str, path: str = "<script>") -> ScriptHeader:
         try:
             if key == "note":
                 cols = value.split()
-                if len(cols) != len(NOTE_COLUMNS):
+                if len(cols) not in (len(NOTE_COLUMNS) - 1, len(NOTE_COLUMNS)):
                     raise ValueError(f"expected {len(NOTE_COLUMNS)} columns, got {len(cols)}")
+                planned = float(cols[9]) if len(cols) == len(NOTE_COLUMNS) else None
                 notes.append(NoteRow(int(cols[0]), int(cols[1]), cols[2], cols[3], cols[4],
-                                     float(cols[5]), float(cols[6]), int(cols[7]), float(cols[8])))
+                                     float(cols[5]), float(cols[6]), int(cols[7]), float(cols[8]), planned))
             elif key == "event":
                 code, kind, *detail = value.split()
                 events.append(EventCode(int(code), kind, " ".join(detail)))

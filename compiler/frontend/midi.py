@@ -210,13 +210,20 @@ def _choose_part(parts: list[Part], track: str | None, path: str, midi_type: int
 def _monophonic(raw: tuple[_RawNote, ...], tempo: TempoMap, meter: _Meter, chords: str,
                 tempo_scale: float, path: str, diags: list[Diagnostic]) -> tuple[ScoreNote, ...]:
     tpb = tempo.ticks_per_beat
+    played = [n for n in raw if n.end_tick > n.start_tick]
+    # score time 0 is the first sounding note's onset; every place is given on that clock
+    origin_s = tempo.seconds(min(n.start_tick for n in played)) if played else 0.0
+
+    def score_s(tick: int) -> float:
+        return (tempo.seconds(tick) - origin_s) / tempo_scale
+
     kept: list[_RawNote] = []
     for n in sorted(raw, key=lambda n: (n.start_tick, n.pitch)):
         if n.end_tick <= n.start_tick:
             bar, beat = meter.bar_beat(n.start_tick)
             diags.append(Diagnostic(Level.WARNING, "zero-length-note",
                                     f"{note_name(n.pitch)} has zero length and is dropped",
-                                    Where(bar=bar, beat=beat, time_s=tempo.seconds(n.start_tick) / tempo_scale)))
+                                    Where(bar=bar, beat=beat, time_s=score_s(n.start_tick))))
             continue
         kept.append(n)
     # Chords: notes that start on the same tick.
@@ -230,7 +237,7 @@ def _monophonic(raw: tuple[_RawNote, ...], tempo: TempoMap, meter: _Meter, chord
         if len(group) > 1:
             bar, beat = meter.bar_beat(group[0].start_tick)
             pitches = ", ".join(note_name(g.pitch) for g in group)
-            where = Where(bar=bar, beat=beat, time_s=tempo.seconds(group[0].start_tick) / tempo_scale)
+            where = Where(bar=bar, beat=beat, time_s=score_s(group[0].start_tick))
             if chords == "error":
                 raise ScoreError(f"chord {pitches}: cellocc plays one line; use --chords top or --chords bottom "
                                  "to keep one voice", path=path, where=where)
@@ -242,7 +249,6 @@ def _monophonic(raw: tuple[_RawNote, ...], tempo: TempoMap, meter: _Meter, chord
         i = j + 1
     if not line:
         raise ScoreError("the score has no notes of non-zero length", path=path)
-    origin_s = tempo.seconds(line[0].start_tick)
     notes: list[ScoreNote] = []
     for k, n in enumerate(line):
         end_tick = n.end_tick
@@ -254,12 +260,11 @@ def _monophonic(raw: tuple[_RawNote, ...], tempo: TempoMap, meter: _Meter, chord
                 diags.append(Diagnostic(
                     Level.WARNING, "overlap-truncated",
                     f"{note_name(n.pitch)} overlaps the next note by {overlap_s * 1000:.0f} ms and is cut to a "
-                    "legato join", Where(note=k, bar=bar, beat=beat,
-                                         time_s=(tempo.seconds(n.start_tick) - origin_s) / tempo_scale)))
+                    "legato join", Where(note=k, bar=bar, beat=beat, time_s=score_s(n.start_tick))))
             end_tick = nxt
         bar, beat = meter.bar_beat(n.start_tick)
-        onset = (tempo.seconds(n.start_tick) - origin_s) / tempo_scale
-        end = (tempo.seconds(end_tick) - origin_s) / tempo_scale
+        onset = score_s(n.start_tick)
+        end = score_s(end_tick)
         notes.append(ScoreNote(index=k, pitch=n.pitch, velocity=n.velocity, onset_s=ScoreSeconds(onset),
                                duration_s=end - onset, onset_beats=n.start_tick / tpb,
                                duration_beats=(end_tick - n.start_tick) / tpb, bar=bar, beat=beat))

@@ -42,9 +42,12 @@ def build_midi(tracks: list[Track], *, tempi: list[tuple[float, float]] = ((0.0,
         for n in tr.notes:
             onset, dur, pitch = n[0], n[1], n[2]
             vel = n[3] if len(n) > 3 else 80
-            # note-offs sort before note-ons at the same tick (priority 2 < 3)
+            # note-offs sort before note-ons at the same tick (priority 2 < 3), except a
+            # zero-length note's own note-off, which must follow its note-on (4)
+            off_priority = 4 if tick(onset + dur) == tick(onset) else 2
             ev.append((tick(onset), 3, mido.Message("note_on", note=pitch, velocity=vel, channel=tr.channel)))
-            ev.append((tick(onset + dur), 2, mido.Message("note_off", note=pitch, velocity=0, channel=tr.channel)))
+            ev.append((tick(onset + dur), off_priority,
+                       mido.Message("note_off", note=pitch, velocity=0, channel=tr.channel)))
         return ev
 
     def to_track(ev: list[tuple[int, int, mido.Message]]) -> mido.MidiTrack:

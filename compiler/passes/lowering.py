@@ -47,6 +47,7 @@ def event_table() -> tuple[tuple[int, str, str], ...]:
 class _Builder:
     period_s: float
     instrs: list
+    fk: object  # q (6,) -> TCP pose (6,): where a joint move leaves the tool
     tick: int = 0
     q: np.ndarray | None = None
     pose: np.ndarray | None = None
@@ -72,8 +73,7 @@ class _Builder:
                                     a, v, label))
         self.tick = end_tick
         self.q = q
-        if pose is not None:
-            self.pose = pose
+        self.pose = pose if pose is not None else self.fk(q)
 
     def wait(self, end_tick: int, label: str) -> None:
         if end_tick > self.tick:
@@ -92,7 +92,7 @@ class Lower:
         pl = self.planner
         period = rig.limits.control_period_s
         lim = rig.limits
-        b = _Builder(period, [], 0, rig.safe_joints_rad.copy(), None)
+        b = _Builder(period, [], pl.model.fk, 0, rig.safe_joints_rad.copy(), None)
         first = perf.notes[0]
         for s in {pn.string for pn in perf.notes}:
             pl.check_line(s)
@@ -109,9 +109,8 @@ class Lower:
         b.instrs.append(Comment("approach from the safe pose"))
         b.move(MoveKind.MOVEJ, q_above, None, b.tick + max(1, math.ceil(t_app / period)), "approach",
                JOINT_RAMP_FRACTION)
-        b.pose = above
-        q_seat = pl.q_at(seat, q_above, "seat on the first note")
-        b.move(MoveKind.MOVEL, q_seat, seat, b.tick + math.ceil(rig.rests.lift_time_s / period), "seat", 0.5)
+        sg = pl.tool_move(q_above, seat, "seat on the first note", rig.rests.lift_time_s)
+        b.move(MoveKind.MOVEL, sg.q_target_rad, seat, b.tick + round(sg.duration_s / period), "seat", 0.5)
         start_tick = b.tick
 
         def at(t_s: float) -> int:
@@ -130,8 +129,8 @@ class Lower:
         b.instrs.append(Comment("lift clear and return to the safe pose"))
         off = b.pose.copy()
         off[:3] += rig.crossing.lift_direction * max(rig.rests.lift_clearance_m, rig.crossing.clearance_m)
-        q_off = pl.q_at(off, b.q, f"lift after note {last.note.index}")
-        b.move(MoveKind.MOVEL, q_off, off, b.tick + math.ceil(rig.rests.lift_time_s / period), "lift off", 0.5)
+        sg = pl.tool_move(b.q, off, f"lift after note {last.note.index}", rig.rests.lift_time_s)
+        b.move(MoveKind.MOVEL, sg.q_target_rad, off, b.tick + round(sg.duration_s / period), "lift off", 0.5)
         lead = float(np.max(np.abs(rig.safe_joints_rad - b.q)))
         t_ret = trapezoid_time(lead, lim.approach_accel_rad_s2, lim.approach_speed_rad_s)
         b.move(MoveKind.MOVEJ, rig.safe_joints_rad.copy(), None, b.tick + max(1, math.ceil(t_ret / period)),
@@ -172,15 +171,20 @@ class Lower:
             b.mark(nxt, EVENT_REST, f"rest before note {nxt}")
             b.wait(end, f"rest before note {nxt}")
             return
-        b.mark(nxt, EVENT_REST_LIFTED, f"rest before note {nxt} (lifted)")
-        lift_ticks = math.ceil(rig.rests.lift_time_s / b.period_s)
         on = b.pose.copy()
         up = on.copy()
         up[:3] += rig.crossing.lift_direction * rig.rests.lift_clearance_m
         q_on = b.q
-        q_up = pl.q_at(up, q_on, f"lift for the rest before note {nxt}")
-        b.move(MoveKind.MOVEL, q_up, up, b.tick + lift_ticks, "rest lift", 0.5)
-        b.wait(end - lift_ticks, "rest")
+        lift = pl.tool_move(q_on, up, f"lift for the rest before note {nxt}", rig.rests.lift_time_s)
+        down = pl.tool_move(lift.q_target_rad, on, f"reseat after the rest before note {nxt}", rig.rests.lift_time_s)
+        up_ticks, down_ticks = round(lift.duration_s / b.period_s), round(down.duration_s / b.period_s)
+        if up_ticks + down_ticks >= end - b.tick:  # the arm cannot lift and reseat in time: stay on the string
+            b.mark(nxt, EVENT_REST, f"rest before note {nxt}")
+            b.wait(end, f"rest before note {nxt}")
+            return
+        b.mark(nxt, EVENT_REST_LIFTED, f"rest before note {nxt} (lifted)")
+        b.move(MoveKind.MOVEL, lift.q_target_rad, up, b.tick + up_ticks, "rest lift", 0.5)
+        b.wait(end - down_ticks, "rest")
         b.move(MoveKind.MOVEL, q_on, on, end, "rest reseat", 0.5)
 
     @staticmethod

@@ -40,8 +40,14 @@ def _left(u: float, bow: Bow) -> float:
     return 1.0 - u if bow is Bow.DOWN else u
 
 
+# Bow places are kept on a grid of 1/1000 of the bow (under half a millimetre): the
+# planner then meets the same places again and again and plans each transition once.
+U_GRID = 1000
+
+
 def _advance(u: float, bow: Bow, frac: float) -> float:
-    return min(1.0, u + frac) if bow is Bow.DOWN else max(0.0, u - frac)
+    end = min(1.0, u + frac) if bow is Bow.DOWN else max(0.0, u - frac)
+    return round(end * U_GRID) / U_GRID
 
 
 @dataclass(frozen=True)

@@ -4,9 +4,9 @@ MuJoCo's collision pass (every geom has a margin of `COLLISION_MARGIN_M`)
 reports each filtered pair closer than the margin with its distance. After
 a check at sample k whose nearest pair is `gap` away, nothing can touch
 until the geoms have moved `gap / 2` between them. How far each geom moves
-per sample is bounded in numpy for the whole trajectory at once (its
-bounding sphere's centre displacement plus radius times the change of its
-body's rotation, from the DH chain), so the next check is the first sample
+per sample is bounded in numpy for the whole trajectory at once (for each
+DH frame carrying geoms, its origin's displacement plus its reach times the
+change of its rotation), so the next check is the first sample
 where the accumulated bound reaches `gap / 2`: every sample is covered, and
 far from everything the checks are tens of samples apart.
 """
@@ -27,7 +27,8 @@ _MIN_STEP_GAP_M = 1e-4
 
 @dataclass(frozen=True, slots=True)
 class Contact:
-    """One unwanted contact at sample `k`: the two bodies (geom names when named) and the depth [m]."""
+    """One unwanted contact at sample `k`: the two parts (geom names, else body names; the moving
+    part first) and the penetration depth [m]."""
 
     k: int
     what1: str
@@ -43,28 +44,34 @@ class CollisionScan:
     checks: int
 
 
-def _dh_batch(theta: NDArray[np.float64], d: float, a: float, alpha: float) -> NDArray[np.float64]:
-    """Rz(θ)·Tz(d)·Tx(a)·Rx(α) for angles (n,) -> (n, 4, 4)."""
-    ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
-    T = np.zeros(theta.shape + (4, 4))
-    T[:, 0, 0], T[:, 0, 1], T[:, 0, 2], T[:, 0, 3] = ct, -st * ca, st * sa, a * ct
-    T[:, 1, 0], T[:, 1, 1], T[:, 1, 2], T[:, 1, 3] = st, ct * ca, -ct * sa, a * st
-    T[:, 2, 1], T[:, 2, 2], T[:, 2, 3], T[:, 3, 3] = sa, ca, d, 1.0
-    return T
+def _fixed_dh(k: int) -> NDArray[np.float64]:
+    """F_k = Tz(d)·Tx(a)·Rx(α) (4, 4) of DH row k (0-based): A_k(θ) = Rz(θ)·F_k."""
+    d, a, al = UR5E_DH.d_m[k], UR5E_DH.a_m[k], UR5E_DH.alpha_rad[k]
+    F = np.eye(4)
+    F[:3, 3] = [a, 0.0, d]
+    F[1:3, 1:3] = [[np.cos(al), -np.sin(al)], [np.sin(al), np.cos(al)]]
+    return F
 
 
-def body_transforms(q_rad: NDArray[np.float64], T_flange_tcp: NDArray[np.float64]) -> NDArray[np.float64]:
-    """World transforms (7, n, 4, 4) of the moving bodies shoulder..wrist_3 and the bow, for joints (n, 6).
+_F = [_fixed_dh(k) for k in range(6)]
 
-    Body k (1..6) is DH frame k-1 turned by joint k, as in the scene; the bow is the TCP frame.
+
+def dh_frames(q_rad: NDArray[np.float64]) -> NDArray[np.float64]:
+    """DH frames 1..6 in the base frame (6, n, 4, 4) for joints (n, 6) [rad]; frame 6 is the flange.
+
+    T_k = T_{k-1}·Rz(θ_k)·F_k: the turn only mixes two columns, then one
+    matrix product with a constant (a single BLAS call for all samples).
     """
     n = len(q_rad)
-    out = np.empty((7, n, 4, 4))
+    out = np.empty((6, n, 4, 4))
     T = np.broadcast_to(np.eye(4), (n, 4, 4))
     for k in range(6):
-        out[k] = T @ _dh_batch(q_rad[:, k], 0.0, 0.0, 0.0)  # Rz(q_k)
-        T = T @ _dh_batch(q_rad[:, k], UR5E_DH.d_m[k], UR5E_DH.a_m[k], UR5E_DH.alpha_rad[k])
-    out[6] = T @ T_flange_tcp
+        c, s = np.cos(q_rad[:, k])[:, None], np.sin(q_rad[:, k])[:, None]
+        M = T.copy()
+        M[:, :, 0] = c * T[:, :, 0] + s * T[:, :, 1]
+        M[:, :, 1] = c * T[:, :, 1] - s * T[:, :, 0]
+        np.matmul(M, _F[k], out=out[k])
+        T = out[k]
     return out
 
 
@@ -77,12 +84,37 @@ class CollisionChecker:
         self.T_flange_tcp = np.asarray(T_flange_tcp, dtype=float)
         names = list(BODY_NAMES[1:]) + ["bow"]
         body_ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in names]
-        self._geoms: list[tuple[int, NDArray[np.float64], float]] = []  # (moving body slot, centre, radius)
+        # Body k+1 = DH frame k+1 · F_k⁻¹ (F_k = _fixed_dh(k)), the bow = DH frame 6 · T_flange_tcp:
+        # so every moving geom centre is a fixed point of one DH frame.
+        in_frame = [np.linalg.inv(F) for F in _F] + [self.T_flange_tcp]
+        # frame_of[g]: the DH frame (0..5) geom g moves with, -1 if it is static. Per frame, a
+        # reference point (in the frame, the middle of its geoms) and how far from it they
+        # extend, reach_m [m] (0: the frame carries no geoms).
+        self._frame_of = np.full(model.ngeom, -1)
+        spheres: dict[int, list[tuple[NDArray[np.float64], float]]] = {}
         for g in range(model.ngeom):
             b = int(model.geom_bodyid[g])
             if b in body_ids:
-                self._geoms.append((body_ids.index(b), model.geom_pos[g].copy(), float(model.geom_rbound[g])))
+                slot = body_ids.index(b)
+                c = in_frame[slot][:3, :3] @ model.geom_pos[g] + in_frame[slot][:3, 3]
+                k = min(slot, 5)
+                self._frame_of[g] = k
+                spheres.setdefault(k, []).append((c, float(model.geom_rbound[g])))
+        self._ref = np.zeros((6, 3))
+        self._reach_m = np.zeros(6)
+        for k, balls in spheres.items():
+            centres = np.array([c for c, _ in balls])
+            radii = np.array([r for _, r in balls])
+            lo, hi = (centres - radii[:, None]).min(axis=0), (centres + radii[:, None]).max(axis=0)
+            self._ref[k] = (lo + hi) / 2.0
+            self._reach_m[k] = float(np.max(np.linalg.norm(centres - self._ref[k], axis=1) + radii))
         self._names = [self._label(g) for g in range(model.ngeom)]
+        self._moving = np.isin(model.geom_bodyid, body_ids)
+
+    @property
+    def frame_of_geom(self) -> NDArray[np.int64]:
+        """(ngeom,): the DH frame index (0..5) each geom moves with, -1 for static geoms."""
+        return self._frame_of
 
     def _label(self, g: int) -> str:
         name = mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, g)
@@ -90,49 +122,73 @@ class CollisionChecker:
             return name
         return mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, int(self.model.geom_bodyid[g])) or f"geom {g}"
 
-    def motion_bound_m(self, q_rad: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Upper bound [m] of how far any moving geom point travels from sample k-1 to k, shape (n,) (0 at k=0)."""
-        W = body_transforms(q_rad, self.T_flange_tcp)
-        dR = np.linalg.norm(np.diff(W[:, :, :3, :3], axis=1), axis=(2, 3))  # (7, n-1) Frobenius
-        bound = np.zeros(len(q_rad))
-        for slot, centre, radius in self._geoms:
-            c = W[slot, :, :3, :3] @ centre + W[slot, :, :3, 3]
-            step = np.linalg.norm(np.diff(c, axis=0), axis=1) + radius * dR[slot]
-            np.maximum(bound[1:], step, out=bound[1:])
+    def motion_bounds_m(self, W: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Per DH frame, an upper bound [m] of how far its geoms' points travel from sample k-1 to k:
+        (6, n) for frames (6, n, 4, 4) of `dh_frames`, 0 at k = 0 and for frames without geoms.
+
+        A point at distance ρ from the frame's reference point c moves at most
+        |Δc| + ρ·‖ΔR‖₂, and for rotations ‖ΔR‖₂ = ‖ΔR‖_F / √2 (= 2 sin(θ/2) of the turn θ).
+        """
+        bound = np.zeros(W.shape[:2])
+        for k in np.flatnonzero(self._reach_m):
+            R, p = W[k, :, :3, :3], W[k, :, :3, 3]
+            c = R @ self._ref[k] + p
+            dR = R[1:] - R[:-1]
+            dc = c[1:] - c[:-1]
+            turn = np.sqrt(np.einsum("nij,nij->n", dR, dR) / 2.0)
+            bound[k, 1:] = np.sqrt(np.einsum("ni,ni->n", dc, dc)) + self._reach_m[k] * turn
         return bound
 
-    def _check(self, q: NDArray[np.float64]) -> tuple[float, list[tuple[int, int, float]]]:
-        """Nearest gap [m] (capped at the margin) and the penetrating pairs at joints q (6,)."""
+    def _check(self, q: NDArray[np.float64]) -> tuple[NDArray[np.float64], list[tuple[int, int, float]]]:
+        """Per DH frame, how far its geoms may move before anything could touch [m] (6,), and the
+        penetrating pairs, at joints q (6,).
+
+        A pair `dist` apart with a static partner allows `dist`; two moving
+        geoms allow `dist / 2` each; no reported pair means at least the margin.
+        """
         d = self.data
         d.qpos[:] = q
         mujoco.mj_kinematics(self.model, d)
         mujoco.mj_collision(self.model, d)
+        allow = np.full(6, COLLISION_MARGIN_M / 2.0)
         if d.ncon == 0:
-            return COLLISION_MARGIN_M, []
+            return allow, []
         dist = d.contact.dist[: d.ncon]
-        gap = float(min(dist.min(), COLLISION_MARGIN_M))
-        if gap >= 0:
-            return gap, []
         geom = d.contact.geom[: d.ncon]
-        return gap, [(int(a), int(b), float(x)) for (a, b), x in zip(geom, dist) if x < 0]
+        f1, f2 = self._frame_of[geom[:, 0]], self._frame_of[geom[:, 1]]
+        share = np.where((f1 >= 0) & (f2 >= 0), dist / 2.0, dist)
+        for f in (f1, f2):
+            m = f >= 0
+            np.minimum.at(allow, f[m], share[m])
+        pen = [(int(a), int(b), float(x)) for (a, b), x in zip(geom, dist) if x < 0] if dist.min() < 0 else []
+        return allow, pen
 
-    def scan(self, q_rad: NDArray[np.float64], every_sample: bool = False) -> CollisionScan:
-        """Unwanted contacts along joints (n, 6) [rad]; every_sample checks all samples (for tests)."""
-        cum = np.cumsum(self.motion_bound_m(q_rad))
+    def scan(self, q_rad: NDArray[np.float64], frames: NDArray[np.float64] | None = None,
+             every_sample: bool = False) -> CollisionScan:
+        """Unwanted contacts along joints (n, 6) [rad] (frames: their `dh_frames`, if already computed);
+        every_sample checks all samples (for tests)."""
+        W = dh_frames(q_rad) if frames is None else frames
+        cum = np.cumsum(self.motion_bounds_m(W), axis=1)  # (6, n)
+        active = np.flatnonzero(self._reach_m)
         n = len(q_rad)
         contacts: list[Contact] = []
         k, checks = 0, 0
         while k < n:
-            gap, pen = self._check(q_rad[k])
+            allow, pen = self._check(q_rad[k])
             checks += 1
             seen: set[tuple[str, str]] = set()
             for a, b, x in pen:
-                pair = tuple(sorted((self._names[a], self._names[b])))
+                # The moving part first ("wrist_3 touches c_bout"), then by name.
+                a, b = sorted((a, b), key=lambda g: (not self._moving[g], self._names[g]))
+                pair = (self._names[a], self._names[b])
                 if pair not in seen:
                     seen.add(pair)
                     contacts.append(Contact(k, pair[0], pair[1], -x))
-            if every_sample or gap < _MIN_STEP_GAP_M:
+            if every_sample or allow.min() < _MIN_STEP_GAP_M:
                 k += 1
-            else:
-                k = max(k + 1, int(np.searchsorted(cum, cum[k] + gap / 2.0, side="left")))
+                continue
+            nxt = n
+            for f in active:
+                nxt = min(nxt, int(np.searchsorted(cum[f], cum[f, k] + allow[f], side="left")))
+            k = max(k + 1, nxt)
         return CollisionScan(tuple(contacts), checks)

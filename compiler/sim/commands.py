@@ -79,6 +79,10 @@ def run_verify(args) -> int:
         raise ScriptError(f"cannot read script: {exc.strerror}", path=args.script) from None
     except UnicodeDecodeError as exc:
         raise ScriptError(f"not ASCII (byte {exc.start}): a URScript program is ASCII only", path=args.script) from None
+    if args.video:
+        from compiler.sim.render import check_video_path
+
+        check_video_path(args.video)
     rig = load_rig(_target(args))
     verifier = Verifier(rig.raw, rig.path)
     result = verifier.verify(text, args.script)
@@ -94,7 +98,7 @@ def run_verify(args) -> int:
     if args.plot:
         from compiler.sim.render import save_plot
 
-        save_plot(result, args.plot)
+        save_plot(verifier, result, args.plot)
     if args.video:
         from compiler.sim.render import save_video
 

@@ -22,8 +22,11 @@ STRING_COLOURS = {"A": "tab:red", "D": "tab:orange", "G": "tab:green", "C": "tab
 PLOT_MAX_DISTANCE_MM = 40.0
 
 
-def save_plot(result: VerifyResult, path: str | Path) -> None:
-    """Write a PNG: bow position [m] and hair-string distances [mm] against score time [s]."""
+def save_plot(verifier: Verifier, result: VerifyResult, path: str | Path) -> None:
+    """Write a PNG: bow position [m] and hair-string distances [mm] against score time [s].
+
+    The bow position is where the string nearest the hair meets it, from the frog end.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -32,7 +35,9 @@ def save_plot(result: VerifyResult, path: str | Path) -> None:
     m = result.measurements
     t = m.trace.time_s - result.header.program_start_s
     fig, (ax_u, ax_d) = plt.subplots(2, 1, sharex=True, figsize=(12, 6.5), constrained_layout=True)
-    ax_u.plot(t, m.bow_position_m, color="k", lw=0.8)
+    nearest = np.argmin(m.hair_string_m, axis=1)
+    bow_u = verifier.geometry.hair_contact_u(m.T_base_tcp)[np.arange(len(t)), nearest]
+    ax_u.plot(t, bow_u, color="k", lw=0.8)
     ax_u.set_ylabel("bow position on the hair [m]\n(0 = frog end)")
     for k, s in enumerate(STRING_NAMES):
         ax_d.plot(t, np.clip(m.hair_string_m[:, k] * 1000, -5, PLOT_MAX_DISTANCE_MM), color=STRING_COLOURS[s], lw=0.8, label=s)
@@ -54,22 +59,30 @@ def save_plot(result: VerifyResult, path: str | Path) -> None:
     plt.close(fig)
 
 
+def check_video_path(path: str | Path) -> None:
+    """CelloccError unless `path` is a .gif, or an .mp4 with imageio importable (checked before replaying)."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in (".gif", ".mp4"):
+        raise CelloccError(f"video must be .gif or .mp4, got {Path(path).name!r}")
+    if suffix == ".mp4":
+        try:
+            import imageio.v2  # noqa: F401
+        except ImportError:
+            raise CelloccError("an .mp4 video needs imageio and imageio-ffmpeg (pip install imageio imageio-ffmpeg); "
+                               "or write a .gif") from None
+
+
 def save_video(verifier: Verifier, result: VerifyResult, path: str | Path, fps: float = 30.0,
                size: tuple[int, int] = (640, 480)) -> int:
     """Render the replay to `path` (.gif or .mp4) at `fps`, with a progress bar on stderr; returns frames."""
     import mujoco
 
+    check_video_path(path)
     path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in (".gif", ".mp4"):
-        raise CelloccError(f"video must be .gif or .mp4, got {path.name!r}")
     writer = None
-    if suffix == ".mp4":
-        try:
-            import imageio.v2 as iio
-        except ImportError:
-            raise CelloccError("an .mp4 video needs imageio and imageio-ffmpeg (pip install imageio imageio-ffmpeg); "
-                               "or write a .gif") from None
+    if path.suffix.lower() == ".mp4":
+        import imageio.v2 as iio
+
         writer = iio.get_writer(str(path), fps=fps, codec="libx264")
     trace = result.measurements.trace
     ticks = np.arange(0, trace.n, max(1, int(round(1.0 / (fps * trace.period_s)))))
@@ -83,7 +96,7 @@ def save_video(verifier: Verifier, result: VerifyResult, path: str | Path, fps: 
     try:
         for i, k in enumerate(ticks):
             data.qpos[:] = trace.q_rad[k]
-            mujoco.mj_kinematics(model, data)
+            mujoco.mj_forward(model, data)  # the renderer needs cameras and lights too, not just geoms
             renderer.update_scene(data, camera="overview")
             rgb = renderer.render()
             if writer is not None:

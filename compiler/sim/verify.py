@@ -17,7 +17,7 @@ Tolerances (module constants, see docs/verify.md):
 - a crossing must, at some instant, hold the hair CROSSING_CLEARANCE_M off
   every string, and never pass closer than that to a string it crosses over;
 - onsets within ONSET_TOLERANCE_S of the plan (the note table, or the
-  header's `planned-onsets-s` where the compiler deliberately starts late);
+  note table's `planned_onset_s` where the compiler deliberately starts late);
 - joint position, speed, acceleration and TCP speed limits: the rig's `robot:`.
 """
 from __future__ import annotations
@@ -37,7 +37,7 @@ from compiler.kinematics.pose import pose_to_matrix
 from compiler.kinematics.ur5e import UR5eModel
 from compiler.rig import Rig, rig_from_dict
 from compiler.sim.cello_geometry import STRING_NAMES, CelloGeometry
-from compiler.sim.collisions import CollisionChecker
+from compiler.sim.collisions import CollisionChecker, dh_frames
 from compiler.sim.replay import Trace, replay
 from compiler.sim.scene import JOINT_NAMES, scene_xml
 
@@ -87,8 +87,8 @@ class Measurements:
     """What the replay measured; see `report`."""
 
     trace: Trace
+    T_base_tcp: NDArray[np.float64]  # (n, 4, 4)
     hair_string_m: NDArray[np.float64]  # (n, 4)
-    bow_position_m: NDArray[np.float64]  # (n,) contact along the hair of the string nearest it
     segments: tuple[Segment, ...]
     note_onset_s: dict[int, float]  # score clock
     note_end_s: dict[int, float]
@@ -162,10 +162,14 @@ class Verifier:
         lim = self.rig.limits
         trace = replay(text, path, header, self.model, self.rig.safe_joints_rad, lim.control_period_s,
                        self.rig.tool.payload_kg, self.rig.tool.payload_cog_m)
+        t_replayed = time.perf_counter()
         meas, fails = self._measure(trace, header, path)
-        elapsed = time.perf_counter() - t_start
-        report = self._report(trace, header, meas, fails, elapsed)
-        return VerifyResult(report, tuple(fails.items), meas, header)
+        t_end = time.perf_counter()
+        report = self._report(trace, header, meas, fails, t_end - t_start)
+        report["compute_breakdown_s"] = {"replay": round(t_replayed - t_start, 4),
+                                         "checks": round(t_end - t_replayed, 4)}
+        ordered = sorted(fails.items, key=lambda f: -np.inf if f.where.time_s is None else f.where.time_s)
+        return VerifyResult(report, tuple(ordered), meas, header)
 
     # -- measuring ------------------------------------------------------------
     def _where(self, header: ScriptHeader, note: int, t_program_s: float) -> Where:
@@ -178,11 +182,10 @@ class Verifier:
     def _measure(self, trace: Trace, header: ScriptHeader, path: str) -> tuple[Measurements, _Failures]:
         fails = _Failures()
         g = self.geometry
-        T = self.model.fk_batch(trace.q_rad)
+        frames = dh_frames(trace.q_rad)
+        T = frames[5] @ self.model.T_flange_tcp  # = model.fk_batch(q), sharing the chain with the collision bound
         D = g.hair_string_distances(T)
         S = g.stick_string_distances(T)
-        nearest = np.argmin(D, axis=1)
-        bow_u = g.hair_contact_u(T)[np.arange(trace.n), nearest]
         segs = segments_of(trace)
         dt = trace.period_s
         t0 = header.program_start_s
@@ -200,58 +203,22 @@ class Verifier:
         planned = _planned_onsets(header, path)
         for seg in segs:
             if seg.code in NOTE_START_CODES:
-                s = STRING_NAMES.index(NOTE_START_CODES[seg.code])
                 row = _row(header, seg.note)
                 if row is None:
                     fails.add("table", self._where(header, seg.note, trace.time_s[seg.k0]),
                               f"note index {seg.note} announced but not in the note table")
                     continue
-                where = self._where(header, seg.note, trace.time_s[seg.k0] - dt)
-                if row.string != NOTE_START_CODES[seg.code]:
-                    fails.add("table", where, f"event says {NOTE_START_CODES[seg.code]} but the note table says {row.string}")
-                if seg.note not in onsets:
-                    onsets[seg.note] = trace.time_s[seg.k0] - dt - t0
+                onsets.setdefault(seg.note, trace.time_s[seg.k0] - dt - t0)
                 ends[seg.note] = trace.time_s[seg.k1 - 1] - t0
-                own = D[seg.k0:seg.k1, s]
-                on = (own >= CONTACT_BAND_M[0]) & (own <= CONTACT_BAND_M[1])
-                fractions[seg.note] = min(fractions.get(seg.note, 1.0), float(on.mean()))
-                other = touching[seg.k0:seg.k1].copy()
-                other[:, s] = False
-                wrong = other.any(axis=1)
-                wrong_s += float(wrong.sum()) * dt
-                if wrong.any():
-                    k = seg.k0 + int(np.argmax(wrong))
-                    on_s = STRING_NAMES[int(np.argmin(np.where(np.arange(4) == s, np.inf, D[k])))]
-                    fails.add("wrong_string", self._where(header, seg.note, trace.time_s[k] - dt),
-                              f"bow on {on_s} while note wants {row.string}")
-                elif fractions[seg.note] < MIN_NOTE_CONTACT_FRACTION:
-                    off = ~on
-                    k = seg.k0 + int(np.argmax(off))
-                    fails.add("contact", self._where(header, seg.note, trace.time_s[k] - dt),
-                              f"bow on {row.string} for only {fractions[seg.note]:.0%} of the note "
-                              f"(needs {MIN_NOTE_CONTACT_FRACTION:.0%}; hair {D[k, s] * 1000:+.1f} mm from it)")
+                fraction, wrong = self._note(seg, row, D, touching, header, fails)
+                fractions[seg.note] = min(fractions.get(seg.note, 1.0), fraction)
+                wrong_s += wrong
             elif seg.code in CROSSING_CODES:
-                a, b = CROSSING_CODES[seg.code]
-                ia, ib = STRING_NAMES.index(a), STRING_NAMES.index(b)
-                win = D[seg.k0:seg.k1]
-                lift = float(win.min(axis=1).max())
-                lo, hi = min(ia, ib), max(ia, ib)
-                between = [j for j in range(lo + 1, hi)]
-                passing = float(win[:, between].min()) if between else np.inf
-                clearance = min(lift, passing)
+                clearance, wrong = self._crossing(seg, D, touching, header, fails)
                 crossings.append((seg, clearance))
-                where = self._where(header, seg.note, trace.time_s[seg.k0] - dt)
-                if lift < CROSSING_CLEARANCE_M:
-                    fails.add("crossing", where, f"crossing {a}->{b} lifts the hair only {lift * 1000:.1f} mm "
-                              f"clear of the strings (needs {CROSSING_CLEARANCE_M * 1000:.0f} mm)")
-                if passing < CROSSING_CLEARANCE_M:
-                    j = between[int(np.argmin(win[:, between].min(axis=0)))]
-                    fails.add("crossing", where, f"crossing {a}->{b} passes {passing * 1000:.1f} mm from "
-                              f"{STRING_NAMES[j]} (needs {CROSSING_CLEARANCE_M * 1000:.0f} mm)")
-                other = touching[seg.k0:seg.k1].copy()
-                other[:, [ia, ib]] = False
-                wrong_s += float(other.any(axis=1).sum()) * dt
+                wrong_s += wrong
 
+        wrong_s += self._idle_touches(segs, header, touching, fails)
         for row in header.notes:
             if row.index not in onsets:
                 if trace.error is None:
@@ -270,57 +237,138 @@ class Verifier:
                           f"note sounds {sounding:.3f} s of its {row.duration_s:.3f} s "
                           f"(needs {self.rig.bowing.min_sounding_fraction:.0%})")
 
-        collisions, checks = self._collisions(trace, S, header, fails)
+        collisions, checks = self._collisions(trace, frames, S, header, fails)
         self._limits(trace, header, fails)
-        meas = Measurements(trace, D, bow_u, segs, onsets, ends, fractions, crossings, wrong_s, collisions, checks)
+        meas = Measurements(trace, T, D, segs, onsets, ends, fractions, crossings, wrong_s, collisions, checks)
         return meas, fails
 
-    def _collisions(self, trace: Trace, S: NDArray[np.float64], header: ScriptHeader,
+    def _note(self, seg: Segment, row: NoteRow, D: NDArray[np.float64], touching: NDArray[np.bool_],
+              header: ScriptHeader, fails: _Failures) -> tuple[float, float]:
+        """One sounding note: fraction of its samples on its own string, and seconds on another."""
+        dt = self.rig.limits.control_period_s
+        string = NOTE_START_CODES[seg.code]
+        s = STRING_NAMES.index(string)
+        if row.string != string:
+            fails.add("table", self._where(header, seg.note, seg.k0 * dt),
+                      f"event says {string} but the note table says {row.string}")
+        own = D[seg.k0:seg.k1, s]
+        on = (own >= CONTACT_BAND_M[0]) & (own <= CONTACT_BAND_M[1])
+        other = touching[seg.k0:seg.k1].copy()
+        other[:, s] = False
+        wrong = other.any(axis=1)
+        if wrong.any():
+            k = seg.k0 + int(np.argmax(wrong))
+            on_s = STRING_NAMES[int(np.argmin(np.where(np.arange(4) == s, np.inf, D[k])))]
+            fails.add("wrong_string", self._where(header, seg.note, k * dt), f"bow on {on_s} while note wants {row.string}")
+        elif on.mean() < MIN_NOTE_CONTACT_FRACTION:
+            k = seg.k0 + int(np.argmax(~on))
+            fails.add("contact", self._where(header, seg.note, k * dt),
+                      f"bow on {row.string} for only {on.mean():.0%} of the note "
+                      f"(needs {MIN_NOTE_CONTACT_FRACTION:.0%}; hair {D[k, s] * 1000:+.1f} mm from it)")
+        return float(on.mean()), float(wrong.sum()) * dt
+
+    def _crossing(self, seg: Segment, D: NDArray[np.float64], touching: NDArray[np.bool_],
+                  header: ScriptHeader, fails: _Failures) -> tuple[float, float]:
+        """One crossing: its clearance (the smaller of its lift and its pass over strings in between) [m]
+        and seconds on a string that is neither its start nor its target."""
+        dt = self.rig.limits.control_period_s
+        a, b = CROSSING_CODES[seg.code]
+        ia, ib = STRING_NAMES.index(a), STRING_NAMES.index(b)
+        win = D[seg.k0:seg.k1]
+        lift = float(win.min(axis=1).max())
+        between = list(range(min(ia, ib) + 1, max(ia, ib)))
+        # a seated bow is a few millimetres from its neighbours: the strings in between must be
+        # clear while the hair is off both the string it leaves and the one it lands on
+        off = (win[:, ia] >= CROSSING_CLEARANCE_M) & (win[:, ib] >= CROSSING_CLEARANCE_M)
+        passing = float(win[off][:, between].min()) if between and off.any() else np.inf
+        where = self._where(header, seg.note, seg.k0 * dt)
+        need = f"needs {CROSSING_CLEARANCE_M * 1000:.0f} mm"
+        if lift < CROSSING_CLEARANCE_M:
+            fails.add("crossing", where, f"crossing {a}->{b} lifts the hair only {lift * 1000:.1f} mm clear of the strings ({need})")
+        if passing < CROSSING_CLEARANCE_M:
+            j = between[int(np.argmin(win[:, between].min(axis=0)))]
+            fails.add("crossing", where, f"crossing {a}->{b} passes {passing * 1000:.1f} mm from {STRING_NAMES[j]} ({need})")
+        other = touching[seg.k0:seg.k1].copy()
+        other[:, [ia, ib]] = False
+        wrong_s = float(other.any(axis=1).sum()) * dt
+        other[:, between] = False  # reported above as a pass too close
+        if other.any():
+            fails.add("wrong_string", where, f"crossing {a}->{b} touches {STRING_NAMES[int(np.argmax(other.any(axis=0)))]}")
+        return min(lift, passing), wrong_s
+
+    def _idle_touches(self, segs: tuple[Segment, ...], header: ScriptHeader, touching: NDArray[np.bool_],
+                      fails: _Failures) -> float:
+        """Rests, approach and retreat may touch only the strings of the notes either side; seconds of other touches."""
+        strings_of = [NOTE_START_CODES.get(s.code) or (CROSSING_CODES[s.code][1] if s.code in CROSSING_CODES else None)
+                      for s in segs]
+        dt = self.rig.limits.control_period_s
+        total = 0.0
+        for i, seg in enumerate(segs):
+            if seg.code in NOTE_START_CODES or seg.code in CROSSING_CODES:
+                continue
+            before = next((strings_of[j] for j in range(i - 1, -1, -1) if strings_of[j]), None)
+            after = next((strings_of[j] for j in range(i + 1, len(segs)) if strings_of[j]), None)
+            allowed = [STRING_NAMES.index(s) for s in (before, after) if s is not None]
+            other = touching[seg.k0:seg.k1].copy()
+            other[:, allowed] = False
+            total += float(other.any(axis=1).sum()) * dt
+            if other.any():
+                k = seg.k0 + int(np.argmax(other.any(axis=1)))
+                what = header.event(seg.code)
+                fails.add("wrong_string", self._where(header, seg.note, k * dt),
+                          f"{what.kind if what else f'event {seg.code}'} touches "
+                          f"{STRING_NAMES[int(np.argmax(other[k - seg.k0]))]}")
+        return total
+
+    def _collisions(self, trace: Trace, frames: NDArray[np.float64], S: NDArray[np.float64], header: ScriptHeader,
                     fails: _Failures) -> tuple[list[dict[str, Any]], int]:
         """Unwanted contacts as events (a pair touching over consecutive samples counts once)."""
-        scan = self.checker.scan(trace.q_rad)
+        scan = self.checker.scan(trace.q_rad, frames)
         hits = [(c.k, c.what1, c.what2, c.depth_m) for c in scan.contacts]
         stick = np.flatnonzero((S < 0).any(axis=1))
         for k in stick.tolist():
             j = int(np.argmin(S[k]))
             hits.append((k, "stick", f"string_{STRING_NAMES[j]}", float(-S[k, j])))
         hits.sort()
+        # A pair touching again within 50 ms continues the same contact event.
+        gap_ticks = max(1, int(0.05 / trace.period_s))
         events: list[dict[str, Any]] = []
-        last: dict[tuple[str, str], int] = {}
+        open_event: dict[tuple[str, str], tuple[int, dict[str, Any]]] = {}
         for k, a, b, depth in hits:
-            pair = (a, b)
-            if pair in last and k - last[pair] <= max(1, int(0.05 / trace.period_s)):
-                last[pair] = k
-                ev = next(e for e in reversed(events) if (e["body1"], e["body2"]) == pair)
-                ev["depth_m"] = max(ev["depth_m"], round(depth, 6))
+            prev = open_event.get((a, b))
+            if prev is not None and k - prev[0] <= gap_ticks:
+                prev[1]["depth_m"] = max(prev[1]["depth_m"], round(depth, 6))
+                open_event[(a, b)] = (k, prev[1])
                 continue
-            last[pair] = k
             t = float(trace.time_s[k])
-            where = self._where(header, int(trace.note_index[k]), t)
-            events.append({"time_s": round(t - header.program_start_s, 4), "note": where.note,
-                           "body1": a, "body2": b, "depth_m": round(depth, 6)})
-            fails.add("collision", where, f"{a} touches {b}")
+            ev = {"time_s": round(t - header.program_start_s, 4), "note": int(trace.note_index[k]),
+                  "body1": a, "body2": b, "depth_m": round(depth, 6), "_t": t}
+            events.append(ev)
+            open_event[(a, b)] = (k, ev)
+        for ev in events:
+            where = self._where(header, ev["note"], ev.pop("_t"))
+            ev["note"] = where.note
+            fails.add("collision", where, f"{ev['body1']} touches {ev['body2']} ({ev['depth_m'] * 1000:.1f} mm deep)")
         return events, scan.checks
 
     def _limits(self, trace: Trace, header: ScriptHeader, fails: _Failures) -> None:
+        """Joint positions, speeds, accelerations and TCP speed against the rig's `robot:` limits."""
         lim = self.rig.limits
-        checks = (
-            ("joint_limit", np.maximum(lim.joint_position_min_rad - trace.q_rad, trace.q_rad - lim.joint_position_max_rad),
-             0.0, "joint {j} at {v:.3f} rad, beyond its limit"),
-            ("joint_speed", np.abs(trace.qd_rad_s) - lim.joint_speed_max_rad_s * LIMIT_SLACK, 0.0,
-             "joint {j} at {v:.2f} rad/s exceeds {m:.2f} rad/s"),
-            ("joint_accel", np.abs(trace.qdd_rad_s2) - lim.joint_accel_max_rad_s2 * LIMIT_SLACK, 0.0,
-             "joint {j} at {v:.1f} rad/s^2 exceeds {m:.1f} rad/s^2"),
+        q, qd, qdd = trace.q_rad, np.abs(trace.qd_rad_s), np.abs(trace.qdd_rad_s2)
+        over_q = np.maximum(lim.joint_position_min_rad - q, q - lim.joint_position_max_rad)
+        bound_q = np.where(q < lim.joint_position_min_rad, lim.joint_position_min_rad, lim.joint_position_max_rad)
+        per_joint = (
+            ("joint_limit", over_q, q, bound_q, "joint {j} at {v:.3f} rad, beyond its limit {m:.3f} rad"),
+            ("joint_speed", qd - lim.joint_speed_max_rad_s * LIMIT_SLACK, qd,
+             np.broadcast_to(lim.joint_speed_max_rad_s, qd.shape), "joint {j} at {v:.2f} rad/s exceeds {m:.2f} rad/s"),
+            ("joint_accel", qdd - lim.joint_accel_max_rad_s2 * LIMIT_SLACK, qdd,
+             np.broadcast_to(lim.joint_accel_max_rad_s2, qdd.shape), "joint {j} at {v:.1f} rad/s^2 exceeds {m:.1f} rad/s^2"),
         )
-        values = {"joint_limit": trace.q_rad, "joint_speed": np.abs(trace.qd_rad_s), "joint_accel": np.abs(trace.qdd_rad_s2)}
-        maxima = {"joint_limit": None, "joint_speed": lim.joint_speed_max_rad_s, "joint_accel": lim.joint_accel_max_rad_s2}
-        for kind, excess, _, fmt in checks:
-            bad = np.flatnonzero((excess > 0).any(axis=1))
-            for k in _first_of_runs(bad):
+        for kind, excess, value, limit, fmt in per_joint:
+            for k in _first_of_runs(np.flatnonzero((excess > 0).any(axis=1))):
                 j = int(np.argmax(excess[k]))
-                m = maxima[kind]
                 fails.add(kind, self._where(header, int(trace.note_index[k]), trace.time_s[k]),
-                          fmt.format(j=JOINT_NAMES[j], v=values[kind][k, j], m=0.0 if m is None else m[j]))
+                          fmt.format(j=JOINT_NAMES[j], v=value[k, j], m=limit[k, j]))
         v_tcp = np.linalg.norm(trace.tcp_speed[:, :3], axis=1)
         for k in _first_of_runs(np.flatnonzero(v_tcp > lim.tcp_speed_max_m_s * LIMIT_SLACK)):
             fails.add("tcp_speed", self._where(header, int(trace.note_index[k]), trace.time_s[k]),
@@ -384,14 +432,7 @@ def _row(header: ScriptHeader, note: int) -> NoteRow | None:
 
 
 def _planned_onsets(header: ScriptHeader, path: str) -> dict[int, float]:
-    """Optional header field `planned-onsets-s`: one onset per note (score clock) where the compiler planned it."""
-    text = header.fields.get("planned-onsets-s")
-    if text is None:
-        return {}
-    try:
-        values = [float(v) for v in text.replace(",", " ").split()]
-    except ValueError:
-        raise ScriptError(f"header 'planned-onsets-s' must be numbers, got {text[:40]!r}", path=path) from None
-    if len(values) != len(header.notes):
-        raise ScriptError(f"header 'planned-onsets-s' has {len(values)} values for {len(header.notes)} notes", path=path)
-    return {row.index: v for row, v in zip(header.notes, values)}
+    """Where the compiler planned each note to start (score clock), when it differs from the score:
+    the note table's `planned_onset_s` column."""
+    return {row.index: row.planned_onset_s for row in header.notes
+            if row.planned_onset_s is not None and abs(row.planned_onset_s - row.onset_s) > 1e-9}

@@ -20,6 +20,10 @@ from compiler.passes.strings import AssignStrings, string_for_pitch
 D, A, G, C = 50, 57, 43, 36
 
 
+# bow places are kept on a grid of 1/1000 of the bow (stroke_sizing.U_GRID)
+U_TOL = 1e-3
+
+
 def strokes_of(midi, rig, notes, bowings=None, profile="paper"):
     score, _ = read_midi(midi(notes, tempi=[(0, 60)]))
     diags = []
@@ -82,7 +86,7 @@ def test_finish_case_ends_at_the_tip(rig, midi):
     perf, diags = strokes_of(midi, rig, [(0, 2.5, D), (2.5, 0.6, D)], bowings="d d")
     st = perf.notes[1].strokes[0]
     assert st.case is SizingCase.FINISH and st.bow is Bow.DOWN and st.u_end == 1.0
-    assert (1 - alpha(2.5)) * rig.line(String.D).length_m == pytest.approx(st.length_m)
+    assert (1 - alpha(2.5)) * rig.line(String.D).length_m == pytest.approx(st.length_m, abs=U_TOL * 0.5)
 
 
 def test_flip_case_reverses_the_direction(rig, midi):
@@ -90,7 +94,8 @@ def test_flip_case_reverses_the_direction(rig, midi):
     perf, diags = strokes_of(midi, rig, [(0, 0.5, D), (0.5, 1, D)])
     st = perf.notes[1].strokes[0]
     assert st.case is SizingCase.FLIP and st.bow is Bow.DOWN
-    assert st.u_start == pytest.approx(alpha(0.5)) and st.u_end == pytest.approx(alpha(0.5) + 0.25)
+    assert st.u_start == pytest.approx(alpha(0.5), abs=U_TOL)
+    assert st.u_end == pytest.approx(alpha(0.5) + 0.25, abs=U_TOL)
     assert any(d.code == "bow-flipped" and d.where.note == 1 for d in diags)
     # the next note alternates from the flipped direction
     perf, _ = strokes_of(midi, rig, [(0, 0.5, D), (0.5, 1, D), (1.5, 0.5, D)])
@@ -105,7 +110,7 @@ def test_reset_case_retakes_the_bow_when_the_direction_is_fixed(rig, midi):
     assert any(d.code == "bow-reset" for d in diags)
     perf = InsertTransitions().run(perf, rig, diags)
     (tr,) = perf.transitions
-    assert tr.kind is TransitionKind.RETAKE and tr.u_from == pytest.approx(alpha(2.5)) and tr.u_to == 0.0
+    assert tr.kind is TransitionKind.RETAKE and tr.u_from == pytest.approx(alpha(2.5), abs=U_TOL) and tr.u_to == 0.0
 
 
 def test_long_note_takes_several_bows(rig, midi):
@@ -147,9 +152,11 @@ def test_dump_after_strokes_is_readable(rig, midi):
 def test_default_profile_gives_short_notes_more_bow(rig, midi):
     paper, _ = strokes_of(midi, rig, [(0, 0.25, D)], profile="paper")
     default, _ = strokes_of(midi, rig, [(0, 0.25, D)], profile="default")
-    assert paper.notes[0].strokes[0].length_m == pytest.approx(alpha(0.25) * rig.line(String.D).length_m)
+    assert paper.notes[0].strokes[0].length_m == pytest.approx(alpha(0.25) * rig.line(String.D).length_m,
+                                                               abs=U_TOL * 0.5)
     assert paper.notes[0].strokes[0].length_m < 0.009
-    assert default.notes[0].strokes[0].length_m == pytest.approx(rig.bowing.min_bow_speed_m_s * 0.25)
+    assert default.notes[0].strokes[0].length_m == pytest.approx(rig.bowing.min_bow_speed_m_s * 0.25,
+                                                                 abs=U_TOL * 0.5)
 
 
 def test_crossing_takes_its_time_from_the_note_before(midi):

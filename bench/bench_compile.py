@@ -1,0 +1,53 @@
+"""Compile throughput: `.venv/bin/python bench/bench_compile.py [NOTES]` prints notes per second.
+
+A synthetic score of NOTES (default 2,000) open-string notes at 50 bpm, quarter
+and half notes, a string change every few notes (adjacent strings), some rests;
+compiled with every check on and with the checks off. Figures, not assertions.
+"""
+from __future__ import annotations
+
+import random
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from compiler.driver import CompileOptions, compile_score  # noqa: E402
+from compiler.frontend.midi_build import Track, build_midi  # noqa: E402
+
+STRINGS = (36, 43, 50, 57)
+
+
+def synthetic(n: int, seed: int = 7) -> tuple:
+    rng = random.Random(seed)
+    notes, t, s = [], 0.0, 2
+    for _ in range(n):
+        if rng.random() < 0.3:
+            s = max(0, min(3, s + rng.choice((-1, 1))))
+        dur = rng.choice((1.0, 1.0, 2.0))
+        notes.append((t, dur, STRINGS[s]))
+        t += dur + (1.0 if rng.random() < 0.05 else 0.0)
+    return tuple(notes)
+
+
+def main() -> None:
+    n = int(sys.argv[1]) if len(sys.argv) > 1 else 2000
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "synthetic.mid"
+        build_midi([Track("synthetic", synthetic(n))], tempi=[(0, 50)]).save(str(path))
+        for label, checks in (("checks on", True), ("checks off", False)):
+            t0 = time.perf_counter()
+            result = compile_score(path, CompileOptions(checks=checks))
+            dt = time.perf_counter() - t0
+            r = result.report
+            print(f"{label:10s}: {n} notes, {r['crossings']} crossings in {dt:.2f} s = {n / dt:,.0f} notes/s "
+                  f"(late {r['late_notes']}, {r['toppra_solves']} TOPP-RA solves, "
+                  f"{result.script.count(chr(10))} script lines)")
+            slow = sorted(result.pass_seconds.items(), key=lambda kv: -kv[1])[:4]
+            print("            " + ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in slow))
+
+
+if __name__ == "__main__":
+    main()

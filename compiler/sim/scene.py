@@ -1,0 +1,217 @@
+"""The MuJoCo scene (MJCF text) of a rig: UR5e, bow, cello, stand, pedestal and floor.
+
+No meshes, no downloads: the arm's links are capsules enclosing the real
+links, built on UR's DH chain (so MuJoCo's TCP equals `UR5eModel.fk`); the
+bow, the cello and the furniture come from the rig file's `cello:` section.
+
+Collision filtering (contype/conaffinity bits) checks only what matters:
+arm links against each other (MuJoCo drops parent-child pairs), against
+the strings and the solids; the bow's stick, frog and gripper and the hair
+against the solids (cello body, bridge, fingerboard, stand, pedestal,
+floor). Hair and stick against the strings are measured in numpy
+(`CelloGeometry`), not here: the hair's string contact is wanted.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from compiler.errors import RigError
+from compiler.kinematics.pose import pose_to_matrix
+from compiler.kinematics.ur_ik import UR5E_DH
+from compiler.sim.cello_geometry import STRING_NAMES, CelloGeometry
+
+ARM_BIT, TOOL_BIT, HAIR_BIT, SOLID_BIT, STRING_BIT = 1, 2, 4, 8, 16
+# Distances below this [m] are reported by MuJoCo's collision pass (geom margin):
+# verify's broad check looks this far ahead.
+COLLISION_MARGIN_M = 0.02
+JOINT_NAMES = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
+BODY_NAMES = ("base", "shoulder", "upper_arm", "forearm", "wrist_1", "wrist_2", "wrist_3")
+
+# Link solids (kind, from, to [m] in the body frame, radius [m]). Body k's frame
+# is DH frame k-1 turned by joint k; the UR5e's lateral offsets (0.138 m at the
+# shoulder, -0.131 m at the elbow) lie along those z axes. Wrist 3's housing
+# ends 1.5 cm behind the flange face, then comes the 63 mm tool flange.
+_LINK_GEOMS: dict[str, tuple[tuple[str, tuple[float, ...], tuple[float, ...], float], ...]] = {
+    "shoulder": (("capsule", (0, 0, 0.10), (0, 0, 0.1625), 0.060),),
+    "upper_arm": (("capsule", (0, 0, -0.055), (0, 0, 0.138), 0.063), ("capsule", (0, 0, 0.138), (-0.425, 0, 0.138), 0.054)),
+    "forearm": (("capsule", (0, 0, 0.0), (0, 0, 0.125), 0.052), ("capsule", (0, 0, 0.007), (-0.3922, 0, 0.007), 0.042)),
+    "wrist_1": (("capsule", (0, 0, 0.03), (0, 0, 0.1333), 0.045),),
+    "wrist_2": (("capsule", (0, 0, -0.045), (0, 0, 0.0997 - 0.045), 0.045),),
+    "wrist_3": (("cylinder", (0, 0, -0.045), (0, 0, 0.085), 0.045), ("cylinder", (0, 0, 0.085), (0, 0, 0.0996), 0.0315)),
+}
+# Structural overlaps, excluded rather than reported: the base is welded to
+# the world, so MuJoCo's parent filter spares neither the shoulder nor the
+# upper arm's housing above it; the wrist housings two links apart touch in
+# every pose.
+_EXCLUDED_PAIRS = (("base", "shoulder"), ("base", "upper_arm"), ("wrist_1", "wrist_3"), ("forearm", "wrist_2"))
+
+
+def _f(values: Any) -> str:
+    return " ".join(f"{float(v):.9g}" for v in np.ravel(values))
+
+
+def _quat(R: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rotation matrix (3, 3) -> MuJoCo quaternion [w, x, y, z]."""
+    w = np.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2.0
+    if w > 1e-6:
+        return np.array([w, (R[2, 1] - R[1, 2]) / (4 * w), (R[0, 2] - R[2, 0]) / (4 * w), (R[1, 0] - R[0, 1]) / (4 * w)])
+    i = int(np.argmax(np.diag(R)))
+    j, k = (i + 1) % 3, (i + 2) % 3
+    s = np.sqrt(max(0.0, 1.0 + R[i, i] - R[j, j] - R[k, k])) * 2.0
+    q = np.zeros(4)
+    q[0] = (R[k, j] - R[j, k]) / s
+    q[1 + i] = s / 4.0
+    q[1 + j] = (R[j, i] + R[i, j]) / s
+    q[1 + k] = (R[k, i] + R[i, k]) / s
+    return q
+
+
+def _dh_fixed(k: int) -> NDArray[np.float64]:
+    """Tz(d_k)·Tx(a_k)·Rx(α_k) (4, 4) of DH row k (0-based): body k+1's place in body k."""
+    d, a, al = UR5E_DH.d_m[k], UR5E_DH.a_m[k], UR5E_DH.alpha_rad[k]
+    T = np.eye(4)
+    T[:3, 3] = [a, 0.0, d]
+    T[1:3, 1:3] = [[np.cos(al), -np.sin(al)], [np.sin(al), np.cos(al)]]
+    return T
+
+
+def _geom(kind: str, bit: int, affinity: int, rgba: str, **attrs: str) -> str:
+    extra = " ".join(f'{k}="{v}"' for k, v in attrs.items())
+    return (
+        f'<geom type="{kind}" contype="{bit}" conaffinity="{affinity}" margin="{COLLISION_MARGIN_M}" '
+        f'rgba="{rgba}" {extra}/>'
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class SceneSpec:
+    """What the scene is built from: the parsed rig and its fitted cello geometry."""
+
+    rig: Mapping[str, Any]
+    geometry: CelloGeometry
+
+    @classmethod
+    def from_rig_dict(cls, rig: Mapping[str, Any]) -> SceneSpec:
+        return cls(rig, CelloGeometry.from_rig_dict(rig))
+
+
+def _arm_xml(spec: SceneSpec) -> str:
+    robot = spec.rig.get("robot", {}) or {}
+    q_min = robot.get("joint_position_min_rad", [-2 * np.pi] * 6)
+    q_max = robot.get("joint_position_max_rad", [2 * np.pi] * 6)
+    grey = "0.6 0.65 0.7 1"
+    parts = []
+    closes = []
+    for k, name in enumerate(BODY_NAMES[1:]):
+        pose = _dh_fixed(k - 1) if k else np.eye(4)
+        parts.append(
+            f'<body name="{name}" pos="{_f(pose[:3, 3])}" quat="{_f(_quat(pose[:3, :3]))}">'
+            f'<joint name="{JOINT_NAMES[k]}" axis="0 0 1" range="{q_min[k]} {q_max[k]}"/>'
+        )
+        for kind, p0, p1, r in _LINK_GEOMS[name]:
+            parts.append(_geom(kind, ARM_BIT, ARM_BIT, grey, fromto=_f(p0 + p1), size=f"{r}"))
+        closes.append("</body>")
+    parts.append(_tool_xml(spec))
+    return "\n".join(parts + closes)
+
+
+def _tool_xml(spec: SceneSpec) -> str:
+    """Flange (DH frame 6) and the bow in the TCP frame; the `tcp` site is the rig's TCP."""
+    g = spec.geometry
+    T_flange_tcp = pose_to_matrix(np.asarray(spec.rig["tool"]["tcp_pose"], dtype=float))
+    flange_tcp = np.linalg.inv(T_flange_tcp)[:3, 3]
+    axis = g.hair_tip_tcp_m - g.hair_frog_tcp_m
+    axis = axis / np.linalg.norm(axis)
+    frog_end = g.stick_frog_tcp_m
+    wood, hair = "0.45 0.25 0.1 1", "0.95 0.95 0.9 1"
+    return "\n".join(
+        [
+            f'<body name="flange" pos="0 0 {UR5E_DH.d_m[5]}">',
+            f'<body name="bow" pos="{_f(T_flange_tcp[:3, 3])}" quat="{_f(_quat(T_flange_tcp[:3, :3]))}">',
+            '<site name="tcp" size="0.004" rgba="1 0 0 1"/>',
+            _geom("capsule", TOOL_BIT, 0, "0.2 0.2 0.2 1", name="gripper", fromto=_f(np.r_[flange_tcp, frog_end - 0.01 * axis]), size="0.018"),
+            _geom("capsule", TOOL_BIT, 0, "0.1 0.1 0.1 1", name="frog", fromto=_f(np.r_[frog_end - 0.045 * axis, frog_end + 0.005 * axis]), size="0.011"),
+            _geom("capsule", TOOL_BIT, 0, wood, name="stick", fromto=_f(np.r_[g.stick_frog_tcp_m, g.stick_tip_tcp_m]), size=f"{g.stick_radius_m}"),
+            _geom("capsule", HAIR_BIT, 0, hair, name="hair", fromto=_f(np.r_[g.hair_frog_tcp_m, g.hair_tip_tcp_m]), size=f"{g.hair_radius_m}"),
+            "</body>",
+            "</body>",
+        ]
+    )
+
+
+def _box_world(name: str, T: NDArray[np.float64], center: Any, half: Any, rgba: str) -> str:
+    c = T[:3, :3] @ np.asarray(center, dtype=float) + T[:3, 3]
+    return _geom("box", SOLID_BIT, ARM_BIT | TOOL_BIT | HAIR_BIT, rgba, name=name, pos=_f(c), quat=_f(_quat(T[:3, :3])), size=_f(half))
+
+
+def _world_xml(spec: SceneSpec) -> str:
+    cello = spec.rig["cello"]
+    g = spec.geometry
+    try:
+        T_bc = np.asarray(cello["T_base_cello"], dtype=float)
+        solids = cello["solids"]
+        floor_z = float(cello["floor_z_m"])
+        stand = cello["stand_base_m"]
+        ped = float(cello["pedestal_radius_m"])
+        endpin = np.asarray(cello["endpin_base_m"], dtype=float)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise RigError(f"cello: section lacks scene data ({exc}); rerun 'cellocc rig check --write'") from None
+    varnish = "0.55 0.27 0.07 1"
+    parts = [
+        _geom("plane", SOLID_BIT, ARM_BIT | TOOL_BIT | HAIR_BIT, "0.8 0.8 0.8 1", name="floor", pos=f"0 0 {floor_z}", size="3 3 0.1"),
+        '<body name="base">',
+        _geom("cylinder", ARM_BIT, ARM_BIT, "0.6 0.65 0.7 1", name="base_link", pos="0 0 0.045", size="0.075 0.045"),
+        _arm_xml(spec),
+        "</body>",
+        _geom("cylinder", SOLID_BIT, ARM_BIT | TOOL_BIT | HAIR_BIT, "0.4 0.4 0.45 1", name="pedestal",
+              pos=f"0 0 {floor_z / 2}", size=f"{ped} {abs(floor_z) / 2}"),
+    ]
+    for name, box in solids.items():
+        rgba = "0.1 0.08 0.06 1" if name in ("fingerboard", "scroll") else varnish
+        parts.append(_box_world(name, T_bc, box["center_m"], box["half_m"], rgba))
+    foot, top, hw = np.asarray(stand["foot"], float), np.asarray(stand["top"], float), float(stand["half_width_m"])
+    parts.append(_geom("box", SOLID_BIT, ARM_BIT | TOOL_BIT | HAIR_BIT, "0.3 0.3 0.3 1", name="stand",
+                       pos=_f((foot + top) / 2), size=f"{hw} {hw} {(top[2] - foot[2]) / 2}"))
+    bottom = T_bc[:3, :3] @ np.asarray(solids["lower_bout"]["center_m"], float) + T_bc[:3, 3]
+    parts.append(_geom("capsule", SOLID_BIT, ARM_BIT | TOOL_BIT | HAIR_BIT, "0.7 0.7 0.7 1", name="endpin",
+                       fromto=_f(np.r_[bottom, endpin]), size="0.005"))
+    for k, s in enumerate(STRING_NAMES):
+        parts.append(_geom("capsule", STRING_BIT, ARM_BIT, "0.85 0.75 0.3 1", name=f"string_{s}",
+                           fromto=_f(np.r_[g.string_bridge_base_m[k], g.string_nut_base_m[k]]), size=f"{g.string_radius_m[k]}"))
+    return "\n".join(parts)
+
+
+def _camera_xml(spec: SceneSpec) -> str:
+    """A camera looking at the bowing point from the robot's side, above."""
+    target = spec.geometry.string_bowing_point_base_m.mean(axis=0)
+    eye = target + np.array([0.9, -0.7, 0.7])
+    fwd = (target - eye) / np.linalg.norm(target - eye)
+    right = np.cross(fwd, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    return f'<camera name="overview" pos="{_f(eye)}" xyaxes="{_f(np.r_[right, up])}" fovy="50"/>'
+
+
+def scene_xml(rig: Mapping[str, Any]) -> str:
+    """MJCF text of the whole scene for a parsed rig with a `cello:` section."""
+    spec = SceneSpec.from_rig_dict(rig)
+    excludes = "\n".join(f'<exclude body1="{a}" body2="{b}"/>' for a, b in _EXCLUDED_PAIRS)
+    return f"""<mujoco model="cellocc_{spec.rig.get('name', 'rig')}">
+<compiler angle="radian"/>
+<option gravity="0 0 -9.81"/>
+<visual><global offwidth="1280" offheight="960"/><quality shadowsize="1024"/></visual>
+<worldbody>
+<light pos="0.5 0.2 2.0" dir="0 0.2 -1" diffuse="0.8 0.8 0.8"/>
+{_camera_xml(spec)}
+{_world_xml(spec)}
+</worldbody>
+<contact>
+{excludes}
+</contact>
+</mujoco>
+"""

@@ -1,0 +1,65 @@
+"""Hand-written cellocc scripts (docs/script-format.md) for tests that need no compiler."""
+from __future__ import annotations
+
+import numpy as np
+
+from compiler.kinematics.pose import interpolate_pose, pose_to_matrix
+from compiler.kinematics.ur5e import UR5eModel
+
+APPROACH_S = 2.0
+LIFT_S = 0.5
+RETREAT_S = 2.0
+# The retreat first lifts the bow this far [m] along the rig's crossing lift direction.
+LIFT_M = 0.05
+
+
+def _vec(v) -> str:
+    return "[" + ", ".join(f"{x:.6f}" for x in v) + "]"
+
+
+def _pose(v) -> str:
+    return "p" + _vec(v)
+
+
+def one_note_script(rig: dict, model: UR5eModel, string: str = "D", duration_s: float = 1.0,
+                    u_from: float = 0.2, u_to: float = 0.4) -> str:
+    """A program that approaches `string` at bow fraction u_from, bows one down-bow to u_to, lifts and retreats."""
+    frog, tip = np.array(rig["strings"][string]["frog"]), np.array(rig["strings"][string]["tip"])
+    start, end = interpolate_pose(frog, tip, u_from), interpolate_pose(frog, tip, u_to)
+    up = np.asarray(rig["crossing"]["lift_direction"], dtype=float)
+    lifted = end + np.r_[LIFT_M * up / np.linalg.norm(up), 0.0, 0.0, 0.0]
+    safe = np.array(rig["safe_joints_rad"])
+    q_start = model.ik_near(pose_to_matrix(start), safe)
+    code = {"A": 1, "D": 3, "G": 5, "C": 7}[string]
+    pitch = {"A": 57, "D": 50, "G": 43, "C": 36}[string]
+    lines = [
+        "def cellocc_test():",
+        "  # cellocc-header: 1",
+        f"  # target: {rig['name']}",
+        f"  # duration-s: {duration_s:.6f}",
+        f"  # program-start-s: {APPROACH_S:.6f}",
+        f"  # program-duration-s: {APPROACH_S + duration_s + LIFT_S + RETREAT_S:.6f}",
+        "  # rtde-frequency-hz: 500",
+        "  # rtde-fields: timestamp,actual_q,output_int_register_24,output_int_register_25",
+        "  # register-note-index: 24",
+        "  # register-event: 25",
+        f"  # event: {code} note_start {string}",
+        "  # event: 301 approach_start",
+        "  # event: 303 retreat_start",
+        "  # event: 399 program_end",
+        "  # notes: index pitch name string bowing onset_s duration_s bar beat",
+        f"  # note: 0 {pitch} X {string} down 0.000000 {duration_s:.6f} 1 1",
+        "  # end-header",
+        "  write_output_integer_register(24, 0)",
+        "  write_output_integer_register(25, 301)",
+        f"  movej({_vec(q_start)}, t={APPROACH_S})",
+        "  write_output_integer_register(25, %d)" % code,
+        f"  movel({_pose(end)}, t={duration_s})",
+        "  write_output_integer_register(24, -1)",
+        "  write_output_integer_register(25, 303)",
+        f"  movel({_pose(lifted)}, t={LIFT_S})",
+        f"  movej({_vec(safe)}, t={RETREAT_S})",
+        "  write_output_integer_register(25, 399)",
+        "end",
+    ]
+    return "\n".join(lines) + "\n"

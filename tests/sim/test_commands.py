@@ -1,0 +1,75 @@
+"""`cellocc verify` and `cellocc rig check` through the CLI: exit statuses, report, plot, video."""
+import json
+
+import pytest
+from PIL import Image
+
+from compiler.cli import main
+from tests.sim import edits
+from tests.sim.conftest import RIG_PATH
+
+
+@pytest.fixture(scope="module")
+def one_note(tmp_path_factory, one_note_script):
+    p = tmp_path_factory.mktemp("verify") / "one.script"
+    p.write_text(one_note_script)
+    return p
+
+
+def test_rig_check_prints_residuals_axis_spread_and_spacing(capsys):
+    assert main(["rig", "check", "--target", str(RIG_PATH)]) == 0
+    out = capsys.readouterr().out
+    assert "largest contact residual" in out and "smallest neighbour clearance" in out
+    assert "spread" in out and "string spacing at the bowing point" in out
+    assert out.strip().endswith("fit: ok")
+
+
+def test_verify_explain_rig_alone_is_rig_check(capsys):
+    assert main(["verify", "--explain-rig"]) == 0
+    assert "bow axis (frog->tip) in the tool frame" in capsys.readouterr().out
+
+
+def test_verify_ok_writes_report_and_plot(one_note, tmp_path, capsys):
+    report, plot = tmp_path / "r.json", tmp_path / "p.png"
+    assert main(["verify", str(one_note), "--report", str(report), "--plot", str(plot)]) == 0
+    r = json.loads(report.read_text())
+    assert r["ok"] is True and r["notes"] == 1 and r["realtime_factor"] > 0
+    assert Image.open(plot).size[0] > 800
+    assert "one.script: ok" in capsys.readouterr().err
+
+
+def test_verify_failure_exits_1_with_one_line_per_failure(tmp_path, twinkle_script, capsys):
+    p = tmp_path / "late.script"
+    p.write_text(edits.delay_note(twinkle_script, 41))
+    assert main(["verify", str(p), "-q"]) == 1
+    out = capsys.readouterr().out.splitlines()
+    assert out == ["late.script: bar 12 beat 3 (note 41, 23.05 s): note starts 50 ms late (tolerance 10 ms)"]
+
+
+def test_verify_bad_input_exits_2(tmp_path, capsys):
+    p = tmp_path / "x.script"
+    p.write_text("def x():\n  sleep(1)\nend\n")
+    assert main(["verify", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("cellocc: error: ") and "x.script: not a cellocc script" in err
+    assert main(["verify", str(tmp_path / "missing.script")]) == 2
+    assert main(["verify"]) == 2
+
+
+def test_verify_gif_video_with_progress(one_note, tmp_path, capsys):
+    gif = tmp_path / "v.gif"
+    assert main(["verify", str(one_note), "--video", str(gif), "--video-fps", "5", "-q"]) == 0
+    img = Image.open(gif)
+    frames = int(5.5 * 5) + 1  # 5.5 s of program at 5 frames per second, first sample included
+    assert img.n_frames == frames and img.size == (640, 480)
+    assert f"{frames}/{frames} frames" in capsys.readouterr().err
+
+
+def test_verify_mp4_without_imageio_is_a_clear_error(one_note, tmp_path, capsys):
+    try:
+        import imageio  # noqa: F401
+    except ImportError:
+        assert main(["verify", str(one_note), "--video", str(tmp_path / "v.mp4"), "-q"]) == 2
+        assert "needs imageio" in capsys.readouterr().err
+    else:
+        pytest.skip("imageio is installed here; the MP4 path is exercised instead")
