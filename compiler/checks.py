@@ -17,7 +17,7 @@ from compiler.errors import Diagnostic, KinematicsError, TimingError, Where
 from compiler.ir.common import String
 from compiler.ir.motion import Mark, MotionProgram, Move, MoveKind
 from compiler.ir.performance import Performance
-from compiler.kinematics.pose import interpolate_pose, pose_to_matrix
+from compiler.kinematics.pose import interpolate_pose
 from compiler.motion_model import move_profile, movej_distance, movel_distance
 from compiler.planning import Planner
 from compiler.rig import Rig
@@ -35,6 +35,7 @@ class MotionCheck:
     max_tcp_speed_m_s: float
     ik_branch_flips: int
     min_clearance_m: float | None
+    max_torque_fraction: float  # largest |tau| / tau_max over the moves that are not strokes
 
 
 @dataclass(frozen=True, slots=True)
@@ -81,36 +82,45 @@ def _on_line(move: Move, pl: Planner) -> String | None:
     return None
 
 
-def _sample_move(move: Move, q0: np.ndarray, pose0: np.ndarray | None, pl: Planner, mode: str):
-    """(q (n,6), qd, qdd, tcp speed (n,)) of one move sampled in time through the controller's profile."""
+@dataclass(frozen=True, slots=True)
+class _Sampled:
+    """One move sampled at MOVE_SAMPLES times through the controller's profile: (n, 6) arrays."""
+
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    tcp_speed_m_s: float
+    branch_flips: int
+
+
+def _sample_move(move: Move, q0: np.ndarray, pose0: np.ndarray, pl: Planner) -> _Sampled:
     T = move.duration_ticks * pl.rig.limits.control_period_s
     t = np.linspace(0.0, T, MOVE_SAMPLES)
     if move.kind is MoveKind.MOVEJ:
         dist = movej_distance(q0, move.q_target_rad)
         prof = move_profile(dist, move.accel, move.speed, T)
         dq = (move.q_target_rad - q0) / dist
-        q = q0 + np.outer(prof.s(t), dq)
-        qd = np.outer(prof.sd(t), dq)
-        qdd = np.outer(prof.sdd(t), dq)
-        J = np.stack([pl.model.jacobian(qi)[:3] for qi in q[:: max(1, MOVE_SAMPLES // 10)]])
-        qd_s = qd[:: max(1, MOVE_SAMPLES // 10)]
-        tcp = np.linalg.norm(np.einsum("nij,nj->ni", J, qd_s), axis=1)
-        return q, qd, qdd, tcp
+        q, qd, qdd = q0 + np.outer(prof.s(t), dq), np.outer(prof.sd(t), dq), np.outer(prof.sdd(t), dq)
+        every = max(1, MOVE_SAMPLES // 10)
+        J = np.stack([pl.model.jacobian(qi)[:3] for qi in q[::every]])
+        tcp = float(np.linalg.norm(np.einsum("nij,nj->ni", J, qd[::every]), axis=1).max())
+        return _Sampled(q, qd, qdd, tcp, 0)
+    # movel: the IK path along the straight tool line, then the profile along it
     dist, _ = movel_distance(pose0, move.pose_target)
     prof = move_profile(dist, move.accel, move.speed, T)
-    # Sample the path parameter densely, solve IK, and take derivatives along it.
     u = np.linspace(0.0, 1.0, MOVE_SAMPLES)
-    poses = interpolate_pose(pose0, move.pose_target, u)
-    res = pl.model.ik_path(poses, q0)
-    ds = dist / (MOVE_SAMPLES - 1)
-    d1 = np.gradient(res.q, ds, axis=0)
-    d2 = np.gradient(d1, ds, axis=0)
+    res = pl.model.ik_path(interpolate_pose(pose0, move.pose_target, u), q0)
+    s_grid = u * dist
+    d1 = np.gradient(res.q, s_grid, axis=0) if dist > 0 else np.zeros_like(res.q)
+    d2 = np.gradient(d1, s_grid, axis=0) if dist > 0 else np.zeros_like(res.q)
     s_t = prof.s(t)
-    idx = np.clip(np.round(s_t / ds).astype(int), 0, MOVE_SAMPLES - 1) if dist > 0 else np.zeros_like(t, int)
-    sd, sdd = prof.sd(t), prof.sdd(t)
-    qd = d1[idx] * sd[:, None]
-    qdd = d2[idx] * (sd ** 2)[:, None] + d1[idx] * sdd[:, None]
-    return res.q, qd, qdd, np.array([prof.cruise_speed]), len(res.branch_flips)
+
+    def at(a: np.ndarray) -> np.ndarray:
+        return np.stack([np.interp(s_t, s_grid, a[:, j]) for j in range(6)], axis=1)
+
+    sd, sdd = prof.sd(t)[:, None], prof.sdd(t)[:, None]
+    q1 = at(d1)
+    return _Sampled(at(res.q), q1 * sd, at(d2) * sd ** 2 + q1 * sdd, prof.cruise_speed, len(res.branch_flips))
 
 
 def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig,
@@ -122,6 +132,7 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig,
     peak_qd = np.zeros(6)
     peak_qdd = np.zeros(6)
     peak_tcp = 0.0
+    peak_tau = 0.0
     flips = 0
     q = prog.q_start_rad
     pose = pl.model.fk(q)
@@ -144,16 +155,20 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig,
             u1 = float((ins.pose_target[:3] - line.frog_pose[:3]) @ line.direction) / line.length_m
             qd_m, qdd_m = derivs[s].stroke_peaks(u0, u1, prof, T)
             tcp = prof.cruise_speed
-        elif ins.kind is MoveKind.MOVEJ:
-            _, qd, qdd, tcp_s = _sample_move(ins, q, pose, pl, "j")
-            qd_m, qdd_m, tcp = np.abs(qd).max(0), np.abs(qdd).max(0), float(tcp_s.max())
         else:
-            _, qd, qdd, tcp_s, nflip = _sample_move(ins, q, pose, pl, "l")
-            flips += nflip
-            qd_m, qdd_m, tcp = np.abs(qd).max(0), np.abs(qdd).max(0), float(tcp_s.max())
-            if nflip:
+            sm = _sample_move(ins, q, pose, pl)
+            if sm.branch_flips:
                 raise KinematicsError(f"{ins.label}: the IK branch flips along this straight move",
                                       where=_where(perf, note))
+            flips += sm.branch_flips
+            qd_m, qdd_m, tcp = np.abs(sm.qd).max(0), np.abs(sm.qdd).max(0), sm.tcp_speed_m_s
+            tau = np.abs(pl.model.rnea_batch(sm.q, sm.qd, sm.qdd)).max(0)
+            peak_tau = max(peak_tau, float(np.max(tau / lim.joint_torque_max_n_m)))
+            if np.any(tau > lim.joint_torque_max_n_m):
+                j = int(np.argmax(tau / lim.joint_torque_max_n_m))
+                raise TimingError(f"{ins.label} ({T:.3f} s) needs {tau[j]:.0f} N m on joint {j + 1} "
+                                  f"(max {lim.joint_torque_max_n_m[j]:g})", path=perf.score.source_path,
+                                  where=_where(perf, note))
         over_v = qd_m > qd_max * (1 + 1e-9)
         over_a = qdd_m > qdd_max * (1 + 1e-9)
         if over_v.any() or over_a.any() or tcp > lim.tcp_speed_max_m_s * (1 + 1e-9):
@@ -173,7 +188,7 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig,
             pose = pl.model.fk(q)
     clearances = [c for c in (pl.transition(t).min_clearance_m for t in perf.transitions) if c is not None]
     return MotionCheck(float(peak_qd.max()), float(peak_qdd.max()), peak_tcp, flips,
-                       min(clearances) if clearances else None)
+                       min(clearances) if clearances else None, peak_tau)
 
 
 def _on_line_pose(pose: np.ndarray, pl: Planner, s: String) -> bool:
@@ -189,4 +204,3 @@ def _where(perf: Performance, note: int) -> Where | None:
     return None
 
 
-__all__ = ["check_motion", "MotionCheck", "pose_to_matrix"]

@@ -128,7 +128,7 @@ def compile_score(score_path: str | Path, opts: CompileOptions = CompileOptions(
 
     t0 = time.perf_counter()
     check = (check_motion(prog, perf, planner, rig, diags) if opts.checks
-             else MotionCheck(float("nan"), float("nan"), float("nan"), 0, None))
+             else MotionCheck(float("nan"), float("nan"), float("nan"), 0, None, float("nan")))
     timings["checks"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -303,6 +303,7 @@ def build_report(score_path, score, rig: Rig, perf: Performance, prog: MotionPro
         "max_joint_accel_rad_s2": _r(check.max_joint_accel_rad_s2),
         "max_tcp_speed_m_s": _r(check.max_tcp_speed_m_s),
         "ik_branch_flips": check.ik_branch_flips,
+        "max_torque_fraction": _r(check.max_torque_fraction),
         "min_manipulability_m3": {s.value: round(m, 6) for s, m in sorted(planner_manip.items(), key=lambda kv: kv[0].order)},
         "manipulability_threshold_m3": MANIPULABILITY_MIN_M3,
         "toppra_solves": toppra_solves,

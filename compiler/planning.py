@@ -20,8 +20,8 @@ from compiler.errors import RigError
 from compiler.rig import Rig
 from compiler.sim.cello_geometry import CelloGeometry
 from compiler.timing.limits import JointLimits
-from compiler.motion_model import move_profile
-from compiler.timing.bounds import straight_line_time
+from compiler.motion_model import move_profile, movel_distance
+from compiler.timing.bounds import bang_bang_time, straight_line_time
 from compiler.timing.topp import min_time
 
 # Samples per metre when a straight tool path is checked for reach and IK branch.
@@ -41,8 +41,6 @@ CLEARANCE_SAMPLES = 25
 TOOL_PATH_SAMPLES = 61
 # Planned motions use this fraction of the rig's speed and acceleration limits.
 PLAN_MARGIN = 0.95
-# A movel's tool-space trapezoid is slower than TOPP-RA's profile on the same path.
-TOOL_MOVE_SLACK = 1.25
 # Samples of a planned joint move at which the torques are screened (RNEA).
 TORQUE_SAMPLES = 15
 MIN_DISTANCE = 1e-7  # [m] or [rad]: below this a move is a wait
@@ -74,6 +72,7 @@ class Segment:
     duration_s: float  # on the controller's tick grid
     label: str
     ramp_fraction: float  # of duration_s spent accelerating (and again decelerating)
+    min_time_s: float | None = None  # TOPP-RA's minimum time of a movel's joint path, at full limits
 
 
 @dataclass(frozen=True, slots=True)
@@ -315,8 +314,9 @@ class Planner:
         return self._tool_path(q_from, pose_to, label).q[-1]
 
     def _analytic_time(self, waypoints: list[np.ndarray]) -> float:
+        """A lower bound on any rest-to-rest path through the waypoints: each joint alone, bang-bang."""
         lim = self.rig.limits
-        return sum(straight_line_time(qb - qa, lim.joint_speed_max_rad_s, lim.joint_accel_max_rad_s2)
+        return sum(bang_bang_time(qb - qa, lim.joint_speed_max_rad_s, lim.joint_accel_max_rad_s2)
                    for qa, qb in zip(waypoints, waypoints[1:]))
 
     def _time(self, tr: Transition, moves, waypoints: list[np.ndarray]) -> tuple[list[Segment], float]:
@@ -399,16 +399,40 @@ class Planner:
         return replace(seg, duration_s=max(seg.duration_s, self._ticks_up(min_s)))
 
     def _tool_segment(self, q_from: np.ndarray, q_to: np.ndarray | None, pose_to: np.ndarray, label: str) -> Segment:
-        """A straight tool move (movel) timed by TOPP-RA on its IK path, plus the trapezoid's price.
+        """A straight tool move (movel): the shortest trapezoid in tool space whose joint speeds,
+        joint accelerations and TCP speed stay within the limits x margin on its IK path.
         q_to: the joint target, or None for the end of the controller's incremental IK path."""
         res = self._tool_path(q_from, pose_to, label)
-        timed = min_time(res.q, self._limits, margin=PLAN_MARGIN)
-        if not timed.ok:
-            raise KinematicsError(f"{label}: TOPP-RA found no timing for the straight tool move ({timed.message})")
-        # movel runs a trapezoid in tool space, not TOPP-RA's profile: give it more time
-        # (the motion check then proves the executed profile is within the limits).
+        lim = self.rig.limits
+        dist, _ = movel_distance(self.model.fk(q_from), pose_to)
+        u = np.linspace(0.0, 1.0, len(res.q))
+        d1 = np.gradient(res.q, u, axis=0)  # dq/du
+        d2 = np.gradient(d1, u, axis=0)
+        qd_max = lim.joint_speed_max_rad_s * PLAN_MARGIN
+        qdd_max = lim.joint_accel_max_rad_s2 * PLAN_MARGIN
+
+        def within(T: float, ramp: float) -> bool:
+            a, v = trapezoid_av(1.0, T, ramp * T)  # in u per second
+            prof = move_profile(1.0, a, v, T)
+            t = np.linspace(0.0, T, 4 * len(u))
+            uu, ud, udd = prof.s(t), prof.sd(t)[:, None], prof.sdd(t)[:, None]
+            g1 = np.stack([np.interp(uu, u, d1[:, j]) for j in range(6)], axis=1)
+            g2 = np.stack([np.interp(uu, u, d2[:, j]) for j in range(6)], axis=1)
+            return bool(np.all(np.abs(g1 * ud) <= qd_max) and np.all(np.abs(g1 * udd + g2 * ud ** 2) <= qdd_max)
+                        and v * dist <= lim.tcp_speed_max_m_s * PLAN_MARGIN)
+
+        best = None
+        for ramp in (0.5, 1.0 / 3.0):
+            T = max(lim.control_period_s, 0.01)
+            while not within(T, ramp):
+                T *= 1.03
+                if T > 60.0:
+                    raise KinematicsError(f"{label}: no timing of the straight tool move keeps the joints in their limits")
+            if best is None or T < best[0]:
+                best = (T, ramp)
         q_end = res.q[-1] if q_to is None else q_to
-        return Segment(MoveKind.MOVEL, q_end, pose_to, self._ticks_up(timed.duration_s * TOOL_MOVE_SLACK), label, 0.5)
+        return Segment(MoveKind.MOVEL, q_end, pose_to, self._ticks_up(best[0]), label, best[1],
+                       min_time(res.q, self._limits, margin=1.0).duration_s)
 
     def _torque_ratio(self, q_from: np.ndarray, seg: Segment) -> float:
         """Largest |tau| / tau_max (RNEA, gravity and payload) along a planned joint move."""
@@ -446,7 +470,8 @@ class Planner:
         bound = 0.0
         out = []
         for i, (seg, qa, qb) in enumerate(zip(segs, waypoints, waypoints[1:])):
-            analytic = straight_line_time(qb - qa, lim.qd_max, lim.qdd_max)
+            analytic = (seg.min_time_s if seg.kind is MoveKind.MOVEL and seg.min_time_s is not None
+                        else straight_line_time(qb - qa, lim.qd_max, lim.qdd_max))
             if seg.kind is MoveKind.MOVEJ and self.checks:
                 seg, slowed = self._torque_safe(qa, seg)
                 if slowed:

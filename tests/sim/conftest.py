@@ -5,24 +5,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
-from compiler.kinematics.ur5e import UR5eModel
 from compiler.sim.verify import Verifier
 
 REPO = Path(__file__).resolve().parents[2]
 RIG_PATH = REPO / "targets" / "ur5e_cello.yaml"
 SCORES = sorted((REPO / "scores").glob("*.mid"))
-
-
-@pytest.fixture(scope="session")
-def rig() -> dict:
-    return yaml.safe_load(RIG_PATH.read_text())
-
-
-@pytest.fixture(scope="session")
-def model(rig) -> UR5eModel:
-    return UR5eModel.from_rig_dict(rig)
 
 
 @pytest.fixture(scope="session")

@@ -1,3 +1,6 @@
+"""Fixtures shared by every test folder: the shipped rig (as parsed YAML) and its arm model."""
+from __future__ import annotations
+
 from pathlib import Path
 
 import numpy as np
@@ -6,7 +9,7 @@ import yaml
 
 from compiler.kinematics.ur5e import UR5eModel
 
-RIG_PATH = Path(__file__).resolve().parents[2] / "targets" / "ur5e_cello.yaml"
+RIG_PATH = Path(__file__).resolve().parents[1] / "targets" / "ur5e_cello.yaml"
 
 
 @pytest.fixture(scope="session")
