@@ -33,7 +33,7 @@ from compiler.passes.stroke_sizing import SizeStrokes
 from compiler.passes.strings import AssignStrings
 from compiler.passes.timing import REPORT_THRESHOLD_S, ScheduleTiming, summarise
 from compiler.kinematics.ur5e import MANIPULABILITY_MIN_M3
-from compiler.planning import Planner
+from compiler.planning import EstimatingTimer, Planner
 from compiler.resources import default_target
 from compiler.rig import Rig, load_rig
 
@@ -140,9 +140,22 @@ def compile_score(score_path: str | Path, opts: CompileOptions = CompileOptions(
     return CompileResult(script, report, diags, dumps, timings, perf, prog)
 
 
+def _size_and_time(bowed: Performance, bow_time, timer, rig: Rig, opts: CompileOptions, after,
+                   diags: list[Diagnostic]) -> Performance:
+    perf = bowed
+    for p in (SizeStrokes(bow_time), InsertTransitions(), ScheduleTiming(timer, opts.timing)):
+        t0 = time.perf_counter()
+        perf = p.run(perf, rig, diags)
+        perf.verify(p.stage)
+        after(p.name, perf, t0)
+    return perf
+
+
 def _plan(score_path, opts: CompileOptions, rig: Rig, bowings, planner: Planner, diags: list[Diagnostic],
-          after: Callable[[str, object, float], None]) -> tuple[Score, Performance]:
-    """Frontend and performance passes up to timing, verified after each pass."""
+          after: Callable[[str, object, float], None], exact: bool = True) -> tuple[Score, Performance]:
+    """Frontend and performance passes up to timing, verified after each pass.
+
+    exact=False leaves the transitions timed by estimates (for the tempo search)."""
     t0 = time.perf_counter()
     score, fe_diags = read_midi(score_path, track=opts.track, chords=opts.chords, tempo_scale=opts.tempo_scale)
     diags += fe_diags
@@ -157,23 +170,21 @@ def _plan(score_path, opts: CompileOptions, rig: Rig, bowings, planner: Planner,
     bowed.verify(Stage.BOWING)
     after("bowing", bowed, t0)
     # default profile: size strokes by how long the bow is really drawn, which the
-    # timing pass knows only after the crossings are placed; iterate to a fixed point.
+    # timing pass knows only after the crossings are placed; iterate to a fixed point
+    # with estimated transition times, then time the last round exactly.
     bow_time: tuple[float, ...] | None = None
     round_diags: list[Diagnostic] = []
-    for _ in range(MAX_SIZING_ROUNDS):
-        round_diags = []
-        perf = bowed
-        for p in (SizeStrokes(bow_time), InsertTransitions(), ScheduleTiming(planner, opts.timing)):
-            t0 = time.perf_counter()
-            perf = p.run(perf, rig, round_diags)
-            perf.verify(p.stage)
-            after(p.name, perf, t0)
-        if opts.profile == "paper":
-            break
+    estimate = EstimatingTimer(planner)
+    for k in range(MAX_SIZING_ROUNDS):
+        final = opts.profile == "paper" or k == MAX_SIZING_ROUNDS - 1
+        perf = _size_and_time(bowed, bow_time, estimate, rig, opts, after, [])
         new = tuple(pn.sounding.duration_s for pn in perf.notes)
-        if bow_time is not None and max(abs(a - b) for a, b in zip(new, bow_time)) < SIZING_TOLERANCE_S:
+        converged = bow_time is not None and max(abs(a - b) for a, b in zip(new, bow_time)) < SIZING_TOLERANCE_S
+        if final or converged:
             break
         bow_time = new
+    if exact:
+        perf = _size_and_time(bowed, bow_time, planner, rig, opts, after, round_diags)
     diags += round_diags
     return score, perf
 
@@ -188,11 +199,11 @@ def suggest_tempo_scale(score_path, opts: CompileOptions, rig: Rig, bowings, pla
     bisected to the hundredth (at most MAX_TEMPO_TRIALS plans in all)."""
     trials = 0
 
-    def lateness(scale: float):
+    def lateness(scale: float, exact: bool = False):
         nonlocal trials
         trials += 1
         trial = replace(opts, tempo_scale=opts.tempo_scale * scale, dump_ir_after=None)
-        _, perf = _plan(score_path, trial, rig, bowings, planner, [], lambda *a: None)
+        _, perf = _plan(score_path, trial, rig, bowings, planner, [], lambda *a: None, exact=exact)
         return summarise(perf, rig)
 
     def floor2(x: float) -> float:
@@ -215,7 +226,14 @@ def suggest_tempo_scale(score_path, opts: CompileOptions, rig: Rig, bowings, pla
             lo = mid
         else:
             hi = mid
-    return round(lo * opts.tempo_scale, 4)
+    # the search ran on estimated transition times: confirm the answer with exact ones
+    for _ in range(5):
+        if lateness(lo, exact=True).late_notes == 0:
+            return round(lo * opts.tempo_scale, 4)
+        lo = floor2(lo - 0.01)
+        if lo < MIN_TEMPO_SCALE:
+            break
+    return None
 
 
 def _fmt_scale(x: float) -> str:

@@ -22,7 +22,7 @@ from compiler.sim.cello_geometry import CelloGeometry
 from compiler.timing.limits import JointLimits
 from compiler.motion_model import move_profile, movel_distance
 from compiler.timing.bounds import bang_bang_time, straight_line_time
-from compiler.timing.topp import min_time
+from compiler.timing.topp import min_duration_s, min_time
 
 # Samples per metre when a straight tool path is checked for reach and IK branch.
 PATH_SAMPLES_PER_M = 400
@@ -210,8 +210,9 @@ class Planner:
             return self._cache[key]
         q_from = self.q_at(self.pose_on(tr.from_string, tr.u_from), self.q_ref(tr.from_string),
                            f"{tr.kind.value} start")
-        best = None
-        for family in (("direct", "lift_first", "cartesian") if self.profile == "default" else ("paper",)):
+        best = self._reuse_choice(tr, q_from)
+        families = ("direct", "lift_first", "cartesian") if self.profile == "default" else ("paper",)
+        for family in families if best is None else ():
             found = self._clear_lift(tr, q_from, family)
             if found is None:
                 continue
@@ -222,20 +223,43 @@ class Planner:
                 segs, bound = self._time(tr, moves, waypoints)
                 total = sum(sg.duration_s for sg in segs)
                 if best is None or total < best[0]:
-                    best = (total, segs, bound, clearance, lift)
+                    best = (total, segs, bound, clearance, lift, family)
             if best is not None and best[4] <= self.rig.crossing.clearance_m + 1e-9:
                 break  # cleared at the rig's own lift: a path with more stops is not faster
+        if best is not None:
+            self._cache[self._choice_key(tr)] = (best[5], best[4])
         if best is None:
             raise KinematicsError(
                 f"{tr.kind.value} {tr.from_string.value}->{tr.to_string.value} at u={tr.u_from:.2f}: no path "
                 f"keeps the hair {MIN_CLEARANCE_M * 1000:.0f} mm from every string with a lift up to "
                 f"{MAX_LIFT_M * 1000:.0f} mm")
-        total, segs, bound, clearance, lift = best
+        total, segs, bound, clearance, lift, _ = best
         if total < bound - 1e-9:
             raise KinematicsError(f"internal: {tr.kind.value} planned in {total:.3f} s, below its bound {bound:.3f} s")
         plan = TransitionPlan(tuple(segs), total, bound, lift, clearance)
         self._cache[key] = plan
         return plan
+
+    def _choice_key(self, tr: Transition) -> tuple:
+        return ("choice", self.profile, tr.from_string, tr.to_string, round(tr.u_from, 2), round(tr.u_to, 2))
+
+    def _reuse_choice(self, tr: Transition, q_from: np.ndarray):
+        """The path family and lift chosen for a transition within 1 % of the bow of this one, if
+        its path, planned for this transition exactly, is clear (else None: search afresh)."""
+        choice = self._cache.get(self._choice_key(tr))
+        if choice is None:
+            return None
+        family, lift = choice
+        try:
+            moves = self._transition_path(tr, q_from, lift, family)
+        except KinematicsError:
+            return None
+        clearance = self._clearance(tr, q_from, moves)
+        if clearance is not None and clearance < MIN_CLEARANCE_M and self.profile != "paper":
+            return None
+        waypoints = [q_from] + [m[1] for m in moves]
+        segs, bound = self._time(tr, moves, waypoints)
+        return (sum(sg.duration_s for sg in segs), segs, bound, clearance, lift, family)
 
     def _clear_lift(self, tr: Transition, q_from: np.ndarray, family: str):
         """(lift, moves, clearance) with the smallest lift (to LIFT_STEP_M) at which `family` keeps
@@ -421,18 +445,19 @@ class Planner:
             return bool(np.all(np.abs(g1 * ud) <= qd_max) and np.all(np.abs(g1 * udd + g2 * ud ** 2) <= qdd_max)
                         and v * dist <= lim.tcp_speed_max_m_s * PLAN_MARGIN)
 
+        # no profile is faster than TOPP-RA's on the same path: search up from its time
+        t_min = min_duration_s(res.q, self._limits)
         best = None
         for ramp in (0.5, 1.0 / 3.0):
-            T = max(lim.control_period_s, 0.01)
+            T = max(lim.control_period_s, t_min)
             while not within(T, ramp):
-                T *= 1.03
+                T *= 1.02
                 if T > 60.0:
                     raise KinematicsError(f"{label}: no timing of the straight tool move keeps the joints in their limits")
             if best is None or T < best[0]:
                 best = (T, ramp)
         q_end = res.q[-1] if q_to is None else q_to
-        return Segment(MoveKind.MOVEL, q_end, pose_to, self._ticks_up(best[0]), label, best[1],
-                       min_time(res.q, self._limits, margin=1.0).duration_s)
+        return Segment(MoveKind.MOVEL, q_end, pose_to, self._ticks_up(best[0]), label, best[1], t_min)
 
     def _torque_ratio(self, q_from: np.ndarray, seg: Segment) -> float:
         """Largest |tau| / tau_max (RNEA, gravity and payload) along a planned joint move."""
@@ -499,3 +524,19 @@ class Planner:
         """TransitionTimer protocol for the timing pass."""
         plan = self.transition(tr)
         return plan.duration_s, plan.lower_bound_s
+
+
+@dataclass(frozen=True)
+class EstimatingTimer:
+    """A TransitionTimer for the sizing rounds and the tempo search: a transition takes the time
+    planned for the first transition met between the same strings within 1 % of the bow. The
+    final round of every compile is timed by the Planner itself, exactly."""
+
+    planner: Planner
+
+    def duration_s(self, tr: Transition) -> tuple[float, float | None]:
+        key = ("estimate",) + self.planner._choice_key(tr)[1:]
+        cache = self.planner._cache
+        if key not in cache:
+            cache[key] = self.planner.duration_s(tr)
+        return cache[key]

@@ -256,6 +256,19 @@ def min_time(
     return _solve_min_time(prob, sd_start, sd_end)[0]
 
 
+def min_duration_s(q_waypoints: ArrayLike, limits: JointLimits, *, margin: float = 1.0,
+                   bc_type: str = "natural") -> float:
+    """Only the minimum time [s] of the spline through q_waypoints (n, 6), rest to rest, within
+    the speed and acceleration limits x margin; inf if infeasible. Skips min_time's dense
+    re-check of the limits: for lower bounds and screening, not for trajectories to execute."""
+    prob = _build(q_waypoints, limits, None, None, margin, None, bc_type)
+    if _standstill(prob) is not None:
+        return 0.0
+    inst = algo.TOPPRA(prob.constraints, prob.path, parametrizer="ParametrizeConstAccel")
+    traj = inst.compute_trajectory(0.0, 0.0)
+    return math.inf if traj is None else float(traj.duration)
+
+
 def fixed_duration(
     q_waypoints: ArrayLike,
     limits: JointLimits,
