@@ -57,30 +57,33 @@ def replay(
     r_note, r_event = header.register_note_index, header.register_event
     regs = ctl.int_registers
     q, qd, qdd, tw, note, event = [], [], [], [], [], []
-    step = ctl.step
-    for _ in range(max_ticks):
-        if ctl.finished:
+    ticks = 0
+    while not ctl.finished:
+        block = ctl.step_block()  # a whole move or wait at a time: the registers hold still in it
+        if block is None:
             break
-        step()
-        q.append(ctl.q)
-        qd.append(ctl.qd)
-        qdd.append(ctl.qdd)
-        tw.append(ctl.tcp_speed)
-        note.append(regs[r_note])
-        event.append(regs[r_event])
-    else:
-        raise ScriptError(f"the program did not end within {planned_s + OVERRUN_ALLOWANCE_S:.0f} s", path=path)
+        q.append(block.q)
+        qd.append(block.qd)
+        qdd.append(block.qdd)
+        tw.append(block.tcp_speed)
+        note.append(np.full(block.n, regs[r_note], dtype=np.int64))
+        event.append(np.full(block.n, regs[r_event], dtype=np.int64))
+        ticks += block.n
+        if ticks > max_ticks:
+            raise ScriptError(f"the program did not end within {planned_s + OVERRUN_ALLOWANCE_S:.0f} s", path=path)
     if not q:
         raise ScriptError("the program makes no move", path=path)
+    q, qd, qdd, tw = (np.concatenate(a) for a in (q, qd, qdd, tw))
+    note, event = np.concatenate(note), np.concatenate(event)
     n = len(q)
     return Trace(
         period_s=period_s,
         time_s=np.arange(1, n + 1) * period_s,
-        q_rad=np.array(q),
-        qd_rad_s=np.array(qd),
-        qdd_rad_s2=np.array(qdd),
-        tcp_speed=np.array(tw),
-        note_index=np.array(note, dtype=np.int64),
-        event=np.array(event, dtype=np.int64),
+        q_rad=q,
+        qd_rad_s=qd,
+        qdd_rad_s2=qdd,
+        tcp_speed=tw,
+        note_index=note,
+        event=event,
         error=ctl.error,
     )

@@ -234,3 +234,23 @@ def test_state_arrays_are_read_only(model, safe_q, targets):
     ctl.step()
     with pytest.raises(ValueError):
         ctl.q[0] = 1.0
+
+
+def test_step_block_ends_where_stepping_ends(model, safe_q):
+    """A block of ticks at once leaves the same state and the same trajectory as tick by tick."""
+    text = body("movej([-2.3, -0.5, 1.1, -1.4, -1.4, -2.6], a=1.4, v=1.05, t=0.5)",
+                "write_output_integer_register(24, 7)", "sleep(0.1)",
+                "movel(p[0.33, 0.70, 0.15, -1.66, -2.08, 1.04], a=1.2, v=0.25, t=0.4)")
+    a = Controller(parse_program(text), model, safe_q)
+    qs = []
+    while a.step():
+        qs.append(a.q.copy())
+    qs.append(a.q.copy())
+    b = Controller(parse_program(text), model, safe_q)
+    blocks = []
+    while (blk := b.step_block()) is not None:
+        blocks.append(blk)
+    q_blocks = np.concatenate([blk.q for blk in blocks])
+    assert b.finished and a.finished and b.time_s == pytest.approx(a.time_s)
+    assert len(q_blocks) == len(qs) and np.allclose(q_blocks, np.array(qs))
+    assert b.int_registers[24] == a.int_registers[24] == 7

@@ -14,6 +14,7 @@ return at once. The arm tracks perfectly: target_q == q.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -149,6 +150,37 @@ class Controller:
             self.finished = True
         return not self.finished
 
+    def step_block(self) -> "Block | None":
+        """Advance through the rest of the current move or wait at once (what `step` does tick by
+        tick, with the same end state); None once finished. Registers cannot change inside a
+        block: statements run only between blocking commands."""
+        if self.finished:
+            return None
+        if self._motion is None and self._hold_ticks == 0 and not self._program_done:
+            self._resume()
+        m = self._motion
+        if m is not None:
+            k0, n = self._k, m.n_ticks - self._k
+            block = Block(n, m.q[k0:], m.qd[k0:], m.qdd[k0:], m.tcp_speed[k0:])
+            self.q = self.target_q = m.q[-1]
+            self.qd, self.qdd = m.qd[-1], m.qdd[-1]
+            self.tcp_pose, self.tcp_speed = m.tcp_pose[-1], m.tcp_speed[-1]
+            self.current_move = m.info
+            self._motion = None
+        else:
+            n = max(1, self._hold_ticks)
+            self.qd = self.qdd = self.tcp_speed = self._zero
+            self.current_move = None
+            still = np.broadcast_to(self.q, (n, 6))
+            zero = np.broadcast_to(self._zero, (n, 6))
+            block = Block(n, still, zero, zero, zero)
+            self._hold_ticks = 0
+        self._tick += n
+        self.time_s = self._tick * self.period_s
+        if self._program_done and self._motion is None and self._hold_ticks == 0:
+            self.finished = True
+        return block
+
     def _resume(self) -> None:
         """Run the program thread until it blocks for at least one tick, ends or fails."""
         try:
@@ -176,6 +208,17 @@ class Controller:
             self.step()
             if on_step is not None:
                 on_step(self)
+
+
+@dataclass(frozen=True, slots=True)
+class Block:
+    """n ticks of a move or wait: q, qd, qdd, tcp_speed (n, 6) after each tick's frame."""
+
+    n: int
+    q: NDArray[np.float64]
+    qd: NDArray[np.float64]
+    qdd: NDArray[np.float64]
+    tcp_speed: NDArray[np.float64]
 
 
 def _frozen(a: NDArray[np.float64]) -> NDArray[np.float64]:
