@@ -23,11 +23,12 @@ EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 EXAMPLES = """examples:
   cellocc scores/twinkle.mid -o twinkle.script
   cellocc scores/twinkle.mid -o twinkle.script --report twinkle.json
-  cellocc check scores/etude_crossings.mid
-  cellocc scores/minuet.mid -o minuet.script --bowings scores/minuet.bowings --profile paper
-  cellocc scores/etude_fast.mid -o fast.script --tempo-scale 0.8
-  cellocc verify twinkle.script
-  cellocc emulate &   cellocc upload twinkle.script --host 127.0.0.1 --log run.csv
+  cellocc check scores/etude_fast.mid
+  cellocc scores/minuet_g.mid -o minuet.script --bowings scores/minuet_g.bowings
+  cellocc scores/etude_fast.mid -o fast.script --tempo-scale 0.22
+  cellocc scores/twinkle.mid -o paper.script --profile paper
+  cellocc verify twinkle.script --plot twinkle.png
+  cellocc emulate --speed 10 &   cellocc upload twinkle.script --host 127.0.0.1 --log run.csv
 """
 
 

@@ -169,14 +169,14 @@ def _plan(score_path, opts: CompileOptions, rig: Rig, bowings, planner: Planner,
     bowed = AssignBowing(bowings).run(perf, rig, diags)
     bowed.verify(Stage.BOWING)
     after("bowing", bowed, t0)
-    # default profile: size strokes by how long the bow is really drawn, which the
-    # timing pass knows only after the crossings are placed; iterate to a fixed point
-    # with estimated transition times, then time the last round exactly.
+    # strokes are sized by how long the bow is really drawn, which the timing pass
+    # knows only after the crossings are placed: iterate to a fixed point with
+    # estimated transition times, then time the last round exactly.
     bow_time: tuple[float, ...] | None = None
     round_diags: list[Diagnostic] = []
     estimate = EstimatingTimer(planner)
     for k in range(MAX_SIZING_ROUNDS):
-        final = opts.profile == "paper" or k == MAX_SIZING_ROUNDS - 1
+        final = k == MAX_SIZING_ROUNDS - 1
         perf = _size_and_time(bowed, bow_time, estimate, rig, opts, after, [])
         new = tuple(pn.sounding.duration_s for pn in perf.notes)
         converged = bow_time is not None and max(abs(a - b) for a, b in zip(new, bow_time)) < SIZING_TOLERANCE_S

@@ -24,15 +24,19 @@ def alpha(duration_s: float) -> float:
 RAMP_ACCEL_FACTOR = 16.0 / 3.0
 
 
-def stroke_fraction(duration_s: float, bow_length_m: float, profile: str, min_bow_speed_m_s: float,
-                    max_bow_accel_m_s2: float) -> float:
-    """Bow fraction for one stroke of `duration_s`: the paper's alpha, in the default profile at
-    least `min_bow_speed_m_s` (alpha gives 7 mm to a 0.25 s note), and never more than the bow can
-    cover in that time within `max_bow_accel_m_s2` (very short notes get a short stroke)."""
-    frac = alpha(duration_s)
-    if profile == "default":
-        frac = max(frac, min_bow_speed_m_s * duration_s / bow_length_m)
-    frac = min(frac, max_bow_accel_m_s2 * duration_s ** 2 / RAMP_ACCEL_FACTOR / bow_length_m)
+def stroke_fraction(written_s: float, bowed_s: float, bow_length_m: float, profile: str,
+                    min_bow_speed_m_s: float, max_bow_accel_m_s2: float) -> float:
+    """Bow fraction for one stroke written `written_s` long and bowed for `bowed_s` (shorter when a
+    crossing takes time from its end).
+
+    paper: the paper's alpha of the written duration; default: alpha of the bowed time, at least
+    `min_bow_speed_m_s` (alpha gives a 0.25 s note 7 mm). Both: never more than the bow can cover
+    in the bowed time within `max_bow_accel_m_s2` (a very short stroke is kept short)."""
+    if profile == "paper":
+        frac = alpha(written_s)
+    else:
+        frac = max(alpha(bowed_s), min_bow_speed_m_s * bowed_s / bow_length_m)
+    frac = min(frac, max_bow_accel_m_s2 * bowed_s ** 2 / RAMP_ACCEL_FACTOR / bow_length_m)
     return min(frac, 1.0)
 
 
@@ -55,7 +59,7 @@ class SizeStrokes:
     """Needs bowing; guarantees every note has strokes within the bow, shares summing to 1.
 
     bow_time_s: per note, how long the bow is actually drawn (after the timing pass
-    shortened notes for crossings); None sizes by the written durations.
+    shortened notes for crossings); None takes the written durations.
     """
 
     bow_time_s: tuple[float, ...] | None = None
@@ -79,9 +83,10 @@ class SizeStrokes:
         line = rig.line(pn.string)
         bow_len = line.length_m
         tol = rig.bowing.finish_tolerance_m / bow_len
-        d = pn.note.duration_s if self.bow_time_s is None else self.bow_time_s[pn.note.index]
-        n_bows = max(1, math.ceil(d / DURATION_CAP_S - 1e-9))
-        frac = stroke_fraction(d / n_bows, bow_len, profile, rig.bowing.min_bow_speed_m_s,
+        written = pn.note.duration_s
+        d = written if self.bow_time_s is None else self.bow_time_s[pn.note.index]
+        n_bows = max(1, math.ceil(written / DURATION_CAP_S - 1e-9))
+        frac = stroke_fraction(written / n_bows, d / n_bows, bow_len, profile, rig.bowing.min_bow_speed_m_s,
                                rig.bowing.max_bow_accel_m_s2)
         if pn.bow_mark is BowMark.DOWN:
             bow = Bow.DOWN

@@ -72,3 +72,14 @@ def test_check_prints_a_table_and_writes_no_script(tmp_path, capsys, monkeypatch
 def test_missing_output_option_is_bad_input(capsys):
     assert main([TWINKLE]) == 2
     assert capsys.readouterr().err.startswith("cellocc: error: no output file")
+
+
+def test_shipped_bowings_file_is_honoured(tmp_path):
+    out = tmp_path / "m.script"
+    assert main([str(ROOT / "scores" / "minuet_g.mid"), "-o", str(out), "-q",
+                 "--bowings", str(ROOT / "scores" / "minuet_g.bowings")]) == 0
+    from compiler.backend.header import parse_header
+
+    rows = parse_header(out.read_text()).notes
+    downbeats = [r for r in rows if r.beat == 1]
+    assert len(downbeats) == 9 and all(r.bowing == "down" for r in downbeats)

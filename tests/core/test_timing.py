@@ -93,3 +93,13 @@ def test_near_singular_a_frog_is_measured_against_the_threshold():
     manip = r["min_manipulability_m3"]
     assert manip["A"] < manip["D"]  # the A frog puts the elbow near full extension
     assert manip["A"] > r["manipulability_threshold_m3"] == 0.01
+
+
+def test_paper_profile_lifts_by_delta_out_where_the_arm_reaches():
+    paper = compile_score(ROOT / "scores" / "twinkle.mid", CompileOptions(profile="paper"))
+    default = compile_score(ROOT / "scores" / "twinkle.mid", CompileOptions())
+    clipped = [d for d in paper.diagnostics if d.code == "paper-lift-clipped"]
+    assert clipped and "0.51 m lift is out of reach" in clipped[0].message
+    assert paper.report["crossing_time_s"]["median"] > 2 * default.report["crossing_time_s"]["median"]
+    assert paper.report["late_notes"] > 0 and paper.report["max_tempo_scale"] < 1
+    assert paper.report["profile"] == "paper" and "# profile: paper" in paper.script
