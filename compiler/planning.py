@@ -275,22 +275,40 @@ class Planner:
             ok = clearance is None or clearance >= MIN_CLEARANCE_M or self.profile == "paper"
             return (lift, moves, clearance) if ok else None
 
-        lo, lift = 0.0, self.rig.crossing.clearance_m
+        base = self.rig.crossing.clearance_m
+        # warm start: the lift this family needed for the nearest place planned on this pair
+        # (the needed lift changes smoothly along the bow); the bisection below keeps it minimal
+        seen = self._cache.setdefault(("lifts", self.profile, tr.from_string, tr.to_string, family), {})
+        near = min(seen.items(), key=lambda kv: abs(kv[0] - tr.u_from))[1] if seen else None
+        lo, lift = 0.0, base
+        if near is not None and near > base + 1e-9:
+            trial = attempt(near)
+            if trial is not None:
+                lo_try = max(base, near - 2 * LIFT_STEP_M)
+                below = attempt(lo_try)
+                if below is not None:
+                    lo, lift = 0.0, base  # it needs less here: search from the bottom
+                else:
+                    lo, lift = lo_try, near
+            else:
+                lo, lift = near, min(MAX_LIFT_M, near * 1.5)
+        found = None
         while True:
             found = attempt(lift)
             if found is not None or lift >= MAX_LIFT_M - 1e-9:
                 break
             lo, lift = lift, min(MAX_LIFT_M, lift * 1.5)
-        if found is None or lo == 0.0:
-            return found
-        hi = lift
-        while hi - lo > LIFT_STEP_M:
-            mid = 0.5 * (lo + hi)
-            trial = attempt(mid)
-            if trial is not None:
-                found, hi = trial, mid
-            else:
-                lo = mid
+        if found is not None and lo > 0.0:
+            hi = lift
+            while hi - lo > LIFT_STEP_M:
+                mid = 0.5 * (lo + hi)
+                trial = attempt(mid)
+                if trial is not None:
+                    found, hi = trial, mid
+                else:
+                    lo = mid
+        if found is not None:
+            seen[round(tr.u_from, 3)] = found[0]
         return found
 
     def _transition_path(self, tr: Transition, q_from: np.ndarray, lift_m: float, family: str):
