@@ -35,9 +35,14 @@ JOINT_RAMP_FRACTION = 1.0 / 3.0
 # Every string keeps at least this distance from the bow hair while a transition
 # moves across; lifts grow by LIFT_STEP_M until it holds.
 MIN_CLEARANCE_M = 0.005
+# Paths are sampled, not solved: plan for this much more so the clearance also
+# holds between the samples (the replay checks every 2 ms tick).
+CLEARANCE_SAMPLING_MARGIN_M = 0.0003
+# Leaving or landing, a neighbour string may come this much closer than it is to a seated bow.
+SEATED_TOLERANCE_M = 0.0005
 LIFT_STEP_M = 0.004
 MAX_LIFT_M = 0.12
-CLEARANCE_SAMPLES = 25
+CLEARANCE_SAMPLES = 97
 TOOL_PATH_SAMPLES = 61
 # Planned motions use this fraction of the rig's speed and acceleration limits.
 PLAN_MARGIN = 0.95
@@ -255,7 +260,8 @@ class Planner:
         except KinematicsError:
             return None
         clearance = self._clearance(tr, q_from, moves)
-        if clearance is not None and clearance < MIN_CLEARANCE_M and self.profile != "paper":
+        if clearance is not None and clearance < MIN_CLEARANCE_M + CLEARANCE_SAMPLING_MARGIN_M \
+                and self.profile != "paper":
             return None
         waypoints = [q_from] + [m[1] for m in moves]
         segs, bound = self._time(tr, moves, waypoints)
@@ -272,7 +278,8 @@ class Planner:
                     raise
                 return None  # out of reach or a branch flip at this lift
             clearance = self._clearance(tr, q_from, moves)
-            ok = clearance is None or clearance >= MIN_CLEARANCE_M or self.profile == "paper"
+            ok = (clearance is None or clearance >= MIN_CLEARANCE_M + CLEARANCE_SAMPLING_MARGIN_M
+                  or self.profile == "paper")
             return (lift, moves, clearance) if ok else None
 
         base = self.rig.crossing.clearance_m
@@ -372,9 +379,10 @@ class Planner:
 
     def _clearance(self, tr: Transition, q_from: np.ndarray, moves) -> float | None:
         """Smallest hair-string distance [m] while the bow is off the strings: from the moment the
-        hair is MIN_CLEARANCE_M off the string it leaves to the start of the final reseat. Before
-        that moment, and during the reseat, no other string may come closer than it was at the
-        start (or is at the end): a seated bow is only a few millimetres from its neighbours."""
+        hair is MIN_CLEARANCE_M (plus the sampling margin) off the string it leaves to the start of
+        the final reseat. Before that moment, and during the reseat, no other string may come
+        closer than it is to the seated bow (a seated bow is only a few millimetres from its
+        neighbours), give or take SEATED_TOLERANCE_M."""
         if self.geometry is None or not self.checks:
             return None
         u = np.linspace(0.0, 1.0, CLEARANCE_SAMPLES)
@@ -391,7 +399,7 @@ class Planner:
         reseat = parts[-1]
         d = np.concatenate(parts[:-1])
         i_from, i_to = tr.from_string.order, tr.to_string.order
-        left = np.flatnonzero(d[:, i_from] >= MIN_CLEARANCE_M)
+        left = np.flatnonzero(d[:, i_from] >= MIN_CLEARANCE_M + CLEARANCE_SAMPLING_MARGIN_M)
         if left.size == 0:
             return float(d[:, i_from].max())
         free = float(d[left[0]:].min())
@@ -402,10 +410,11 @@ class Planner:
         others_end = [j for j in range(4) if j != i_to]
         end_floor = np.minimum(reseat[-1, others_end], MIN_CLEARANCE_M)
         late = reseat[:, others_end]
-        margin = min(free - MIN_CLEARANCE_M,
-                     float((early - start_floor).min()) if early.size else np.inf,
-                     float((late - end_floor).min()))
-        return MIN_CLEARANCE_M + margin if margin < 0 else free
+        # the neighbours may come closer than their seated distance only by SEATED_TOLERANCE_M
+        dip = min(float((early - start_floor).min()) if early.size else np.inf, float((late - end_floor).min()))
+        if dip < -SEATED_TOLERANCE_M:
+            return min(free, MIN_CLEARANCE_M + dip)
+        return free
 
     def _ticks_up(self, t_s: float) -> float:
         period = self.rig.limits.control_period_s
