@@ -133,7 +133,6 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig,
     peak_qdd = np.zeros(6)
     peak_tcp = 0.0
     peak_tau = 0.0
-    flips = 0
     q = prog.q_start_rad
     pose = pl.model.fk(q)
     note = -1
@@ -160,7 +159,6 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig,
             if sm.branch_flips:
                 raise KinematicsError(f"{ins.label}: the IK branch flips along this straight move",
                                       where=_where(perf, note))
-            flips += sm.branch_flips
             qd_m, qdd_m, tcp = np.abs(sm.qd).max(0), np.abs(sm.qdd).max(0), sm.tcp_speed_m_s
             tau = np.abs(pl.model.rnea_batch(sm.q, sm.qd, sm.qdd)).max(0)
             peak_tau = max(peak_tau, float(np.max(tau / lim.joint_torque_max_n_m)))
@@ -187,7 +185,8 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig,
         else:
             pose = pl.model.fk(q)
     clearances = [c for c in (pl.transition(t).min_clearance_m for t in perf.transitions) if c is not None]
-    return MotionCheck(float(peak_qd.max()), float(peak_qdd.max()), peak_tcp, flips,
+    # a flip anywhere raised above: a script that is written has none
+    return MotionCheck(float(peak_qd.max()), float(peak_qdd.max()), peak_tcp, 0,
                        min(clearances) if clearances else None, peak_tau)
 
 

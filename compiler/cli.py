@@ -15,7 +15,7 @@ from compiler import __version__
 from compiler.driver import PASS_NAMES, PROFILES, CompileOptions, compile_score
 from compiler.errors import CelloccError, Level
 from compiler.frontend.midi import CHORD_CHOICES
-from compiler.fsutil import write_atomic, write_atomic_many
+from compiler.fsutil import check_writable, write_atomic, write_atomic_many
 from compiler.passes.timing import TIMING_POLICIES
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
@@ -78,6 +78,9 @@ def _print_diagnostics(result, args) -> int:
 def run_compile(args) -> int:
     if not args.output:
         raise CelloccError("no output file: give -o OUT.script (or use `cellocc check` to compile without one)")
+    for out in (args.output, args.report):  # before the compile, so a typo costs nothing
+        if out:
+            check_writable(out)
     result = compile_score(args.score, _options(args), on_dump=lambda name, text: sys.stdout.write(text))
     warnings = _print_diagnostics(result, args)
     outputs = [(args.output, result.script)]

@@ -13,7 +13,6 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
 
 from compiler import __version__
 from compiler.backend import urscript
@@ -40,7 +39,7 @@ from compiler.rig import Rig, load_rig
 PROFILES = ("default", "paper")
 PASS_NAMES = ("frontend", "strings", "bowing", "strokes", "crossings", "timing", "lowering")
 MAX_SIZING_ROUNDS = 4
-MIN_TEMPO_SCALE = 0.1
+MIN_TEMPO_SCALE = 0.05
 MAX_TEMPO_TRIALS = 8
 SIZING_TOLERANCE_S = 0.002
 
@@ -94,12 +93,14 @@ def compile_score(score_path: str | Path, opts: CompileOptions = CompileOptions(
     score, perf = _plan(score_path, opts, rig, bowings, planner, diags, after)
     summary = summarise(perf, rig)
     held_scale: float | None = opts.tempo_scale
+    n_planner_diags = len(planner.diags)
     if summary.late_notes:
         scale = held_scale = suggest_tempo_scale(score_path, opts, rig, bowings, planner, summary)
+        del planner.diags[n_planner_diags:]  # the trial plans' places are not the program's
         late = [pn for pn in perf.notes if pn.sounding.start_s - round(pn.note.onset_s / rig.limits.control_period_s)
                 * rig.limits.control_period_s > REPORT_THRESHOLD_S]
         hint = (f"every onset holds at --tempo-scale {_fmt_scale(scale)}" if scale is not None
-                else "no tempo scale down to 0.1 holds every onset")
+                else f"no tempo scale down to {MIN_TEMPO_SCALE:g} holds every onset")
         if opts.timing == "strict":
             p = rig.limits.control_period_s
             listing = ", ".join(f"note {pn.note.index} (bar {pn.note.bar} beat {pn.note.beat:g}) "
@@ -191,45 +192,49 @@ def _plan(score_path, opts: CompileOptions, rig: Rig, bowings, planner: Planner,
 
 def suggest_tempo_scale(score_path, opts: CompileOptions, rig: Rig, bowings, planner: Planner,
                         summary) -> float | None:
-    """The highest tempo scale (two decimals) at which a whole re-plan has no late note.
+    """The highest tempo scale (two decimals, as printed) at which a whole re-plan has no late note.
 
     The timing pass's first-order estimate ignores that a slower tempo changes the
     strokes and so the crossings, so every candidate is planned and checked: the
-    estimate is lowered until it holds, then the gap to the last failing scale is
-    bisected to the hundredth (at most MAX_TEMPO_TRIALS plans in all)."""
+    estimate is lowered until it holds, the gap to the last failing scale is
+    bisected to the hundredth on estimated transition times, and the answer is
+    confirmed with exact ones (at most MAX_TEMPO_TRIALS plans in all)."""
     trials = 0
 
-    def lateness(scale: float, exact: bool = False):
+    def on_time(scale: float, exact: bool = False) -> tuple[bool, float]:
         nonlocal trials
         trials += 1
-        trial = replace(opts, tempo_scale=opts.tempo_scale * scale, dump_ir_after=None)
-        _, perf = _plan(score_path, trial, rig, bowings, planner, [], lambda *a: None, exact=exact)
-        return summarise(perf, rig)
+        trial = replace(opts, tempo_scale=scale, dump_ir_after=None)
+        try:
+            _, perf = _plan(score_path, trial, rig, bowings, planner, [], lambda *a: None, exact=exact)
+        except CelloccError:  # the slower tempo fails in another way: not an answer
+            return False, scale * 0.9
+        s = summarise(perf, rig)
+        return s.late_notes == 0, scale * s.max_tempo_scale
 
     def floor2(x: float) -> float:
         return math.floor(x * 100 + 1e-9) / 100
 
-    hi, lo = 1.0, floor2(max(min(summary.max_tempo_scale, 0.99), MIN_TEMPO_SCALE))
+    current = opts.tempo_scale
+    hi, lo = current, floor2(max(min(current * summary.max_tempo_scale, current - 0.01), MIN_TEMPO_SCALE))
     while True:
-        s = lateness(lo)
-        if s.late_notes == 0:
+        ok, estimate = on_time(lo)
+        if ok:
             break
-        hi = lo
-        lo = floor2(min(lo * s.max_tempo_scale, lo - 0.01))
+        hi, lo = lo, floor2(min(estimate, lo - 0.01))
         if lo < MIN_TEMPO_SCALE or trials >= MAX_TEMPO_TRIALS:
             return None
     while hi - lo > 0.011 and trials < MAX_TEMPO_TRIALS:
         mid = floor2((lo + hi) / 2)
         if mid <= lo:
             break
-        if lateness(mid).late_notes == 0:
+        if on_time(mid)[0]:
             lo = mid
         else:
             hi = mid
-    # the search ran on estimated transition times: confirm the answer with exact ones
-    for _ in range(5):
-        if lateness(lo, exact=True).late_notes == 0:
-            return round(lo * opts.tempo_scale, 4)
+    for _ in range(5):  # the search ran on estimated transition times: confirm exactly
+        if on_time(lo, exact=True)[0]:
+            return lo
         lo = floor2(lo - 0.01)
         if lo < MIN_TEMPO_SCALE:
             break

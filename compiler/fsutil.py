@@ -8,6 +8,21 @@ from pathlib import Path
 from compiler.errors import CelloccError
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def check_writable(path: str | Path) -> None:
+    """CelloccError unless `path` can become a file: not a folder, in a folder that exists."""
+    p = Path(path)
+    if p.is_dir():
+        raise CelloccError("cannot write output: it is a folder", path=str(p))
+    if not (p.parent if str(p.parent) else Path(".")).is_dir():
+        raise CelloccError("cannot write output: its folder does not exist", path=str(p))
+
+
 def write_atomic(path: str | Path, data: str | bytes) -> None:
     write_atomic_many([(path, data)])
 
@@ -16,6 +31,8 @@ def write_atomic_many(outputs: list[tuple[str | Path, str | bytes]]) -> None:
     """Write every file to a temporary beside it, then move them all into place.
 
     If any write fails, no output is touched and no temporary is left behind."""
+    for path, _ in outputs:  # refuse before anything is written
+        check_writable(path)
     temps: list[tuple[str, Path]] = []
     try:
         for path, data in outputs:
@@ -27,6 +44,7 @@ def write_atomic_many(outputs: list[tuple[str | Path, str | bytes]]) -> None:
                 raise CelloccError(f"cannot write output: {exc.strerror}", path=str(p)) from None
             temps.append((tmp, p))
             try:
+                os.fchmod(fd, 0o666 & ~_umask())  # mkstemp's 0600 is not what a user expects
                 with os.fdopen(fd, "wb") as f:
                     f.write(raw)
                     f.flush()

@@ -10,13 +10,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from compiler.errors import Diagnostic, KinematicsError, Level, Where
+from compiler.errors import Diagnostic, KinematicsError, Level, RigError, Where
 from compiler.ir.common import String
 from compiler.ir.motion import MoveKind
-from compiler.ir.performance import Transition, TransitionKind
+from compiler.ir.performance import Transition
 from compiler.kinematics.pose import interpolate_pose, pose_to_matrix
 from compiler.kinematics.ur5e import MANIPULABILITY_MIN_M3, UR5eModel
-from compiler.errors import RigError
 from compiler.rig import Rig
 from compiler.sim.cello_geometry import CelloGeometry
 from compiler.timing.limits import JointLimits
@@ -106,12 +105,12 @@ class Planner:
     line_manipulability: dict = field(default_factory=dict)  # String -> smallest |det J| on its line [m^3]
 
     def __post_init__(self) -> None:
+        # without the fitted string geometry no crossing can be proven clear: refuse
         try:
             self.geometry = CelloGeometry.from_rig_dict(self.rig.raw)
         except RigError as exc:
-            self.geometry = None
-            self.diags.append(Diagnostic(Level.WARNING, "no-cello-geometry",
-                                         f"crossing clearance is not checked: {exc.message}"))
+            raise RigError(f"{exc.message} (crossing clearance cannot be checked without it; fit it with "
+                           f"'cellocc rig check --target {self.rig.path} --write')", path=self.rig.path) from None
         self.model = UR5eModel(self.rig.tool.tcp_pose, self.rig.tool.payload_kg, self.rig.tool.payload_cog_m,
                                self.rig.limits.joint_position_min_rad, self.rig.limits.joint_position_max_rad)
 

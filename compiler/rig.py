@@ -20,6 +20,21 @@ from compiler.kinematics.pose import canonical_rotvec, interpolate_pose, rotatio
 
 # A stroke shorter than this cannot bow a note; the rig is surely mistaught.
 MIN_STROKE_LENGTH_M = 0.05
+# What a rig may claim at most: the UR5e's published joint speeds and torques
+# (user manual v5.8), its typical TCP speed, and ur_rtde's 40 rad/s^2 input
+# check as the acceleration ceiling. A rig file cannot lift the checks past them.
+UR5E_SPEED_RAD_S = [3.141593] * 6
+UR5E_TORQUE_N_M = [150.0, 150.0, 150.0, 28.0, 28.0, 28.0]
+UR5E_TCP_SPEED_M_S = 1.0
+ACCEL_CEILING_RAD_S2 = [40.0] * 6
+# Controller periods: e-Series (2 ms) and CB3 (8 ms).
+CONTROL_PERIODS_S = (0.002, 0.008)
+
+
+def _period(value: float, path: str) -> float:
+    if not any(abs(value - p) < 1e-12 for p in CONTROL_PERIODS_S):
+        raise RigError(f"'robot.control_period_s' = {value}; valid: 0.002 (e-Series), 0.008 (CB3)", path=path)
+    return value
 ORIENTATION_MODES = ("interpolate", "hold_frog")
 
 
@@ -155,7 +170,7 @@ class _Reader:
             raise RigError(f"'{key}' = {v} is outside [{lo}, {hi}]", path=self.path)
         return v
 
-    def vector(self, key: str, n: int, *, positive: bool = False) -> np.ndarray:
+    def vector(self, key: str, n: int, *, positive: bool = False, hi=None) -> np.ndarray:
         v = self._get(key)
         if not isinstance(v, (list, tuple)) or len(v) != n:
             raise RigError(f"'{key}' must be a list of {n} numbers, got {v!r}", path=self.path)
@@ -164,7 +179,10 @@ class _Reader:
                 raise RigError(f"'{key}' must hold {n} finite numbers, got {v!r}", path=self.path)
             if positive and float(x) <= 0:
                 raise RigError(f"'{key}' must be positive, got {v!r}", path=self.path)
-        return np.array(v, dtype=float)
+        arr = np.array(v, dtype=float)
+        if hi is not None and np.any(arr > np.asarray(hi) + 1e-9):
+            raise RigError(f"'{key}' = {v} exceeds what a UR5e can do ({np.asarray(hi).tolist()})", path=self.path)
+        return arr
 
     def text(self, key: str, choices: tuple[str, ...] | None = None) -> str:
         v = self._get(key)
@@ -206,11 +224,12 @@ def rig_from_dict(data: Mapping[str, Any], *, path: str = "<rig>", sha256: str =
     limits = RobotLimits(
         joint_position_min_rad=_ro(qmin),
         joint_position_max_rad=_ro(qmax),
-        joint_speed_max_rad_s=_ro(r.vector("robot.joint_speed_max_rad_s", 6, positive=True)),
-        joint_accel_max_rad_s2=_ro(r.vector("robot.joint_accel_max_rad_s2", 6, positive=True)),
-        joint_torque_max_n_m=_ro(r.vector("robot.joint_torque_max_n_m", 6, positive=True)),
-        tcp_speed_max_m_s=r.number("robot.tcp_speed_max_m_s", lo=1e-3, hi=5.0),
-        control_period_s=r.number("robot.control_period_s", lo=1e-4, hi=0.1),
+        joint_speed_max_rad_s=_ro(r.vector("robot.joint_speed_max_rad_s", 6, positive=True, hi=UR5E_SPEED_RAD_S)),
+        joint_accel_max_rad_s2=_ro(r.vector("robot.joint_accel_max_rad_s2", 6, positive=True,
+                                            hi=ACCEL_CEILING_RAD_S2)),
+        joint_torque_max_n_m=_ro(r.vector("robot.joint_torque_max_n_m", 6, positive=True, hi=UR5E_TORQUE_N_M)),
+        tcp_speed_max_m_s=r.number("robot.tcp_speed_max_m_s", lo=1e-3, hi=UR5E_TCP_SPEED_M_S),
+        control_period_s=_period(r.number("robot.control_period_s", lo=1e-4, hi=0.1), path),
         approach_speed_rad_s=r.number("robot.approach_speed_rad_s", lo=0.01, hi=3.15),
         approach_accel_rad_s2=r.number("robot.approach_accel_rad_s2", lo=0.01, hi=40.0),
     )
@@ -257,7 +276,7 @@ def rig_from_dict(data: Mapping[str, Any], *, path: str = "<rig>", sha256: str =
         raise RigError("'crossing.lift_direction' must not be zero", path=path)
     crossing = CrossingSettings(
         lift_direction=_ro(direction / np.linalg.norm(direction)),
-        clearance_m=r.number("crossing.clearance_m", lo=0.0, hi=0.6),
+        clearance_m=r.number("crossing.clearance_m", lo=0.002, hi=0.12),
         paper_lift_m=_ro(r.vector("crossing.paper_lift_m", 3)),
         reach_margin_m=r.number("crossing.reach_margin_m", lo=0.0, hi=0.5),
     )

@@ -9,7 +9,6 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import mido
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from compiler.frontend.midi_build import Track, build_midi  # noqa: E402

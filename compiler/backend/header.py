@@ -5,6 +5,7 @@ use: they consume the script, not the compiler's internals.
 """
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 from compiler.errors import ScriptError
@@ -79,6 +80,34 @@ class ScriptHeader:
             if e.code == code:
                 return e
         return None
+
+
+BODY_HASH_KEY = "body-sha256"
+
+
+def _body_digest(text: str) -> str:
+    """sha256 of everything after the `# end-header` line (the code the robot runs)."""
+    marker = "  # end-header\n"
+    i = text.find(marker)
+    if i < 0:
+        raise ScriptError("header has no '# end-header' line")
+    return hashlib.sha256(text[i + len(marker):].encode("utf-8")).hexdigest()
+
+
+def seal(text: str) -> str:
+    """The script with a `# body-sha256:` header line (added before `# end-header`, or updated)
+    that ties the header to the code after it: an edited body no longer matches."""
+    digest = _body_digest(text)
+    lines = text.split("\n")
+    lines = [l for l in lines if not l.strip().startswith(f"# {BODY_HASH_KEY}:")]
+    i = lines.index("  # end-header")
+    lines.insert(i, f"  # {BODY_HASH_KEY}: {digest}")
+    return "\n".join(lines)
+
+
+def body_matches(text: str, header: "ScriptHeader") -> bool:
+    """True if the header's body-sha256 is the digest of the code after the header."""
+    return header.fields.get(BODY_HASH_KEY) == _body_digest(text)
 
 
 def is_cellocc_script(text: str) -> bool:

@@ -13,7 +13,7 @@ import jinja2
 import numpy as np
 
 from compiler import __version__
-from compiler.backend.header import HEADER_VERSION
+from compiler.backend.header import HEADER_VERSION, seal
 from compiler.errors import BackendError, Diagnostic, Level
 from compiler.ir.motion import Comment, Mark, MotionProgram, Move, MoveKind, Wait
 from compiler.resources import data_dir
@@ -106,9 +106,9 @@ def _ops(prog: MotionProgram) -> list[_Op]:
             target = fmt_pose(ins.pose_target) if ins.kind is MoveKind.MOVEL else fmt_vec(ins.q_target_rad)
             ops.append(_Op(ins.kind.value, {"target": target, "a": fmt_num(ins.accel, 4),
                                             "v": fmt_num(ins.speed, 5),
-                                            "t": fmt_num(ins.duration_ticks * prog.period_s, 3)}))
+                                            "t": fmt_num(ins.duration_ticks * prog.period_s)}))
         elif isinstance(ins, Wait):
-            ops.append(_Op("sleep", {"t": fmt_num(ins.duration_ticks * prog.period_s, 3)}))
+            ops.append(_Op("sleep", {"t": fmt_num(ins.duration_ticks * prog.period_s)}))
         elif isinstance(ins, Mark):
             ops.append(_Op("mark", {"note": ins.note_index, "event": ins.event}))
         elif isinstance(ins, Comment):
@@ -127,6 +127,7 @@ def render(prog: MotionProgram, header: list[tuple[str, str]], events, notes, di
         tcp=fmt_pose(prog.tcp_pose), payload_kg=fmt_num(prog.payload_kg), cog=fmt_vec(prog.payload_cog_m),
         reg_note=REGISTER_NOTE_INDEX, reg_event=REGISTER_EVENT, ops=_ops(prog),
     )
+    text = seal(text)
     _check_structure(text)
     n_lines = text.count("\n")
     if n_lines > max_lines:

@@ -25,6 +25,10 @@ PERCUSSION_CHANNEL = 9  # "channel 10" counted from 1
 # A legato overlap longer than this truncates the earlier note with a warning.
 LARGE_OVERLAP_S = 0.05
 CHORD_CHOICES = ("error", "top", "bottom")
+# A tempo scale outside this range is a typo, not a performance (0.05 makes 120 bpm 6 bpm).
+MIN_TEMPO_SCALE, MAX_TEMPO_SCALE = 0.05, 20.0
+# A chord error names at most this many of its pitches.
+CHORD_PITCHES_SHOWN = 6
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,8 +111,8 @@ def read_midi(path: str | Path, *, track: str | None = None, chords: str = "erro
     p = str(path)
     if chords not in CHORD_CHOICES:
         raise ScoreError(f"--chords {chords!r}; valid: {', '.join(CHORD_CHOICES)}")
-    if not tempo_scale > 0 or not math.isfinite(tempo_scale):
-        raise ScoreError(f"tempo scale must be a positive number, got {tempo_scale}")
+    if not (math.isfinite(tempo_scale) and MIN_TEMPO_SCALE <= tempo_scale <= MAX_TEMPO_SCALE):
+        raise ScoreError(f"--tempo-scale must be between {MIN_TEMPO_SCALE:g} and {MAX_TEMPO_SCALE:g}, got {tempo_scale}")
     try:
         data = Path(path).read_bytes()
     except OSError as exc:
@@ -128,6 +132,9 @@ def read_midi(path: str | Path, *, track: str | None = None, chords: str = "erro
             if msg.type == "set_tempo":
                 tempo_changes.append((tick, msg.tempo))
             elif msg.type == "time_signature":
+                if msg.numerator < 1 or msg.denominator < 1:
+                    raise MidiError(f"track {ti}: time signature {msg.numerator}/{msg.denominator} at tick {tick} "
+                                    "is not a meter", path=p)
                 sigs.append((tick, msg.numerator, msg.denominator))
             elif msg.type == "track_name":
                 names.setdefault(ti, _sanitise_text(msg.name))
@@ -236,7 +243,9 @@ def _monophonic(raw: tuple[_RawNote, ...], tempo: TempoMap, meter: _Meter, chord
         group = kept[i:j + 1]
         if len(group) > 1:
             bar, beat = meter.bar_beat(group[0].start_tick)
-            pitches = ", ".join(note_name(g.pitch) for g in group)
+            pitches = ", ".join(note_name(g.pitch) for g in group[:CHORD_PITCHES_SHOWN])
+            if len(group) > CHORD_PITCHES_SHOWN:
+                pitches += f" and {len(group) - CHORD_PITCHES_SHOWN} more"
             where = Where(bar=bar, beat=beat, time_s=score_s(group[0].start_tick))
             if chords == "error":
                 raise ScoreError(f"chord {pitches}: cellocc plays one line; use --chords top or --chords bottom "

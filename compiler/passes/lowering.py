@@ -8,7 +8,7 @@ import numpy as np
 
 from compiler.errors import Diagnostic, IRVerificationError
 from compiler.ir.common import String
-from compiler.ir.motion import Comment, Instr, Mark, MotionProgram, Move, MoveKind, Wait
+from compiler.ir.motion import Comment, Mark, MotionProgram, Move, MoveKind, Wait
 from compiler.ir.performance import Performance, PerfNote, PerfRest, Transition, TransitionKind
 from compiler.planning import (JOINT_RAMP_FRACTION, MIN_DISTANCE, STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S,
                                Planner, trapezoid_av, trapezoid_time)
@@ -120,7 +120,7 @@ class Lower:
             if isinstance(item, PerfNote):
                 self._note(b, item, at, pl)
             elif isinstance(item, PerfRest):
-                self._rest(b, item, at, pl, rig, perf)
+                self._rest(b, item, at, pl, rig)
             elif isinstance(item, Transition):
                 self._transition(b, item, at, pl)
 
@@ -162,7 +162,7 @@ class Lower:
             t = end_s
 
     @staticmethod
-    def _rest(b: _Builder, rest: PerfRest, at, pl: Planner, rig: Rig, perf: Performance) -> None:
+    def _rest(b: _Builder, rest: PerfRest, at, pl: Planner, rig: Rig) -> None:
         end = at(rest.span.end_s)
         if end <= b.tick:
             return

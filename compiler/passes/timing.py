@@ -89,7 +89,8 @@ class ScheduleTiming:
             n = pn.note
             written_end = grid(n.end_s)
             if k + 1 == len(notes):
-                end = max(written_end, grid(start + fmin * n.duration_s))
+                end = max(written_end, start + math.ceil(fmin * n.duration_s / period - 1e-9) * period,
+                          start + period)  # every note sounds for at least one tick
                 items[note_pos[k]] = replace(pn, sounding=Span(ScoreSeconds(start), ScoreSeconds(end)))
                 break
             nxt = notes[k + 1].note
@@ -107,7 +108,7 @@ class ScheduleTiming:
                 cross = quantise_up(planned, period)
             onset_next = grid(nxt.onset_s)
             end = min(written_end, onset_next - cross)
-            end = max(end, start + math.ceil(fmin * n.duration_s / period - 1e-9) * period)
+            end = max(end, start + math.ceil(fmin * n.duration_s / period - 1e-9) * period, start + period)
             if written_end - end > REPORT_THRESHOLD_S and t_idx is not None:
                 diags.append(Diagnostic(Level.INFO, "shortened",
                                         f"{n.name} shortened by {(written_end - end) * 1000:.0f} ms for the "
@@ -145,7 +146,8 @@ def summarise(perf: Performance, rig: Rig) -> TimingSummary:
     # lateness beyond the tick grid's rounding of the written onset
     late = [pn for pn in notes
             if pn.sounding.start_s - round(pn.note.onset_s / period) * period > REPORT_THRESHOLD_S]
-    shortened = [pn for pn in notes[:-1] if pn.note.end_s - pn.sounding.end_s > REPORT_THRESHOLD_S]
+    shortened = [pn for pn in notes[:-1]
+                 if round(pn.note.end_s / period) * period - pn.sounding.end_s > REPORT_THRESHOLD_S]
     limit = math.inf
     for tr in perf.transitions:
         nxt = perf.score.notes[tr.before_note]

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 import sys
 import threading
@@ -19,6 +20,17 @@ from compiler.robot.rtde_client import RTDE_PORT
 from compiler.robot.secondary import SECONDARY_PORT
 from compiler.robot.teach import read_held_pose, teach, write_rig
 from compiler.robot.upload import run_upload
+
+
+def _seconds(text: str) -> float:
+    """A positive, finite number (of seconds or milliseconds)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive, finite number")
+    return value
 
 
 def _port(text: str) -> int:
@@ -61,9 +73,9 @@ def _add_upload(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--no-wait", action="store_true", help="send and return without following the run")
     p.add_argument("--yes", action="store_true", help="do not ask for confirmation on a non-loopback host")
     p.add_argument("--force", action="store_true", help="send a script not produced by cellocc")
-    p.add_argument("--timeout-s", type=float, help="give up following after this much program time (default 2x duration + 60 s)")
-    p.add_argument("--connect-timeout-s", type=float, default=DEFAULT_TIMEOUT_S, help="timeout of every socket operation")
-    p.add_argument("--late-ms", type=float, default=10.0, help="report notes whose onset is later than this")
+    p.add_argument("--timeout-s", type=_seconds, help="give up following after this much program time (default 2x duration + 60 s)")
+    p.add_argument("--connect-timeout-s", type=_seconds, default=DEFAULT_TIMEOUT_S, help="timeout of every socket operation")
+    p.add_argument("--late-ms", type=_seconds, default=10.0, help="report notes whose onset is later than this")
     p.add_argument("--to-pendant", action="store_true", help="copy the script to the pendant over SFTP instead of running it")
     p.add_argument("--dir", default=DEFAULT_DIR, help="pendant folder for --to-pendant")
     p.add_argument("--sftp-port", type=_port, default=SFTP_PORT)
@@ -78,7 +90,7 @@ def _add_teach(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--rtde-port", type=_port, default=RTDE_PORT)
     p.add_argument("-o", "--output", type=Path, required=True, help="rig file to write")
     p.add_argument("--template", type=Path, help="rig whose other sections are kept (default: the shipped rig)")
-    p.add_argument("--connect-timeout-s", type=float, default=DEFAULT_TIMEOUT_S)
+    p.add_argument("--connect-timeout-s", type=_seconds, default=DEFAULT_TIMEOUT_S)
     p.set_defaults(run=_run_teach)
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from compiler.backend.header import ScriptHeader, is_cellocc_script, parse_header
+from compiler.backend.header import ScriptHeader, body_matches, is_cellocc_script, parse_header
 from compiler.errors import ScriptError, format_beat
 
 _DEF_LINE = re.compile(r"def [A-Za-z_][A-Za-z0-9_]*\(\):\s*$")
@@ -38,7 +38,11 @@ def check_script(data: bytes, path: str, force: bool) -> CheckedScript:
             raise ScriptError(f"line {lineno}: every line between 'def' and the final 'end' must be indented: {line[:60]!r}", path=path)
     name = lines[0][4 : lines[0].index("(")]
     if is_cellocc_script(text):
-        return CheckedScript(text, name, parse_header(text, path))
+        header = parse_header(text, path)
+        if not body_matches(text, header) and not force:
+            raise ScriptError("the program after the header is not the one cellocc wrote (body-sha256 does not "
+                              "match: edited by hand?); use --force to send it anyway", path=path)
+        return CheckedScript(text, name, header)
     if not force:
         raise ScriptError("not produced by cellocc (no '# cellocc-header' on line 2); use --force to send it anyway", path=path)
     return CheckedScript(text, name, None)

@@ -105,6 +105,8 @@ def write_rig(template: Path, output: Path, strings: dict[str, dict[str, list[fl
     except (OSError, yaml.YAMLError) as exc:
         raise RigError(f"cannot read the template rig: {exc}", path=str(template)) from None
     data["strings"] = strings
+    # the template's fitted string geometry belongs to its own waypoints: refit for these
+    data.pop("cello", None)
     if tcp_offset is not None:
         data["tool"]["tcp_pose"] = list(tcp_offset)
     data["name"] = output.stem.replace("-", "_")

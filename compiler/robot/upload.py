@@ -14,6 +14,7 @@ from typing import TextIO
 
 from compiler.backend.header import ScriptHeader
 from compiler.errors import CelloccError, RobotError, ScriptError
+from compiler.fsutil import write_atomic
 from compiler.robot.dashboard import DashboardClient
 from compiler.robot.follow import Ending, RunFollower, RunResult, follow
 from compiler.robot.net import is_loopback
@@ -46,6 +47,9 @@ def upload(args, stdin: TextIO, stdout: TextIO, stderr: TextIO) -> int:
     except OSError as exc:
         raise ScriptError(f"cannot read the script: {exc.strerror}", path=path) from None
     script = check_script(data, path, args.force)
+    for out in (args.report, args.log):  # refuse before the arm moves, not after
+        if out and (Path(out).is_dir() or not Path(out).resolve().parent.is_dir()):
+            raise CelloccError("cannot write there (a folder, or its folder does not exist)", path=out)
     if args.to_pendant:
         return _to_pendant(args, script, data, stdout, stderr)
     if script.header is None and (args.log or not args.no_wait):
@@ -71,7 +75,11 @@ def upload(args, stdin: TextIO, stdout: TextIO, stderr: TextIO) -> int:
         return 1
     _print_result(result, args, stdout, stderr)
     if args.report:
-        Path(args.report).write_text(json.dumps(result.report(), indent=2) + "\n", encoding="utf-8")
+        try:
+            write_atomic(args.report, json.dumps(result.report(), indent=2) + "\n")
+        except CelloccError as exc:
+            print(f"cellocc: upload: {exc.one_line()}", file=stderr)
+            return 1
     return 0 if result.ended.ok else 1
 
 
@@ -112,7 +120,17 @@ def _follow_run(robot: Robot, script: CheckedScript, header: ScriptHeader, args,
                 print(f"interrupted: sent dashboard stop ({reply})", file=stderr)
             elif interrupted.is_set():
                 follower.interrupt("the program was not sent")
-        return follower.result()
+        result = follower.result()
+        if follower.sent and result.ended in (Ending.TIMEOUT, Ending.CONNECTION_LOST):
+            # we stop following: do not leave the arm moving unobserved
+            try:
+                with DashboardClient(robot.host, robot.dashboard_port, robot.timeout_s) as dashboard:
+                    reply = dashboard.command("stop")
+                print(f"{result.ended.value}: sent dashboard stop ({reply})", file=stderr)
+            except (RobotError, OSError) as exc:
+                print(f"{result.ended.value}: could not stop the program ({exc}); the arm may still be "
+                      "moving: stop it on the teach pendant", file=stderr)
+        return result
 
 
 @contextmanager

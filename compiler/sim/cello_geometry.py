@@ -26,8 +26,17 @@ def _readonly(a: ArrayLike, shape: tuple[int, ...], what: str) -> NDArray[np.flo
     arr = np.array(a, dtype=float)
     if arr.shape != shape:
         raise RigError(f"cello: {what} must have shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise RigError(f"cello: {what} must be finite numbers, got {arr.tolist()}")
     arr.flags.writeable = False
     return arr
+
+
+def _radius(value: Any, what: str) -> float:
+    """A capsule radius or gauge [m]: a number between 0.1 mm and 5 cm."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 1e-4 <= float(value) <= 0.05:
+        raise RigError(f"cello: {what} must be a number between 0.0001 and 0.05 m, got {value!r}")
+    return float(value)
 
 
 def segment_distances(
@@ -110,13 +119,14 @@ class CelloGeometry:
                 hair_frog_tcp_m=_readonly(hair["frog_tcp_m"], (3,), "hair.frog_tcp_m"),
                 hair_tip_tcp_m=_readonly(hair["tip_tcp_m"], (3,), "hair.tip_tcp_m"),
                 hair_normal_tcp=_readonly(hair["normal_tcp"], (3,), "hair.normal_tcp"),
-                hair_radius_m=float(hair["radius_m"]),
+                hair_radius_m=_radius(hair["radius_m"], "hair.radius_m"),
                 stick_frog_tcp_m=_readonly(stick["frog_tcp_m"], (3,), "stick.frog_tcp_m"),
                 stick_tip_tcp_m=_readonly(stick["tip_tcp_m"], (3,), "stick.tip_tcp_m"),
-                stick_radius_m=float(stick["radius_m"]),
+                stick_radius_m=_radius(stick["radius_m"], "stick.radius_m"),
                 string_bridge_base_m=_readonly([strings[s]["bridge_m"] for s in STRING_NAMES], (4, 3), "strings.*.bridge_m"),
                 string_nut_base_m=_readonly([strings[s]["nut_m"] for s in STRING_NAMES], (4, 3), "strings.*.nut_m"),
-                string_radius_m=_readonly([strings[s]["gauge_m"] / 2.0 for s in STRING_NAMES], (4,), "strings.*.gauge_m"),
+                string_radius_m=_readonly([_radius(strings[s]["gauge_m"], f"strings.{s}.gauge_m") / 2.0
+                                           for s in STRING_NAMES], (4,), "strings.*.gauge_m"),
                 string_bowing_point_base_m=_readonly(
                     [strings[s]["bowing_point_m"] for s in STRING_NAMES], (4, 3), "strings.*.bowing_point_m"
                 ),

@@ -292,7 +292,8 @@ def test_unwritable_output_leaves_no_report(run_cli, good_score, out_dir):
     rc, _, err = run_cli(good_score, "-o", script, "--report", out_dir / "piece.json")
     assert rc == 2
     errors = [ln for ln in err.splitlines() if ln.startswith("cellocc: error: ")]
-    assert errors == [f"cellocc: error: {script}: cannot write output: No such file or directory"]
+    assert errors == [f"cellocc: error: {script}: cannot write output: its folder does not exist"]
+    assert err.splitlines() == errors  # refused before compiling: nothing else printed
     assert list(out_dir.iterdir()) == []
 
 

@@ -354,10 +354,10 @@ def test_tempo_scale_half_doubles_every_onset_and_duration(write_midi):
     assert slow.tempo_scale == 0.5
 
 
-@pytest.mark.parametrize("scale", [0.0, -1.0, float("nan"), float("inf")])
-def test_tempo_scale_must_be_positive_and_finite(write_midi, scale):
+@pytest.mark.parametrize("scale", [0.0, -1.0, float("nan"), float("inf"), 1e-300, 0.04, 21.0])
+def test_tempo_scale_must_be_a_sensible_number(write_midi, scale):
     path = write_midi(TEMPO_NOTES)
-    with pytest.raises(ScoreError, match="tempo scale must be a positive number"):
+    with pytest.raises(ScoreError, match="--tempo-scale must be between 0.05 and 20"):
         read_midi(path, tempo_scale=scale)
 
 

@@ -6,6 +6,7 @@ move they label, as the compiler does.
 """
 from __future__ import annotations
 
+from compiler.backend.header import seal
 from compiler.ir.common import String
 from compiler.kinematics.pose import pose_to_matrix
 from compiler.kinematics.ur5e import UR5eModel
@@ -65,7 +66,7 @@ def handmade_script(notes: list[tuple[str, float]], name: str = "cellocc_handmad
         *(f"  # event: {code} {kind}" for code, kind in sorted(events.items())),
         "  # notes: index pitch name string bowing onset_s duration_s bar beat", *rows, "  # end-header",
     ]
-    return "\n".join([f"def {name}():", *header, *body, "end"]) + "\n"
+    return seal("\n".join([f"def {name}():", *header, *body, "end"]) + "\n")
 
 
 def _mark(note: int, event: int) -> list[str]:

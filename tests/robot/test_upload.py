@@ -11,6 +11,7 @@ import time
 
 import pytest
 
+from compiler.backend.header import seal
 from compiler.cli import main
 from compiler.robot.run_log import COLUMNS
 from compiler.robot.secondary import send_program
@@ -216,7 +217,7 @@ def test_runtime_error_stops_the_run_with_the_controller_message(emulator_proces
     second_note = [i for i, line in enumerate(lines) if line.startswith("  movel(")][1]
     lines.insert(second_note + 1, "  x = [1, 2][5]")
     script = tmp_path / "piece.script"
-    script.write_text("\n".join(lines) + "\n")
+    script.write_text(seal("\n".join(lines) + "\n"))  # as if cellocc had written it
     report = tmp_path / "run.json"
     rc, _, err = run(emulator_process.upload_args(script, "--report", str(report)))
     assert rc == 1
@@ -227,7 +228,7 @@ def test_runtime_error_stops_the_run_with_the_controller_message(emulator_proces
 
 def test_compile_error_is_reported_as_not_started(emulator_process, tmp_path, run):
     script = tmp_path / "piece.script"
-    script.write_text(handmade_script(NOTES).replace("  movej(", "  movej((", 1))
+    script.write_text(seal(handmade_script(NOTES).replace("  movej(", "  movej((", 1)))
     rc, _, err = run(emulator_process.upload_args(script))
     assert rc == 1
     assert "run not_started: the controller refused the program: Controller: compile error in cellocc_handmade" in err
@@ -252,3 +253,19 @@ def test_upload_refuses_while_another_program_runs(emulator_process, tmp_path, r
     finally:
         emulator_process.dashboard_command("stop")
     assert rc == 1 and "a program is running (PLAYING busy); stop it first" in err
+
+
+def test_an_edited_program_body_is_refused_without_force(tmp_path, run):
+    script = tmp_path / "piece.script"
+    text = handmade_script(NOTES)
+    script.write_text(text.replace("  movel(", "  movej([0, -1.57, 0, -1.57, 0, 0], a=40, v=3.14)\n  movel(", 1))
+    rc, _, err = run(["upload", str(script), "--host", "127.0.0.1", "--port", "1", "--no-wait"])
+    assert rc == 2 and "body-sha256 does not match" in err
+
+
+def test_giving_up_on_a_run_stops_the_program(emulator_process, tmp_path, run):
+    script = tmp_path / "long.script"
+    script.write_text(handmade_script([("D", 5.0)] * 6, name="cellocc_long"))
+    rc, _, err = run(emulator_process.upload_args(script, "--timeout-s", "0.5"))
+    assert rc == 1 and "timeout: sent dashboard stop" in err
+    assert emulator_process.dashboard_command("programState") == "STOPPED cellocc_long"

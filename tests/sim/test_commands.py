@@ -65,11 +65,8 @@ def test_verify_gif_video_with_progress(one_note, tmp_path, capsys):
     assert f"{frames}/{frames} frames" in capsys.readouterr().err
 
 
-def test_verify_mp4_without_imageio_is_a_clear_error(one_note, tmp_path, capsys):
-    try:
-        import imageio  # noqa: F401
-    except ImportError:
-        assert main(["verify", str(one_note), "--video", str(tmp_path / "v.mp4"), "-q"]) == 2
-        assert "needs imageio" in capsys.readouterr().err
-    else:
-        pytest.skip("imageio is installed here; the MP4 path is exercised instead")
+def test_verify_writes_an_mp4(one_note, tmp_path, capsys):
+    mp4 = tmp_path / "v.mp4"
+    assert main(["verify", str(one_note), "--video", str(mp4), "--video-fps", "5", "-q"]) == 0
+    data = mp4.read_bytes()
+    assert len(data) > 1000 and data[4:8] == b"ftyp"  # an ISO media file (H.264 in MP4)
