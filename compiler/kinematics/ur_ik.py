@@ -65,6 +65,16 @@ def _dh(theta: NDArray[np.float64], d: float, a: float, alpha: float) -> NDArray
     return T
 
 
+def fixed_dh(k: int, dh: DHTable = UR5E_DH) -> NDArray[np.float64]:
+    """Tz(d_k)·Tx(a_k)·Rx(α_k) (4, 4) of DH row k (0-based): frame k+1 in frame k once joint k+1's
+    rotation Rz(θ) is applied before it (A_k(θ) = Rz(θ)·F_k)."""
+    d, a, al = dh.d_m[k], dh.a_m[k], dh.alpha_rad[k]
+    F = np.eye(4)
+    F[:3, 3] = [a, 0.0, d]
+    F[1:3, 1:3] = [[np.cos(al), -np.sin(al)], [np.sin(al), np.cos(al)]]
+    return F
+
+
 def fk_flange(q_rad: ArrayLike, dh: DHTable = UR5E_DH) -> NDArray[np.float64]:
     """Joint vectors (..., 6) [rad] -> T_base_flange (..., 4, 4)."""
     q = np.asarray(q_rad, dtype=float)

@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from compiler.kinematics.ur_ik import UR5E_DH
+from compiler.kinematics.ur_ik import fixed_dh
 from compiler.sim.scene import BODY_NAMES, COLLISION_MARGIN_M
 
 # Below this gap [m] the checker simply checks every sample.
@@ -44,16 +44,7 @@ class CollisionScan:
     checks: int
 
 
-def _fixed_dh(k: int) -> NDArray[np.float64]:
-    """F_k = Tz(d)·Tx(a)·Rx(α) (4, 4) of DH row k (0-based): A_k(θ) = Rz(θ)·F_k."""
-    d, a, al = UR5E_DH.d_m[k], UR5E_DH.a_m[k], UR5E_DH.alpha_rad[k]
-    F = np.eye(4)
-    F[:3, 3] = [a, 0.0, d]
-    F[1:3, 1:3] = [[np.cos(al), -np.sin(al)], [np.sin(al), np.cos(al)]]
-    return F
-
-
-_F = [_fixed_dh(k) for k in range(6)]
+_F = [fixed_dh(k) for k in range(6)]
 
 
 def dh_frames(q_rad: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -84,7 +75,7 @@ class CollisionChecker:
         self.T_flange_tcp = np.asarray(T_flange_tcp, dtype=float)
         names = list(BODY_NAMES[1:]) + ["bow"]
         body_ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in names]
-        # Body k+1 = DH frame k+1 · F_k⁻¹ (F_k = _fixed_dh(k)), the bow = DH frame 6 · T_flange_tcp:
+        # Body k+1 = DH frame k+1 · F_k⁻¹ (F_k = fixed_dh(k)), the bow = DH frame 6 · T_flange_tcp:
         # so every moving geom centre is a fixed point of one DH frame.
         in_frame = [np.linalg.inv(F) for F in _F] + [self.T_flange_tcp]
         # frame_of[g]: the DH frame (0..5) geom g moves with, -1 if it is static. Per frame, a

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from compiler.errors import RigError
 from compiler.kinematics.pose import pose_to_matrix
-from compiler.kinematics.ur_ik import UR5E_DH
+from compiler.kinematics.ur_ik import UR5E_DH, fixed_dh
 from compiler.sim.cello_geometry import STRING_NAMES, CelloGeometry
 
 ARM_BIT, TOOL_BIT, HAIR_BIT, SOLID_BIT, STRING_BIT = 1, 2, 4, 8, 16
@@ -71,15 +71,6 @@ def _quat(R: NDArray[np.float64]) -> NDArray[np.float64]:
     return q
 
 
-def _dh_fixed(k: int) -> NDArray[np.float64]:
-    """Tz(d_k)·Tx(a_k)·Rx(α_k) (4, 4) of DH row k (0-based): body k+1's place in body k."""
-    d, a, al = UR5E_DH.d_m[k], UR5E_DH.a_m[k], UR5E_DH.alpha_rad[k]
-    T = np.eye(4)
-    T[:3, 3] = [a, 0.0, d]
-    T[1:3, 1:3] = [[np.cos(al), -np.sin(al)], [np.sin(al), np.cos(al)]]
-    return T
-
-
 def _geom(kind: str, bit: int, affinity: int, rgba: str, **attrs: str) -> str:
     extra = " ".join(f'{k}="{v}"' for k, v in attrs.items())
     return (
@@ -108,7 +99,7 @@ def _arm_xml(spec: SceneSpec) -> str:
     parts = []
     closes = []
     for k, name in enumerate(BODY_NAMES[1:]):
-        pose = _dh_fixed(k - 1) if k else np.eye(4)
+        pose = fixed_dh(k - 1) if k else np.eye(4)
         parts.append(
             f'<body name="{name}" pos="{_f(pose[:3, 3])}" quat="{_f(_quat(pose[:3, :3]))}">'
             f'<joint name="{JOINT_NAMES[k]}" axis="0 0 1" range="{q_min[k]} {q_max[k]}"/>'
