@@ -126,8 +126,9 @@ def ik_flange(
     s6, c6 = np.sin(th6), np.cos(th6)
 
     # Frame 4 in the base: x4 = R06·(c5c6, -c5s6, -s5), z4 = R06·(-s6, -c6, 0), o4 = p05 - d5·z4.
-    x4 = np.einsum("nkij,nkj->nki", R, np.stack([c5 * c6, -c5 * s6, -s5], -1))
-    z4 = np.einsum("nkij,nkj->nki", R, np.stack([-s6, -c6, np.zeros_like(s6)], -1))
+    # matmul broadcasts R (n, 1, 3, 3) over the 8 branches far faster than einsum does
+    x4 = (R @ np.stack([c5 * c6, -c5 * s6, -s5], -1)[..., None])[..., 0]
+    z4 = (R @ np.stack([-s6, -c6, np.zeros_like(s6)], -1)[..., None])[..., 0]
     o4 = p05[:, None, :] - d5 * z4
     # ... seen from frame 1 (A1⁻¹ = Rx(-π/2)·Tz(-d1)·Rz(-θ1)): a planar 2R problem for θ2, θ3, θ4.
     px = o4[..., 0] * c1 + o4[..., 1] * s1
