@@ -176,8 +176,8 @@ class Lower:
         up[:3] += rig.crossing.lift_direction * rig.rests.lift_clearance_m
         q_on = b.q
         lift = pl.tool_move(q_on, up, f"lift for the rest before note {nxt}", rig.rests.lift_time_s)
-        down = pl.tool_move(lift.q_target_rad, on, f"reseat after the rest before note {nxt}", rig.rests.lift_time_s)
-        up_ticks, down_ticks = round(lift.duration_s / b.period_s), round(down.duration_s / b.period_s)
+        # the reseat runs the same straight line back with the same profile: the same time holds
+        up_ticks = down_ticks = round(lift.duration_s / b.period_s)
         if up_ticks + down_ticks >= end - b.tick:  # the arm cannot lift and reseat in time: stay on the string
             b.mark(nxt, EVENT_REST, f"rest before note {nxt}")
             b.wait(end, f"rest before note {nxt}")
