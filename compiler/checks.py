@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from compiler.errors import Diagnostic, KinematicsError, TimingError, Where
+from compiler.errors import KinematicsError, TimingError, Where
 from compiler.ir.common import String
 from compiler.ir.motion import Mark, MotionProgram, Move, MoveKind
 from compiler.ir.performance import Performance
@@ -71,14 +71,22 @@ def _line_derivs(pl: Planner, s: String) -> _LineDerivs:
     return _LineDerivs(d1, d2, line.length_m)
 
 
-def _on_line(move: Move, pl: Planner) -> String | None:
-    """The string whose line holds this movel's target (a stroke), if any."""
+def _bow_place(position_m: np.ndarray, pl: Planner, s: String) -> float | None:
+    """Bow fraction u of a TCP position (3,) on string s's taught line, or None if off the line."""
+    line = pl.rig.line(s)
+    rel = position_m - line.frog_pose[:3]
+    along = float(rel @ line.direction)
+    on = np.linalg.norm(rel - along * line.direction) < 1e-6 and -1e-6 <= along <= line.length_m + 1e-6
+    return along / line.length_m if on else None
+
+
+def _stroke(pose_from: np.ndarray, pose_to: np.ndarray, pl: Planner) -> tuple[String, float, float] | None:
+    """(string, u_from, u_to) when a movel runs along one string's line (a stroke), else None."""
     for s in String:
-        line = pl.rig.line(s)
-        rel = move.pose_target[:3] - line.frog_pose[:3]
-        along = float(rel @ line.direction)
-        if np.linalg.norm(rel - along * line.direction) < 1e-6 and -1e-6 <= along <= line.length_m + 1e-6:
-            return s
+        u1 = _bow_place(pose_to[:3], pl, s)
+        if u1 is not None:
+            u0 = _bow_place(pose_from[:3], pl, s)
+            return (s, u0, u1) if u0 is not None else None
     return None
 
 
@@ -123,8 +131,7 @@ def _sample_move(move: Move, q0: np.ndarray, pose0: np.ndarray, pl: Planner) -> 
     return _Sampled(at(res.q), q1 * sd, at(d2) * sd ** 2 + q1 * sdd, prof.cruise_speed, len(res.branch_flips))
 
 
-def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig,
-                 diags: list[Diagnostic]) -> MotionCheck:
+def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig) -> MotionCheck:
     """Peak joint speed/acceleration and TCP speed of every move; raises at the first violation."""
     lim = rig.limits
     qd_max, qdd_max = lim.joint_speed_max_rad_s, lim.joint_accel_max_rad_s2
@@ -143,15 +150,13 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig,
         if not isinstance(ins, Move):
             continue
         T = ins.duration_ticks * lim.control_period_s
-        s = _on_line(ins, pl) if ins.kind is MoveKind.MOVEL else None
-        if s is not None and _on_line_pose(pose, pl, s):
+        stroke = _stroke(pose, ins.pose_target, pl) if ins.kind is MoveKind.MOVEL else None
+        if stroke is not None:
+            s, u0, u1 = stroke
             if s not in derivs:
                 derivs[s] = _line_derivs(pl, s)
             dist, _ = movel_distance(pose, ins.pose_target)
             prof = move_profile(dist, ins.accel, ins.speed, T)
-            line = pl.rig.line(s)
-            u0 = float((pose[:3] - line.frog_pose[:3]) @ line.direction) / line.length_m
-            u1 = float((ins.pose_target[:3] - line.frog_pose[:3]) @ line.direction) / line.length_m
             qd_m, qdd_m = derivs[s].stroke_peaks(u0, u1, prof, T)
             tcp = prof.cruise_speed
         else:
@@ -188,13 +193,6 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig,
     # a flip anywhere raised above: a script that is written has none
     return MotionCheck(float(peak_qd.max()), float(peak_qdd.max()), peak_tcp, 0,
                        min(clearances) if clearances else None, peak_tau)
-
-
-def _on_line_pose(pose: np.ndarray, pl: Planner, s: String) -> bool:
-    line = pl.rig.line(s)
-    rel = pose[:3] - line.frog_pose[:3]
-    along = float(rel @ line.direction)
-    return bool(np.linalg.norm(rel - along * line.direction) < 1e-6)
 
 
 def _where(perf: Performance, note: int) -> Where | None:

@@ -128,7 +128,7 @@ def compile_score(score_path: str | Path, opts: CompileOptions = CompileOptions(
             on_dump(opts.dump_ir_after, text)
 
     t0 = time.perf_counter()
-    check = (check_motion(prog, perf, planner, rig, diags) if opts.checks
+    check = (check_motion(prog, perf, planner, rig) if opts.checks
              else MotionCheck(float("nan"), float("nan"), float("nan"), 0, None, float("nan")))
     timings["checks"] = time.perf_counter() - t0
 
@@ -136,8 +136,7 @@ def compile_score(score_path: str | Path, opts: CompileOptions = CompileOptions(
     header, notes = _header(score_path, score, rig, perf, prog, opts)
     script = urscript.render(prog, header, event_table(), notes, diags, refuse_large=opts.refuse_large)
     timings["backend"] = time.perf_counter() - t0
-    report = build_report(score_path, score, rig, perf, prog, check, diags, opts, held_scale,
-                          planner.line_manipulability, planner.toppra_solves)
+    report = build_report(score_path, score, rig, perf, prog, check, diags, opts, held_scale, planner)
     return CompileResult(script, report, diags, dumps, timings, perf, prog)
 
 
@@ -288,7 +287,7 @@ def _onsets_s(prog: MotionProgram) -> dict[int, float]:
 
 def build_report(score_path, score, rig: Rig, perf: Performance, prog: MotionProgram, check: MotionCheck,
                  diags: list[Diagnostic], opts: CompileOptions, held_scale: float | None,
-                 planner_manip: dict, toppra_solves: int) -> dict:
+                 planner: Planner) -> dict:
     onsets = _onsets_s(prog)
     errors = [abs(onsets[n.index] - n.onset_s) for n in score.notes]
     crossings = [t for t in perf.transitions if t.kind is TransitionKind.CROSSING]
@@ -327,9 +326,10 @@ def build_report(score_path, score, rig: Rig, perf: Performance, prog: MotionPro
         "max_tcp_speed_m_s": _r(check.max_tcp_speed_m_s),
         "ik_branch_flips": check.ik_branch_flips,
         "max_torque_fraction": _r(check.max_torque_fraction),
-        "min_manipulability_m3": {s.value: round(m, 6) for s, m in sorted(planner_manip.items(), key=lambda kv: kv[0].order)},
+        "min_manipulability_m3": {s.value: round(m, 6) for s, m in
+                                  sorted(planner.line_manipulability.items(), key=lambda kv: kv[0].order)},
         "manipulability_threshold_m3": MANIPULABILITY_MIN_M3,
-        "toppra_solves": toppra_solves,
+        "toppra_solves": planner.toppra_solves,
         "diagnostics": [d.to_json() for d in diags],
     }
 

@@ -19,8 +19,8 @@ from compiler.kinematics.ur5e import MANIPULABILITY_MIN_M3, UR5eModel
 from compiler.rig import Rig
 from compiler.sim.cello_geometry import CelloGeometry
 from compiler.timing.limits import JointLimits
-from compiler.motion_model import move_profile, movel_distance
-from compiler.timing.bounds import bang_bang_time, straight_line_time
+from compiler.motion_model import move_profile, movel_distance, n_ticks
+from compiler.timing.bounds import bang_bang_time, straight_line_time, trapezoid_time
 from compiler.timing.topp import min_duration_s, min_time
 
 # Samples per metre when a straight tool path is checked for reach and IK branch.
@@ -55,15 +55,6 @@ def trapezoid_av(distance: float, duration_s: float, ramp_s: float) -> tuple[flo
     ramp_s = min(ramp_s, duration_s / 2.0)
     v = distance / (duration_s - ramp_s)
     return v / ramp_s, v
-
-
-def trapezoid_time(distance: float, a: float, v: float) -> float:
-    """Rest-to-rest time [s] of a trapezoid (or triangle) profile with accel a and cruise v."""
-    if distance <= 0:
-        return 0.0
-    if distance >= v * v / a:
-        return distance / v + v / a
-    return 2.0 * math.sqrt(distance / a)
 
 
 @dataclass(frozen=True, slots=True)
@@ -416,8 +407,9 @@ class Planner:
         return free
 
     def _ticks_up(self, t_s: float) -> float:
+        """t_s rounded up to whole controller ticks, at least one."""
         period = self.rig.limits.control_period_s
-        return max(1, math.ceil(t_s / period - 1e-9)) * period
+        return max(1, n_ticks(t_s, period)) * period
 
     def _joint_segment(self, q_from: np.ndarray, q_to: np.ndarray, label: str) -> Segment:
         """Time-optimal rest-to-rest move on the straight joint line within the joint limits and
@@ -438,7 +430,7 @@ class Planner:
                    for si in s)
         if gain > 0:
             v = min(v, lim.tcp_speed_max_m_s * PLAN_MARGIN / gain)
-        t_min = trapezoid_time(lead, a, v)
+        t_min = float(trapezoid_time(lead, v, a))
         t_ramp = v / a if lead >= v * v / a else t_min / 2
         return Segment(MoveKind.MOVEJ, q_to, None, self._ticks_up(t_min), label, t_ramp / t_min)
 

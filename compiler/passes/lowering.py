@@ -11,8 +11,9 @@ from compiler.ir.common import String
 from compiler.ir.motion import Comment, Mark, MotionProgram, Move, MoveKind, Wait
 from compiler.ir.performance import Performance, PerfNote, PerfRest, Transition, TransitionKind
 from compiler.planning import (JOINT_RAMP_FRACTION, MIN_DISTANCE, STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S,
-                               Planner, trapezoid_av, trapezoid_time)
+                               Planner, trapezoid_av)
 from compiler.rig import Rig
+from compiler.timing.bounds import trapezoid_time
 
 # Event codes written to the event register (docs/script-format.md).
 EVENT_PROGRAM_START = 0
@@ -105,7 +106,7 @@ class Lower:
         above[:3] += rig.crossing.lift_direction * max(rig.rests.lift_clearance_m, rig.crossing.clearance_m)
         q_above = pl.q_at(above, pl.q_ref(first.string), "approach")
         lead = float(np.max(np.abs(q_above - b.q)))
-        t_app = trapezoid_time(lead, lim.approach_accel_rad_s2, lim.approach_speed_rad_s)
+        t_app = float(trapezoid_time(lead, lim.approach_speed_rad_s, lim.approach_accel_rad_s2))
         b.instrs.append(Comment("approach from the safe pose"))
         b.move(MoveKind.MOVEJ, q_above, None, b.tick + max(1, math.ceil(t_app / period)), "approach",
                JOINT_RAMP_FRACTION)
@@ -132,7 +133,7 @@ class Lower:
         sg = pl.tool_move(b.q, off, f"lift after note {last.note.index}", rig.rests.lift_time_s)
         b.move(MoveKind.MOVEL, sg.q_target_rad, off, b.tick + round(sg.duration_s / period), "lift off", 0.5)
         lead = float(np.max(np.abs(rig.safe_joints_rad - b.q)))
-        t_ret = trapezoid_time(lead, lim.approach_accel_rad_s2, lim.approach_speed_rad_s)
+        t_ret = float(trapezoid_time(lead, lim.approach_speed_rad_s, lim.approach_accel_rad_s2))
         b.move(MoveKind.MOVEJ, rig.safe_joints_rad.copy(), None, b.tick + max(1, math.ceil(t_ret / period)),
                "retreat", JOINT_RAMP_FRACTION)
         b.mark(-1, EVENT_END, "end")

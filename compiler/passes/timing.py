@@ -16,6 +16,7 @@ from typing import Protocol
 from compiler.errors import CelloccError, Diagnostic, Level, TimingError
 from compiler.ir.common import ScoreSeconds
 from compiler.ir.performance import Performance, PerfNote, PerfRest, Span, Stage, Transition
+from compiler.motion_model import n_ticks
 from compiler.rig import Rig
 
 TIMING_POLICIES = ("recover", "strict")
@@ -29,11 +30,6 @@ class TransitionTimer(Protocol):
     def duration_s(self, t: Transition) -> tuple[float, float | None]:
         """(duration to plan [s], lower bound of the motion [s] or None if not computed)."""
         ...
-
-
-def quantise_up(t_s: float, period_s: float) -> float:
-    """Round a motion time up to the controller's tick so it never gets shorter."""
-    return math.ceil(t_s / period_s - 1e-9) * period_s
 
 
 @dataclass(frozen=True, slots=True)
@@ -105,7 +101,7 @@ class ScheduleTiming:
                         raise
                     raise type(exc)(f"{tr.kind.value} to {nxt.name}: {exc.message}",
                                     path=perf.score.source_path, where=nxt.where) from None
-                cross = quantise_up(planned, period)
+                cross = n_ticks(planned, period) * period  # never shorter than the motion
             onset_next = grid(nxt.onset_s)
             end = min(written_end, onset_next - cross)
             end = max(end, start + math.ceil(fmin * n.duration_s / period - 1e-9) * period, start + period)

@@ -74,7 +74,7 @@ def test_the_profile_check_catches_a_too_short_move():
     prog, perf = result.motion, result.performance
     rig = load_rig(default_target())
     planner = Planner(rig, "default")
-    check_motion(prog, perf, planner, rig, [])  # as compiled: within the limits
+    check_motion(prog, perf, planner, rig)  # as compiled: within the limits
     instrs = list(prog.instrs)
     i = next(k for k, m in enumerate(instrs) if isinstance(m, Move) and m.kind is MoveKind.MOVEJ
              and m.label == "crossing across")
@@ -85,7 +85,7 @@ def test_the_profile_check_catches_a_too_short_move():
     instrs[i] = Move(m.kind, m.start_tick, ticks, m.q_target_rad, None, a, v, m.label)
     with pytest.raises(TimingError, match="exceeds the rig's limits"):
         check_motion(type(prog)(**{**{f: getattr(prog, f) for f in prog.__dataclass_fields__},
-                                   "instrs": tuple(instrs)}), perf, planner, rig, [])
+                                   "instrs": tuple(instrs)}), perf, planner, rig)
 
 
 def test_near_singular_a_frog_is_measured_against_the_threshold():
