@@ -97,18 +97,15 @@ def compile_score(score_path: str | Path, opts: CompileOptions = CompileOptions(
     if summary.late_notes:
         scale = held_scale = suggest_tempo_scale(score_path, opts, rig, bowings, planner, summary)
         del planner.diags[n_planner_diags:]  # the trial plans' places are not the program's
-        late = [pn for pn in perf.notes if pn.sounding.start_s - round(pn.note.onset_s / rig.limits.control_period_s)
-                * rig.limits.control_period_s > REPORT_THRESHOLD_S]
+        late = summary.late
         hint = (f"every onset holds at --tempo-scale {_fmt_scale(scale)}" if scale is not None
                 else f"no tempo scale down to {MIN_TEMPO_SCALE:g} holds every onset")
         if opts.timing == "strict":
-            p = rig.limits.control_period_s
             listing = ", ".join(f"note {pn.note.index} (bar {pn.note.bar} beat {pn.note.beat:g}) "
-                                f"{(pn.sounding.start_s - round(pn.note.onset_s / p) * p) * 1000:.0f} ms late"
-                                for pn in late[:8])
+                                f"{lat * 1000:.0f} ms late" for pn, lat in late[:8])
             more = f" and {len(late) - 8} more" if len(late) > 8 else ""
             raise TimingError(f"{len(late)} notes cannot start on time: {listing}{more}; {hint}",
-                              path=str(score_path), where=late[0].note.where)
+                              path=str(score_path), where=late[0][0].note.where)
         diags.append(Diagnostic(Level.WARNING, "tempo",
                                 f"{len(late)} notes start late (at most {summary.max_lateness_s * 1000:.0f} ms"
                                 f"{', not recovered by the end' if summary.end_lateness_s > REPORT_THRESHOLD_S else ', each recovered'}"

@@ -36,11 +36,15 @@ class TransitionTimer(Protocol):
 class TimingSummary:
     """What the timing pass found, for the report."""
 
-    late_notes: int
+    late: tuple[tuple[PerfNote, float], ...]  # (note, lateness [s] past its onset on the tick grid)
     shortened_notes: int
     max_lateness_s: float
     end_lateness_s: float
     max_tempo_scale: float  # first-order estimate of the highest tempo scale holding every onset
+
+    @property
+    def late_notes(self) -> int:
+        return len(self.late)
 
 
 @dataclass(frozen=True)
@@ -140,8 +144,8 @@ def summarise(perf: Performance, rig: Rig) -> TimingSummary:
     period = rig.limits.control_period_s
     notes = perf.notes
     # lateness beyond the tick grid's rounding of the written onset
-    late = [pn for pn in notes
-            if pn.sounding.start_s - round(pn.note.onset_s / period) * period > REPORT_THRESHOLD_S]
+    lateness = [(pn, pn.sounding.start_s - round(pn.note.onset_s / period) * period) for pn in notes]
+    late = tuple((pn, lat) for pn, lat in lateness if lat > REPORT_THRESHOLD_S)
     shortened = [pn for pn in notes[:-1]
                  if round(pn.note.end_s / period) * period - pn.sounding.end_s > REPORT_THRESHOLD_S]
     limit = math.inf
@@ -151,7 +155,7 @@ def summarise(perf: Performance, rig: Rig) -> TimingSummary:
         gap = nxt.onset_s - prv.onset_s - fmin * prv.duration_s
         limit = min(limit, gap / tr.span.duration_s if gap > 0 else 0.0)
     max_late = max((pn.sounding.start_s - pn.note.onset_s for pn in notes), default=0.0)
-    return TimingSummary(len(late), len(shortened), max(0.0, max_late),
+    return TimingSummary(late, len(shortened), max(0.0, max_late),
                          max(0.0, notes[-1].sounding.start_s - notes[-1].note.onset_s),
                          1.0 if limit == math.inf else limit)
 
