@@ -20,7 +20,7 @@ from compiler.rig import Rig
 from compiler.sim.cello_geometry import CelloGeometry
 from compiler.timing.limits import JointLimits
 from compiler.motion_model import move_profile, movel_distance, n_ticks
-from compiler.timing.bounds import bang_bang_time, straight_line_time, trapezoid_time
+from compiler.timing.bounds import bang_bang_time, capped_line_time, trapezoid_time
 from compiler.timing.topp import min_duration_s, min_time
 
 # Samples per metre when a straight tool path is checked for reach and IK branch.
@@ -29,6 +29,8 @@ PATH_SAMPLES_PER_M = 400
 # most STROKE_RAMP_MAX_S: the bow speed is constant over half the note or more.
 STROKE_RAMP_FRACTION = 0.25
 STROKE_RAMP_MAX_S = 0.25
+# Ramp fractions tried for a straight tool move across the strings (the fastest is kept).
+TOOL_RAMP_FRACTIONS = (0.5, 0.4, 1.0 / 3.0, 0.25, 0.2)
 # A movej with `t=` given: ramp time as a fraction of the move (trapezoid 1/3-1/3-1/3).
 JOINT_RAMP_FRACTION = 1.0 / 3.0
 # Every string keeps at least this distance from the bow hair while a transition
@@ -42,9 +44,15 @@ SEATED_TOLERANCE_M = 0.0005
 LIFT_STEP_M = 0.004
 MAX_LIFT_M = 0.12
 CLEARANCE_SAMPLES = 97
+# A transition takes the path family and lift of a searched one this close (fraction of the
+# bow, at both ends) between the same strings; the sizing rounds' estimates plan one
+# transition per bucket of this width.
+REUSE_RADIUS = 0.05
 TOOL_PATH_SAMPLES = 61
 # Planned motions use this fraction of the rig's speed and acceleration limits.
 PLAN_MARGIN = 0.95
+# Samples of a straight joint move at which its TCP speed per joint speed is evaluated.
+TCP_GAIN_SAMPLES = 11
 # Samples of a planned joint move at which the torques are screened (RNEA).
 TORQUE_SAMPLES = 15
 MIN_DISTANCE = 1e-7  # [m] or [rad]: below this a move is a wait
@@ -67,7 +75,9 @@ class Segment:
     duration_s: float  # on the controller's tick grid
     label: str
     ramp_fraction: float  # of duration_s spent accelerating (and again decelerating)
-    min_time_s: float | None = None  # TOPP-RA's minimum time of a movel's joint path, at full limits
+    # minimum time of the segment's path at the full limits: TOPP-RA's for a movel, the closed
+    # form of the straight joint line (TCP speed limit included) for a movej
+    min_time_s: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,6 +102,8 @@ class Planner:
     _q_frog: dict[String, np.ndarray] = field(default_factory=dict)
     _checked_lines: set = field(default_factory=set)
     _cache: dict = field(default_factory=dict)
+    # (profile, from, to) -> [(u_from, u_to, family, lift_m)] of fully searched transitions
+    _choices: dict = field(default_factory=dict)
     toppra_solves: int = 0
     line_manipulability: dict = field(default_factory=dict)  # String -> smallest |det J| on its line [m^3]
 
@@ -206,6 +218,7 @@ class Planner:
         q_from = self.q_at(self.pose_on(tr.from_string, tr.u_from), self.q_ref(tr.from_string),
                            f"{tr.kind.value} start")
         best = self._reuse_choice(tr, q_from)
+        reused = best is not None
         families = ("direct", "lift_first", "cartesian") if self.profile == "default" else ("paper",)
         for family in families if best is None else ():
             found = self._clear_lift(tr, q_from, family)
@@ -221,8 +234,9 @@ class Planner:
                     best = (total, segs, bound, clearance, lift, family)
             if best is not None and best[4] <= self.rig.crossing.clearance_m + 1e-9:
                 break  # cleared at the rig's own lift: a path with more stops is not faster
-        if best is not None:
-            self._cache[self._choice_key(tr)] = (best[5], best[4])
+        if best is not None and not reused:
+            self._choices.setdefault((self.profile, tr.from_string, tr.to_string), []).append(
+                (tr.u_from, tr.u_to, best[5], best[4]))
         if best is None:
             raise KinematicsError(
                 f"{tr.kind.value} {tr.from_string.value}->{tr.to_string.value} at u={tr.u_from:.2f}: no path "
@@ -235,42 +249,47 @@ class Planner:
         self._cache[key] = plan
         return plan
 
-    def _choice_key(self, tr: Transition) -> tuple:
-        return ("choice", self.profile, tr.from_string, tr.to_string, round(tr.u_from, 2), round(tr.u_to, 2))
-
     def _reuse_choice(self, tr: Transition, q_from: np.ndarray):
-        """The path family and lift chosen for a transition within 1 % of the bow of this one, if
-        its path, planned for this transition exactly, is clear (else None: search afresh)."""
-        choice = self._cache.get(self._choice_key(tr))
-        if choice is None:
+        """The path family and lift of the nearest fully searched transition between the same
+        strings (within REUSE_RADIUS of the bow at both ends), planned for this one exactly; if
+        that lift is not clear here, the smallest clear lift of that family. None: search afresh.
+
+        The best family and lift change slowly along the bow, so a neighbour's choice is
+        within a few milliseconds of this transition's own search, at a fraction of its cost."""
+        near, gap = None, REUSE_RADIUS
+        for u_from, u_to, family, lift in self._choices.get((self.profile, tr.from_string, tr.to_string), ()):
+            d = max(abs(u_from - tr.u_from), abs(u_to - tr.u_to))
+            if d <= gap:
+                near, gap = (family, lift), d
+        if near is None:
             return None
-        family, lift = choice
-        try:
-            moves = self._transition_path(tr, q_from, lift, family)
-        except KinematicsError:
+        family, lift = near
+        found = self._attempt(tr, q_from, lift, family) or self._clear_lift(tr, q_from, family)
+        if found is None:
             return None
-        clearance = self._clearance(tr, q_from, moves)
-        if clearance is not None and clearance < MIN_CLEARANCE_M + CLEARANCE_SAMPLING_MARGIN_M \
-                and self.profile != "paper":
-            return None
+        lift, moves, clearance = found
         waypoints = [q_from] + [m[1] for m in moves]
         segs, bound = self._time(tr, moves, waypoints)
         return (sum(sg.duration_s for sg in segs), segs, bound, clearance, lift, family)
+
+    def _attempt(self, tr: Transition, q_from: np.ndarray, lift: float, family: str):
+        """(lift, moves, clearance) if `family` at `lift` keeps the hair clear, else None."""
+        try:
+            moves = self._transition_path(tr, q_from, lift, family)
+        except KinematicsError:
+            if self.profile == "paper":
+                raise
+            return None  # out of reach or a branch flip at this lift
+        clearance = self._clearance(tr, q_from, moves)
+        ok = (clearance is None or clearance >= MIN_CLEARANCE_M + CLEARANCE_SAMPLING_MARGIN_M
+              or self.profile == "paper")
+        return (lift, moves, clearance) if ok else None
 
     def _clear_lift(self, tr: Transition, q_from: np.ndarray, family: str):
         """(lift, moves, clearance) with the smallest lift (to LIFT_STEP_M) at which `family` keeps
         the hair clear, or None. Lifts grow geometrically, then the last step is bisected."""
         def attempt(lift: float):
-            try:
-                moves = self._transition_path(tr, q_from, lift, family)
-            except KinematicsError:
-                if self.profile == "paper":
-                    raise
-                return None  # out of reach or a branch flip at this lift
-            clearance = self._clearance(tr, q_from, moves)
-            ok = (clearance is None or clearance >= MIN_CLEARANCE_M + CLEARANCE_SAMPLING_MARGIN_M
-                  or self.profile == "paper")
-            return (lift, moves, clearance) if ok else None
+            return self._attempt(tr, q_from, lift, family)
 
         base = self.rig.crossing.clearance_m
         # warm start: the lift this family needed for the nearest place planned on this pair
@@ -413,47 +432,63 @@ class Planner:
 
     def _joint_segment(self, q_from: np.ndarray, q_to: np.ndarray, label: str) -> Segment:
         """Time-optimal rest-to-rest move on the straight joint line within the joint limits and
-        the TCP speed limit (each x PLAN_MARGIN)."""
+        the TCP speed limit (each x PLAN_MARGIN); its min_time_s is the line's minimum time at
+        the full limits, the TCP limit included."""
         lim = self.rig.limits
         dq = np.abs(q_to - q_from)
         lead = float(dq.max())
         if lead < MIN_DISTANCE:
-            return Segment(MoveKind.MOVEJ, q_to, None, self._ticks_up(0.0), label, JOINT_RAMP_FRACTION)
+            return Segment(MoveKind.MOVEJ, q_to, None, self._ticks_up(0.0), label, JOINT_RAMP_FRACTION, 0.0)
         moving = dq > 1e-12
         # shared path parameter: the tightest joint caps its speed and acceleration
-        v = lead * float(np.min(lim.joint_speed_max_rad_s[moving] * PLAN_MARGIN / dq[moving]))
-        a = lead * float(np.min(lim.joint_accel_max_rad_s2[moving] * PLAN_MARGIN / dq[moving]))
+        v_joint = lead * float(np.min(lim.joint_speed_max_rad_s[moving] / dq[moving]))
+        a_joint = lead * float(np.min(lim.joint_accel_max_rad_s2[moving] / dq[moving]))
         # TCP speed along the line is |J(q) dq/ds| * sd: cap sd where the TCP is fastest
-        s = np.linspace(0.0, 1.0, 11)
         direction = (q_to - q_from) / lead
-        gain = max(float(np.linalg.norm(self.model.jacobian(q_from + si * (q_to - q_from))[:3] @ direction))
-                   for si in s)
-        if gain > 0:
-            v = min(v, lim.tcp_speed_max_m_s * PLAN_MARGIN / gain)
+        gain = np.array([np.linalg.norm(self.model.jacobian(q_from + si * (q_to - q_from))[:3] @ direction)
+                         for si in np.linspace(0.0, 1.0, TCP_GAIN_SAMPLES)])
+        v_tcp = lim.tcp_speed_max_m_s / np.maximum(gain, 1e-12)  # per sample, in lead rad/s
+        v, a = min(v_joint, float(v_tcp.min())) * PLAN_MARGIN, a_joint * PLAN_MARGIN
         t_min = float(trapezoid_time(lead, v, a))
         t_ramp = v / a if lead >= v * v / a else t_min / 2
-        return Segment(MoveKind.MOVEJ, q_to, None, self._ticks_up(t_min), label, t_ramp / t_min)
+        bound = (float(trapezoid_time(lead, v_joint, a_joint)) if v_tcp.min() >= v_joint
+                 else capped_line_time(np.minimum(v_tcp, v_joint) / lead, a_joint / lead))
+        return Segment(MoveKind.MOVEJ, q_to, None, self._ticks_up(t_min), label, t_ramp / t_min, bound)
 
     def tool_move(self, q_from: np.ndarray, pose_to: np.ndarray, label: str, min_s: float) -> Segment:
-        """A straight tool move (a seat, lift or reseat) that takes at least `min_s`, longer if the
-        joint limits need it."""
-        seg = self._tool_segment(q_from, None, pose_to, label)
-        return replace(seg, duration_s=max(seg.duration_s, self._ticks_up(min_s)))
+        """A straight tool move (a seat, lift or reseat) with half-time ramps that takes at least
+        `min_s`, longer if the joint limits need it (no lower bound is reported for these)."""
+        res = self._tool_path(q_from, pose_to, label)
+        T = self._shortest_tool_time(q_from, res.q, pose_to, 0.5, self._ticks_up(min_s), label)
+        return Segment(MoveKind.MOVEL, res.q[-1], pose_to, self._ticks_up(T), label, 0.5)
 
     def _tool_segment(self, q_from: np.ndarray, q_to: np.ndarray | None, pose_to: np.ndarray, label: str) -> Segment:
         """A straight tool move (movel): the shortest trapezoid in tool space whose joint speeds,
         joint accelerations and TCP speed stay within the limits x margin on its IK path.
         q_to: the joint target, or None for the end of the controller's incremental IK path."""
         res = self._tool_path(q_from, pose_to, label)
+        # no profile is faster than TOPP-RA's on the same path: search up from its time
+        t_min = min_duration_s(res.q, self._limits)
+        start = max(self.rig.limits.control_period_s, t_min)
+        T, ramp = min((self._shortest_tool_time(q_from, res.q, pose_to, r, start, label), r) for r in TOOL_RAMP_FRACTIONS)
+        q_end = res.q[-1] if q_to is None else q_to
+        return Segment(MoveKind.MOVEL, q_end, pose_to, self._ticks_up(T), label, ramp, t_min)
+
+    def _shortest_tool_time(self, q_from: np.ndarray, q_path: np.ndarray, pose_to: np.ndarray, ramp: float,
+                            start_s: float, label: str) -> float:
+        """Shortest duration >= start_s [s] (to half a tick) of a trapezoid with `ramp` (fraction of
+        the move) along the IK path q_path (n, 6) that keeps joint speeds, accelerations and the TCP
+        speed within the limits x margin. Slower is always within (speeds scale with 1/T,
+        accelerations with 1/T^2), so the time is bracketed and bisected."""
         lim = self.rig.limits
         dist, _ = movel_distance(self.model.fk(q_from), pose_to)
-        u = np.linspace(0.0, 1.0, len(res.q))
-        d1 = np.gradient(res.q, u, axis=0)  # dq/du
+        u = np.linspace(0.0, 1.0, len(q_path))
+        d1 = np.gradient(q_path, u, axis=0)  # dq/du
         d2 = np.gradient(d1, u, axis=0)
         qd_max = lim.joint_speed_max_rad_s * PLAN_MARGIN
         qdd_max = lim.joint_accel_max_rad_s2 * PLAN_MARGIN
 
-        def within(T: float, ramp: float) -> bool:
+        def within(T: float) -> bool:
             a, v = trapezoid_av(1.0, T, ramp * T)  # in u per second
             prof = move_profile(1.0, a, v, T)
             t = np.linspace(0.0, T, 4 * len(u))
@@ -463,19 +498,15 @@ class Planner:
             return bool(np.all(np.abs(g1 * ud) <= qd_max) and np.all(np.abs(g1 * udd + g2 * ud ** 2) <= qdd_max)
                         and v * dist <= lim.tcp_speed_max_m_s * PLAN_MARGIN)
 
-        # no profile is faster than TOPP-RA's on the same path: search up from its time
-        t_min = min_duration_s(res.q, self._limits)
-        best = None
-        for ramp in (0.5, 1.0 / 3.0):
-            T = max(lim.control_period_s, t_min)
-            while not within(T, ramp):
-                T *= 1.02
-                if T > 60.0:
-                    raise KinematicsError(f"{label}: no timing of the straight tool move keeps the joints in their limits")
-            if best is None or T < best[0]:
-                best = (T, ramp)
-        q_end = res.q[-1] if q_to is None else q_to
-        return Segment(MoveKind.MOVEL, q_end, pose_to, self._ticks_up(best[0]), label, best[1], t_min)
+        lo = hi = start_s
+        while not within(hi):
+            lo, hi = hi, hi * 1.25
+            if hi > 60.0:
+                raise KinematicsError(f"{label}: no timing of the straight tool move keeps the joints in their limits")
+        while hi - lo > lim.control_period_s / 2:
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if within(mid) else (mid, hi)
+        return hi
 
     def _torque_ratio(self, q_from: np.ndarray, seg: Segment) -> float:
         """Largest |tau| / tau_max (RNEA, gravity and payload) along a planned joint move."""
@@ -505,16 +536,15 @@ class Planner:
     def _lower_bound(self, tr: Transition, segs: list[Segment], waypoints: np.ndarray) -> tuple[list[Segment], float]:
         """(segments made torque-safe, minimum time [s] of the transition's path).
 
-        The path is straight joint segments, rest to rest; at the full speed and acceleration
-        limits its minimum time has a closed form, which TOPP-RA reproduces on straight lines.
+        The path is straight joint (or tool) segments, rest to rest; each segment's minimum time
+        at the full limits comes with it (see Segment.min_time_s).
         Torques are screened on the planned trapezoids (RNEA); where they bind, TOPP-RA with the
         torque constraint gives that segment's bound (memoised per string pair and bow region)."""
         lim = self._limits
         bound = 0.0
         out = []
         for i, (seg, qa, qb) in enumerate(zip(segs, waypoints, waypoints[1:])):
-            analytic = (seg.min_time_s if seg.kind is MoveKind.MOVEL and seg.min_time_s is not None
-                        else straight_line_time(qb - qa, lim.qd_max, lim.qdd_max))
+            analytic = seg.min_time_s
             if seg.kind is MoveKind.MOVEJ and self.checks:
                 seg, slowed = self._torque_safe(qa, seg)
                 if slowed:
@@ -547,13 +577,14 @@ class Planner:
 @dataclass(frozen=True)
 class EstimatingTimer:
     """A TransitionTimer for the sizing rounds and the tempo search: a transition takes the time
-    planned for the first transition met between the same strings within 1 % of the bow. The
-    final round of every compile is timed by the Planner itself, exactly."""
+    planned for the first transition met between the same strings in its REUSE_RADIUS bucket of
+    the bow. The final round of every compile is timed by the Planner itself, exactly."""
 
     planner: Planner
 
     def duration_s(self, tr: Transition) -> tuple[float, float | None]:
-        key = ("estimate",) + self.planner._choice_key(tr)[1:]
+        key = ("estimate", self.planner.profile, tr.from_string, tr.to_string,
+               round(tr.u_from / REUSE_RADIUS), round(tr.u_to / REUSE_RADIUS))
         cache = self.planner._cache
         if key not in cache:
             cache[key] = self.planner.duration_s(tr)

@@ -111,7 +111,7 @@ class Lower:
         b.move(MoveKind.MOVEJ, q_above, None, b.tick + max(1, math.ceil(t_app / period)), "approach",
                JOINT_RAMP_FRACTION)
         sg = pl.tool_move(q_above, seat, "seat on the first note", rig.rests.lift_time_s)
-        b.move(MoveKind.MOVEL, sg.q_target_rad, seat, b.tick + round(sg.duration_s / period), "seat", 0.5)
+        b.move(MoveKind.MOVEL, sg.q_target_rad, seat, b.tick + round(sg.duration_s / period), "seat", sg.ramp_fraction)
         start_tick = b.tick
 
         def at(t_s: float) -> int:
@@ -131,7 +131,7 @@ class Lower:
         off = b.pose.copy()
         off[:3] += rig.crossing.lift_direction * max(rig.rests.lift_clearance_m, rig.crossing.clearance_m)
         sg = pl.tool_move(b.q, off, f"lift after note {last.note.index}", rig.rests.lift_time_s)
-        b.move(MoveKind.MOVEL, sg.q_target_rad, off, b.tick + round(sg.duration_s / period), "lift off", 0.5)
+        b.move(MoveKind.MOVEL, sg.q_target_rad, off, b.tick + round(sg.duration_s / period), "lift off", sg.ramp_fraction)
         lead = float(np.max(np.abs(rig.safe_joints_rad - b.q)))
         t_ret = float(trapezoid_time(lead, lim.approach_speed_rad_s, lim.approach_accel_rad_s2))
         b.move(MoveKind.MOVEJ, rig.safe_joints_rad.copy(), None, b.tick + max(1, math.ceil(t_ret / period)),
@@ -184,9 +184,9 @@ class Lower:
             b.wait(end, f"rest before note {nxt}")
             return
         b.mark(nxt, EVENT_REST_LIFTED, f"rest before note {nxt} (lifted)")
-        b.move(MoveKind.MOVEL, lift.q_target_rad, up, b.tick + up_ticks, "rest lift", 0.5)
+        b.move(MoveKind.MOVEL, lift.q_target_rad, up, b.tick + up_ticks, "rest lift", lift.ramp_fraction)
         b.wait(end - down_ticks, "rest")
-        b.move(MoveKind.MOVEL, q_on, on, end, "rest reseat", 0.5)
+        b.move(MoveKind.MOVEL, q_on, on, end, "rest reseat", lift.ramp_fraction)
 
     @staticmethod
     def _transition(b: _Builder, tr: Transition, at, pl: Planner) -> None:

@@ -1,6 +1,8 @@
 """Closed-form minimum times, used to screen cases before TOPP-RA and to check it."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -43,3 +45,32 @@ def straight_line_time(delta_q: ArrayLike, qd_max: ArrayLike, qdd_max: ArrayLike
     if not moving.any():
         return 0.0
     return float(trapezoid_time(1.0, np.min(v[moving] / d[moving]), np.min(a[moving] / d[moving])))
+
+
+def capped_line_time(sd_cap: ArrayLike, sdd_max: float) -> float:
+    """Minimum time [s] of a rest-to-rest motion along s in [0, 1] with |s̈| <= sdd_max [1/s^2]
+    and ṡ <= sd_cap (n,) [1/s], the cap sampled at n >= 2 evenly spaced s.
+
+    Between two samples the larger of their caps is assumed, so sampling can only shorten
+    the time (a lower bound of the continuous problem when the cap varies slowly). Forward
+    and backward passes give the fastest speed at each sample; each interval is then the
+    exact bang-cruise-bang between them."""
+    cap = np.asarray(sd_cap, dtype=float)
+    if cap.ndim != 1 or cap.size < 2 or np.any(cap <= 0) or sdd_max <= 0:
+        raise TimingError(f"capped_line_time needs n >= 2 positive caps and sdd_max > 0, got {cap.size}, {sdd_max}")
+    a = float(sdd_max)
+    ds = 1.0 / (cap.size - 1)
+    c = np.maximum(cap[:-1], cap[1:])  # per interval
+    node = np.minimum(np.r_[c[0], c], np.r_[c, c[-1]])
+    v = np.empty(cap.size)
+    v[0] = 0.0
+    for i in range(1, cap.size):
+        v[i] = min(node[i], math.sqrt(v[i - 1] ** 2 + 2.0 * a * ds))
+    v[-1] = 0.0
+    for i in range(cap.size - 2, -1, -1):
+        v[i] = min(v[i], math.sqrt(v[i + 1] ** 2 + 2.0 * a * ds))
+    v0, v1 = v[:-1], v[1:]
+    peak = np.sqrt(0.5 * (v0 ** 2 + v1 ** 2) + a * ds)
+    free = (2.0 * peak - v0 - v1) / a
+    capped = (2.0 * c - v0 - v1) / a + (ds - (2.0 * c ** 2 - v0 ** 2 - v1 ** 2) / (2.0 * a)) / c
+    return float(np.sum(np.where(peak <= c, free, capped)))

@@ -103,3 +103,22 @@ def test_paper_profile_lifts_by_delta_out_where_the_arm_reaches():
     assert paper.report["crossing_time_s"]["median"] > 2 * default.report["crossing_time_s"]["median"]
     assert paper.report["late_notes"] > 0 and paper.report["max_tempo_scale"] < 1
     assert paper.report["profile"] == "paper" and "# profile: paper" in paper.script
+
+
+def test_a_neighbours_path_choice_is_close_to_a_fresh_search():
+    """Transitions near a searched one take its path family and lift (REUSE_RADIUS): each is
+    planned and checked exactly, and is within a few ms of what its own search finds."""
+    from compiler.ir.common import String
+    from compiler.ir.performance import Transition
+    from compiler.planning import MIN_CLEARANCE_M, REUSE_RADIUS
+
+    rig = load_rig(default_target())
+    shared = Planner(rig, "default")
+    for a, b in ((String.A, String.D), (String.D, String.G), (String.G, String.C)):
+        for u in (0.30, 0.31, 0.33, 0.30 + REUSE_RADIUS):
+            tr = Transition(TransitionKind.CROSSING, a, b, u, u, 1)
+            reused, fresh = shared.transition(tr), Planner(rig, "default").transition(tr)
+            assert reused.min_clearance_m >= MIN_CLEARANCE_M
+            assert reused.duration_s >= reused.lower_bound_s
+            assert abs(reused.duration_s - fresh.duration_s) <= 0.01, (a, b, u)
+        assert len(shared._choices[("default", a, b)]) == 1  # one search served them all

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from compiler.errors import RigError, TimingError
-from compiler.timing.bounds import bang_bang_time, straight_line_time, trapezoid_time
+from compiler.timing.bounds import bang_bang_time, capped_line_time, straight_line_time, trapezoid_time
 from compiler.timing.limits import JointLimits
 
 
@@ -65,3 +65,37 @@ def test_straight_line_time_is_at_least_bang_bang_and_equal_when_one_joint_binds
     two = np.array([2.0, 1.0, 0, 0, 0, 0])
     assert straight_line_time(two, v2, a2) > bang_bang_time(two, v2, a2) * 1.05
     assert straight_line_time(np.zeros(6), v, a) == 0.0
+
+
+def test_capped_line_time_equals_the_trapezoid_for_a_constant_cap():
+    for cap, a in ((2.0, 4.0), (1.0, 4.0), (10.0, 4.0), (0.5, 10.0)):
+        assert capped_line_time(np.full(11, cap), a) == pytest.approx(float(trapezoid_time(1.0, cap, a)), rel=1e-12)
+
+
+def test_capped_line_time_is_toppras_time_under_a_varying_speed_cap():
+    """A straight joint line whose path speed cap varies (as the TCP speed limit makes it):
+    the closed form's forward-backward passes agree with TOPP-RA and stay below it."""
+    import toppra as ta
+    import toppra.algorithm as algo
+    import toppra.constraint as cons
+
+    dq = np.array([1.0, -0.5, 0.25, 0.0, 0.0, 0.0])
+    s = np.linspace(0.0, 1.0, 201)
+    cap = 1.0 + 0.8 * np.sin(3.0 * s) ** 2  # [1/s] on s in [0, 1]
+    sdd_max = 4.0
+    path = ta.SplineInterpolator([0.0, 1.0], np.array([np.zeros(6), dq]), bc_type="natural")
+    lim = np.abs(dq)
+
+    def vlim(x: float) -> np.ndarray:
+        c = float(np.interp(x, s, cap))
+        return np.c_[-lim * c - 1e-9, lim * c + 1e-9]
+
+    constraints = [cons.JointVelocityConstraintVarying(vlim),
+                   cons.JointAccelerationConstraint(np.c_[-lim * sdd_max - 1e-9, lim * sdd_max + 1e-9])]
+    traj = algo.TOPPRA(constraints, path, gridpoints=np.linspace(0.0, 1.0, 801),
+                       parametrizer="ParametrizeConstAccel").compute_trajectory(0.0, 0.0)
+    bound = capped_line_time(cap, sdd_max)
+    assert bound <= traj.duration * (1 + 1e-3)
+    assert bound == pytest.approx(traj.duration, rel=0.01)
+    with pytest.raises(TimingError):
+        capped_line_time([1.0], 1.0)
