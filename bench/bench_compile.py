@@ -16,6 +16,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from compiler.driver import CompileOptions, compile_score  # noqa: E402
 from compiler.frontend.midi_build import Track, build_midi  # noqa: E402
+from compiler.ir.performance import TransitionKind  # noqa: E402
 
 STRINGS = (36, 43, 50, 57)
 
@@ -45,6 +46,10 @@ def main() -> None:
             print(f"{label:10s}: {n} notes, {r['crossings']} crossings in {dt:.2f} s = {n / dt:,.0f} notes/s "
                   f"(late {r['late_notes']}, {r['toppra_solves']} TOPP-RA solves, "
                   f"{result.script.count(chr(10))} script lines)")
+            ratio = {kind: max((t.span.duration_s / t.lower_bound_s for t in result.performance.transitions
+                                if t.kind is kind and t.lower_bound_s), default=float("nan"))
+                     for kind in TransitionKind}
+            print("            time / lower bound at most: " + ", ".join(f"{k.value}s {v:.3f}" for k, v in ratio.items()))
             slow = sorted(result.pass_seconds.items(), key=lambda kv: -kv[1])[:4]
             print("            " + ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in slow))
 

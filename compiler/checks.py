@@ -18,7 +18,7 @@ from compiler.ir.common import String
 from compiler.ir.motion import Mark, MotionProgram, Move, MoveKind
 from compiler.ir.performance import Performance
 from compiler.kinematics.pose import interpolate_pose
-from compiler.motion_model import move_profile, movej_distance, movel_distance
+from compiler.motion_model import MoveProfile, move_profile, movej_distance, movel_distance, stack_profiles
 from compiler.planning import Planner
 from compiler.rig import Rig
 
@@ -46,19 +46,22 @@ class _LineDerivs:
     d2q_ds2: np.ndarray  # (LINE_SAMPLES, 6) [rad/m^2]
     length_m: float
 
-    def stroke_peaks(self, u0: float, u1: float, prof, duration_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """Per-joint peak |qd| [rad/s] and |qdd| [rad/s^2] (6,) of a stroke u0 -> u1 run with `prof`.
+    def stroke_peaks(self, u0: np.ndarray, u1: np.ndarray, prof: MoveProfile) -> tuple[np.ndarray, np.ndarray]:
+        """Per-joint peak |qd| [rad/s] and |qdd| [rad/s^2] (n, 6) of n strokes u0 -> u1 (n,) run
+        with the stacked profiles `prof` (motion_model.stack_profiles).
 
         qd = dq/ds * sd and qdd = dq/ds * sdd + d2q/ds2 * sd^2, sampled in time on the
         controller's profile (the signs of dq/ds are kept, so terms may cancel)."""
-        t = np.linspace(0.0, duration_s, MOVE_SAMPLES)
-        sign = 1.0 if u1 >= u0 else -1.0
-        u = u0 + sign * prof.s(t) / self.length_m
+        t = np.linspace(0.0, 1.0, MOVE_SAMPLES)[None, :] * prof.duration_s  # (n, MOVE_SAMPLES)
+        sign = np.where(u1 >= u0, 1.0, -1.0)[:, None]
+        u = (u0[:, None] + sign * prof.s(t) / self.length_m).ravel()
         grid = np.linspace(0.0, 1.0, LINE_SAMPLES)
-        d1 = np.stack([np.interp(u, grid, self.dq_ds[:, j]) for j in range(6)], axis=1) * sign
-        d2 = np.stack([np.interp(u, grid, self.d2q_ds2[:, j]) for j in range(6)], axis=1)
-        sd, sdd = prof.sd(t)[:, None], prof.sdd(t)[:, None]
-        return np.abs(d1 * sd).max(0), np.abs(d1 * sdd + d2 * sd ** 2).max(0)
+        shape = t.shape + (6,)
+        d1 = np.stack([np.interp(u, grid, self.dq_ds[:, j]) for j in range(6)], axis=-1).reshape(shape)
+        d1 = d1 * sign[..., None]
+        d2 = np.stack([np.interp(u, grid, self.d2q_ds2[:, j]) for j in range(6)], axis=-1).reshape(shape)
+        sd, sdd = prof.sd(t)[..., None], prof.sdd(t)[..., None]
+        return np.abs(d1 * sd).max(1), np.abs(d1 * sdd + d2 * sd ** 2).max(1)
 
 
 def _line_derivs(pl: Planner, s: String) -> _LineDerivs:
@@ -71,21 +74,27 @@ def _line_derivs(pl: Planner, s: String) -> _LineDerivs:
     return _LineDerivs(d1, d2, line.length_m)
 
 
-def _bow_place(position_m: np.ndarray, pl: Planner, s: String) -> float | None:
-    """Bow fraction u of a TCP position (3,) on string s's taught line, or None if off the line."""
-    line = pl.rig.line(s)
-    rel = position_m - line.frog_pose[:3]
-    along = float(rel @ line.direction)
-    on = np.linalg.norm(rel - along * line.direction) < 1e-6 and -1e-6 <= along <= line.length_m + 1e-6
-    return along / line.length_m if on else None
+@dataclass(frozen=True, slots=True)
+class _Line:
+    frog_m: np.ndarray  # (3,) TCP position at the frog, base frame
+    direction: np.ndarray  # (3,) unit frog -> tip
+    length_m: float
+
+    def bow_place(self, position_m: np.ndarray) -> float | None:
+        """Bow fraction u of a TCP position (3,) on this taught line, or None if off the line."""
+        rel = position_m - self.frog_m
+        along = float(rel @ self.direction)
+        on = np.linalg.norm(rel - along * self.direction) < 1e-6 and -1e-6 <= along <= self.length_m + 1e-6
+        return along / self.length_m if on else None
 
 
-def _stroke(pose_from: np.ndarray, pose_to: np.ndarray, pl: Planner) -> tuple[String, float, float] | None:
+def _stroke(pose_from: np.ndarray, pose_to: np.ndarray,
+            lines: dict[String, _Line]) -> tuple[String, float, float] | None:
     """(string, u_from, u_to) when a movel runs along one string's line (a stroke), else None."""
-    for s in String:
-        u1 = _bow_place(pose_to[:3], pl, s)
+    for s, line in lines.items():
+        u1 = line.bow_place(pose_to[:3])
         if u1 is not None:
-            u0 = _bow_place(pose_from[:3], pl, s)
+            u0 = line.bow_place(pose_from[:3])
             return (s, u0, u1) if u0 is not None else None
     return None
 
@@ -131,11 +140,36 @@ def _sample_move(move: Move, q0: np.ndarray, pose0: np.ndarray, pl: Planner) -> 
     return _Sampled(at(res.q), q1 * sd, at(d2) * sd ** 2 + q1 * sdd, prof.cruise_speed, len(res.branch_flips))
 
 
+def _stroke_peaks(prog: MotionProgram, pl: Planner, period_s: float) -> dict[int, tuple[np.ndarray, np.ndarray, float]]:
+    """{instruction index: (peak |qd| (6,), peak |qdd| (6,), TCP speed)} of every stroke, computed
+    per string in one batch (strokes all lie on their string's line, see _LineDerivs)."""
+    lines = {s: _Line(pl.rig.line(s).frog_pose[:3], pl.rig.line(s).direction, pl.rig.line(s).length_m)
+             for s in String}
+    per_string: dict[String, list[tuple[int, float, float, object]]] = {}
+    pose = pl.model.fk(prog.q_start_rad)
+    for i, ins in enumerate(prog.instrs):
+        if not isinstance(ins, Move):
+            continue
+        stroke = _stroke(pose, ins.pose_target, lines) if ins.kind is MoveKind.MOVEL else None
+        if stroke is not None:
+            s, u0, u1 = stroke
+            dist, _ = movel_distance(pose, ins.pose_target)
+            per_string.setdefault(s, []).append(
+                (i, u0, u1, move_profile(dist, ins.accel, ins.speed, ins.duration_ticks * period_s)))
+        pose = ins.pose_target if ins.pose_target is not None else pl.model.fk(ins.q_target_rad)
+    out = {}
+    for s, rows in per_string.items():
+        idx, u0, u1, profs = zip(*rows)
+        qd, qdd = _line_derivs(pl, s).stroke_peaks(np.array(u0), np.array(u1), stack_profiles(list(profs)))
+        out.update({i: (qd[k], qdd[k], profs[k].cruise_speed) for k, i in enumerate(idx)})
+    return out
+
+
 def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig) -> MotionCheck:
     """Peak joint speed/acceleration and TCP speed of every move; raises at the first violation."""
     lim = rig.limits
     qd_max, qdd_max = lim.joint_speed_max_rad_s, lim.joint_accel_max_rad_s2
-    derivs: dict[String, _LineDerivs] = {}
+    strokes = _stroke_peaks(prog, pl, lim.control_period_s)
     peak_qd = np.zeros(6)
     peak_qdd = np.zeros(6)
     peak_tcp = 0.0
@@ -143,22 +177,15 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig) 
     q = prog.q_start_rad
     pose = pl.model.fk(q)
     note = -1
-    for ins in prog.instrs:
+    for i, ins in enumerate(prog.instrs):
         if isinstance(ins, Mark):
             note = ins.note_index
             continue
         if not isinstance(ins, Move):
             continue
         T = ins.duration_ticks * lim.control_period_s
-        stroke = _stroke(pose, ins.pose_target, pl) if ins.kind is MoveKind.MOVEL else None
-        if stroke is not None:
-            s, u0, u1 = stroke
-            if s not in derivs:
-                derivs[s] = _line_derivs(pl, s)
-            dist, _ = movel_distance(pose, ins.pose_target)
-            prof = move_profile(dist, ins.accel, ins.speed, T)
-            qd_m, qdd_m = derivs[s].stroke_peaks(u0, u1, prof, T)
-            tcp = prof.cruise_speed
+        if i in strokes:
+            qd_m, qdd_m, tcp = strokes[i]
         else:
             sm = _sample_move(ins, q, pose, pl)
             if sm.branch_flips:

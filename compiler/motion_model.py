@@ -108,6 +108,15 @@ def move_profile(distance: float, a: float, v: float, t: float = 0.0) -> MovePro
     return MoveProfile(float(distance), float(t), peak / k, a / (k * k), t_accel * k)
 
 
+def stack_profiles(profiles: list[MoveProfile]) -> MoveProfile:
+    """n profiles as one whose fields are (n, 1) arrays: its s, sd and sdd then take (n, k)
+    times, row i on profile i (for checking many moves in one numpy call)."""
+    def col(name: str) -> NDArray[np.float64]:
+        return np.array([getattr(p, name) for p in profiles], dtype=float)[:, None]
+
+    return MoveProfile(col("distance"), col("duration_s"), col("cruise_speed"), col("accel"), col("t_accel_s"))
+
+
 def movej_distance(q_from_rad: ArrayLike, q_to_rad: ArrayLike) -> float:
     """movej's path length: the leading (largest) joint displacement [rad] between (6,) vectors."""
     dq = np.asarray(q_to_rad, dtype=float) - np.asarray(q_from_rad, dtype=float)

@@ -469,44 +469,39 @@ class Planner:
         res = self._tool_path(q_from, pose_to, label)
         # no profile is faster than TOPP-RA's on the same path: search up from its time
         t_min = min_duration_s(res.q, self._limits)
+        self.toppra_solves += 1
         start = max(self.rig.limits.control_period_s, t_min)
-        T, ramp = min((self._shortest_tool_time(q_from, res.q, pose_to, r, start, label), r) for r in TOOL_RAMP_FRACTIONS)
+        T, ramp = min((self._shortest_tool_time(q_from, res.q, pose_to, r, start, label), r)
+                      for r in TOOL_RAMP_FRACTIONS)
         q_end = res.q[-1] if q_to is None else q_to
         return Segment(MoveKind.MOVEL, q_end, pose_to, self._ticks_up(T), label, ramp, t_min)
 
     def _shortest_tool_time(self, q_from: np.ndarray, q_path: np.ndarray, pose_to: np.ndarray, ramp: float,
                             start_s: float, label: str) -> float:
-        """Shortest duration >= start_s [s] (to half a tick) of a trapezoid with `ramp` (fraction of
-        the move) along the IK path q_path (n, 6) that keeps joint speeds, accelerations and the TCP
-        speed within the limits x margin. Slower is always within (speeds scale with 1/T,
-        accelerations with 1/T^2), so the time is bracketed and bisected."""
+        """Shortest duration >= start_s [s] of a trapezoid with `ramp` (fraction of the move) along
+        the IK path q_path (n, 6) that keeps joint speeds, accelerations and the TCP speed within
+        the limits x margin, at 4n samples of the move.
+
+        Closed form: stretched to last T, the profile's speeds scale with 1/T and its
+        accelerations with 1/T^2 (motion_model), so each limit gives its own least T."""
         lim = self.rig.limits
         dist, _ = movel_distance(self.model.fk(q_from), pose_to)
         u = np.linspace(0.0, 1.0, len(q_path))
         d1 = np.gradient(q_path, u, axis=0)  # dq/du
         d2 = np.gradient(d1, u, axis=0)
-        qd_max = lim.joint_speed_max_rad_s * PLAN_MARGIN
-        qdd_max = lim.joint_accel_max_rad_s2 * PLAN_MARGIN
-
-        def within(T: float) -> bool:
-            a, v = trapezoid_av(1.0, T, ramp * T)  # in u per second
-            prof = move_profile(1.0, a, v, T)
-            t = np.linspace(0.0, T, 4 * len(u))
-            uu, ud, udd = prof.s(t), prof.sd(t)[:, None], prof.sdd(t)[:, None]
-            g1 = np.stack([np.interp(uu, u, d1[:, j]) for j in range(6)], axis=1)
-            g2 = np.stack([np.interp(uu, u, d2[:, j]) for j in range(6)], axis=1)
-            return bool(np.all(np.abs(g1 * ud) <= qd_max) and np.all(np.abs(g1 * udd + g2 * ud ** 2) <= qdd_max)
-                        and v * dist <= lim.tcp_speed_max_m_s * PLAN_MARGIN)
-
-        lo = hi = start_s
-        while not within(hi):
-            lo, hi = hi, hi * 1.25
-            if hi > 60.0:
-                raise KinematicsError(f"{label}: no timing of the straight tool move keeps the joints in their limits")
-        while hi - lo > lim.control_period_s / 2:
-            mid = 0.5 * (lo + hi)
-            lo, hi = (lo, mid) if within(mid) else (mid, hi)
-        return hi
+        a, v = trapezoid_av(1.0, 1.0, ramp)  # the profile of a unit-duration move, in u per second
+        prof = move_profile(1.0, a, v, 1.0)
+        tau = np.linspace(0.0, 1.0, 4 * len(u))
+        uu, ud, udd = prof.s(tau), prof.sd(tau)[:, None], prof.sdd(tau)[:, None]
+        g1 = np.stack([np.interp(uu, u, d1[:, j]) for j in range(6)], axis=1)
+        g2 = np.stack([np.interp(uu, u, d2[:, j]) for j in range(6)], axis=1)
+        t_speed = float(np.max(np.abs(g1 * ud) / (lim.joint_speed_max_rad_s * PLAN_MARGIN)))
+        t_accel = math.sqrt(float(np.max(np.abs(g1 * udd + g2 * ud ** 2) / (lim.joint_accel_max_rad_s2 * PLAN_MARGIN))))
+        t_tcp = v * dist / (lim.tcp_speed_max_m_s * PLAN_MARGIN)
+        T = max(start_s, t_speed, t_accel, t_tcp)
+        if not math.isfinite(T) or T > 60.0:
+            raise KinematicsError(f"{label}: no timing of the straight tool move keeps the joints in their limits")
+        return T
 
     def _torque_ratio(self, q_from: np.ndarray, seg: Segment) -> float:
         """Largest |tau| / tau_max (RNEA, gravity and payload) along a planned joint move."""
