@@ -32,6 +32,9 @@ MANIPULABILITY_MIN_M3 = 0.01
 # Largest joint step [rad] (any joint) between adjacent samples of a dense
 # path that still counts as continuous: a flip jumps by ~1 rad or more.
 DEFAULT_MAX_STEP_RAD = 0.2
+# Slack [rad] on ik_path's proof that no other branch is nearer: far above the
+# rounding of the closed form and of the distances (~1e-15 rad).
+_SEPARATION_MARGIN_RAD = 1e-9
 _UNIT_WEIGHTS = np.ones(6)
 
 
@@ -287,33 +290,18 @@ class UR5eModel:
         joints (a singularity was crossed), or when a joint steps more than
         max_step_rad. After a lost branch, samples take the nearest valid
         solution. Raises KinematicsError when a sample is out of reach.
+        Only the start branch is solved where the other seven provably are
+        not nearer; the result is that of solving all eight everywhere.
         """
         T = _as_T(poses, "poses")
         if T.ndim != 3 or T.shape[0] < 1:
             raise KinematicsError(f"ik_path takes poses (n, 6) or (n, 4, 4), got {T.shape}")
         q_start = _as_q(q_start, "q_start")
-        raw, valid = ur_ik.ik_flange(T @ self._T_tcp_flange, q_start[5])
-        unreachable = ~valid.any(1)
-        if unreachable.any():
-            i = int(np.argmax(unreachable))
-            raise KinematicsError(f"path sample {i} of {len(T)} is out of reach ({self._reach_note(T[i])})")
-        q0 = self._wrap_into_limits(raw[0], q_start)
-        d0 = np.where(valid[0] & ~np.isnan(q0).any(-1), np.sum((q0 - q_start) ** 2, -1), np.inf)
-        if not np.isfinite(d0).any():
-            raise KinematicsError("path sample 0 has no solution within the joint limits")
-        k0 = int(np.argmin(d0))
-        # Follow branch k0: unwrap each joint along the path from its start value.
-        branch = raw[:, k0, :]
-        lost = np.isnan(branch).any(-1)
-        q = self._follow(branch, q0[k0], lost, raw, valid)
+        T_flange = T @ self._T_tcp_flange
+        followed = self._follow_start_branch(T_flange, q_start)
+        q, flips = followed if followed is not None else self._follow_all_branches(T, T_flange, q_start)
         step = np.abs(np.diff(q, axis=0))
-        flips = lost[1:] | (step.max(-1, initial=0.0) > max_step_rad) if len(T) > 1 else np.zeros(0, bool)
-        if len(T) > 1:
-            # Another branch nearer the previous joints than the followed one: a singularity was crossed.
-            cand = raw[1:] + 2 * np.pi * np.round((q[:-1, None, :] - raw[1:]) / (2 * np.pi))
-            dist = np.where(valid[1:], np.sum((cand - q[:-1, None, :]) ** 2, -1), np.inf)
-            own = np.sum((q[1:] - q[:-1]) ** 2, -1)
-            flips |= dist.min(-1) < own - 1e-12
+        flips |= step.max(-1, initial=0.0) > max_step_rad
         outside = ((q < self._q_min) | (q > self._q_max)).any(-1)
         if outside.any():
             i = int(np.argmax(outside))
@@ -331,8 +319,84 @@ class UR5eModel:
             argmin_manipulability=i_min,
         )
 
+    def _start_branch(
+        self, raw0: NDArray[np.float64], valid0: NDArray[np.bool_], q_start: NDArray[np.float64]
+    ) -> tuple[int, NDArray[np.float64]] | None:
+        """The branch (index, joints (6,)) of sample 0's solutions raw0 (8, 6) nearest q_start within
+        the limits; None if none is."""
+        q0 = self._wrap_into_limits(raw0, q_start)
+        d0 = np.where(valid0 & ~np.isnan(q0).any(-1), np.sum((q0 - q_start) ** 2, -1), np.inf)
+        if not np.isfinite(d0).any():
+            return None
+        k0 = int(np.argmin(d0))
+        return k0, q0[k0]
+
+    def _follow_start_branch(
+        self, T_flange: NDArray[np.float64], q_start: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]] | None:
+        """_follow_all_branches' joints and flips, solving the start branch alone wherever the
+        other seven provably cannot be nearer; None where the branch loses a pose (or sample 0 has
+        no solution), which the full solve handles and reports."""
+        raw0, valid0 = ur_ik.ik_flange(T_flange[:1], q_start[5])
+        start = self._start_branch(raw0[0], valid0[0], q_start)
+        if start is None:
+            return None
+        k0, q0 = start
+        branch, valid, separation = ur_ik.ik_flange_branch(T_flange, k0, q_start[5])
+        if not valid.all():
+            return None
+        q = self._unwrap(branch, q0)
+        own = np.sum(np.diff(q, axis=0) ** 2, -1)
+        flips = np.zeros(len(own), dtype=bool)
+        # A branch at least `separation` from this sample is at least separation - √own from the
+        # previous one (triangle inequality on the joint torus), so it can be nearer than this
+        # branch's √own only where separation < 2√own: solve all eight there.
+        near = np.flatnonzero(separation[1:] < 2.0 * np.sqrt(own) + _SEPARATION_MARGIN_RAD)
+        if near.size:
+            raw, valid8 = ur_ik.ik_flange(T_flange[near + 1], q_start[5])
+            flips[near] = self._nearer_branch(raw, valid8, q[near], own[near])
+        return q, flips
+
+    def _follow_all_branches(
+        self, T: NDArray[np.float64], T_flange: NDArray[np.float64], q_start: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """All 8 branches at every sample: joints (n, 6) and flips (n - 1,) for samples 1.. (lost or
+        a nearer branch), raising KinematicsError for a sample out of reach."""
+        raw, valid = ur_ik.ik_flange(T_flange, q_start[5])
+        unreachable = ~valid.any(1)
+        if unreachable.any():
+            i = int(np.argmax(unreachable))
+            raise KinematicsError(f"path sample {i} of {len(T)} is out of reach ({self._reach_note(T[i])})")
+        start = self._start_branch(raw[0], valid[0], q_start)
+        if start is None:
+            raise KinematicsError("path sample 0 has no solution within the joint limits")
+        k0, q0 = start
+        # Follow branch k0: unwrap each joint along the path from its start value.
+        branch = raw[:, k0, :]
+        lost = np.isnan(branch).any(-1)
+        q = self._follow(branch, q0, lost, raw, valid)
+        own = np.sum(np.diff(q, axis=0) ** 2, -1)
+        return q, lost[1:] | self._nearer_branch(raw[1:], valid[1:], q[:-1], own)
+
     @staticmethod
+    def _nearer_branch(
+        raw: NDArray[np.float64], valid: NDArray[np.bool_], q_prev: NDArray[np.float64], own: NDArray[np.float64]
+    ) -> NDArray[np.bool_]:
+        """Whether a valid solution of raw (m, 8, 6) is nearer q_prev (m, 6) than the followed one, which
+        is own (m,) [rad²] away: a singularity was crossed."""
+        cand = raw + 2 * np.pi * np.round((q_prev[:, None, :] - raw) / (2 * np.pi))
+        dist = np.where(valid, np.sum((cand - q_prev[:, None, :]) ** 2, -1), np.inf)
+        return dist.min(-1) < own - 1e-12
+
+    @staticmethod
+    def _unwrap(branch: NDArray[np.float64], q0: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Solutions of one branch (n, 6), each joint unwrapped along the path from q0 (6,)."""
+        steps = np.angle(np.exp(1j * np.diff(branch, axis=0)))
+        return q0 + np.vstack([np.zeros(6), np.cumsum(steps, axis=0)])
+
+    @classmethod
     def _follow(
+        cls,
         branch: NDArray[np.float64],
         q0: NDArray[np.float64],
         lost: NDArray[np.bool_],
@@ -341,8 +405,7 @@ class UR5eModel:
     ) -> NDArray[np.float64]:
         """Unwrap the followed branch (n, 6) from q0; fill lost samples with the nearest valid solution."""
         if not lost.any():
-            steps = np.angle(np.exp(1j * np.diff(branch, axis=0)))
-            return q0 + np.vstack([np.zeros(6), np.cumsum(steps, axis=0)])
+            return cls._unwrap(branch, q0)
         q = np.empty_like(branch)
         q[0] = q0
         for i in range(1, len(branch)):

@@ -95,11 +95,41 @@ def ik_flange(
     the wrist is singular (sin θ5 ≈ 0: only θ4+θ6 is determined). The
     closed form assumes UR's α = (π/2, 0, 0, π/2, -π/2, 0) and a1 = d2 = d3 = 0.
     """
-    T = np.asarray(T_base_flange, dtype=float)
+    q, valid, _ = _ik_branches(np.asarray(T_base_flange, dtype=float), BRANCH_SIGNS, q6_ref_rad, dh)
+    return q, valid
+
+
+def ik_flange_branch(
+    T_base_flange: ArrayLike, branch: int, q6_ref_rad: ArrayLike | float = 0.0, dh: DHTable = UR5E_DH
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]]:
+    """Branch `branch` (0..7) alone of ik_flange, for flange poses (n, 4, 4): the same formulas.
+
+    Returns q (n, 6) [rad] and valid (n,), ik_flange's column `branch`
+    (NaN where the branch does not reach the pose), and separation_rad (n,):
+    a lower bound of the distance in joint space (each joint's difference
+    taken modulo 2π) from this solution to every other branch's solution of
+    the same pose. The other branches differ from it in θ1 by 2·acos(d4 / r)
+    (shoulder), in θ5 by 2·θ5 (wrist) or in θ3 by 2·θ3 (elbow), so the
+    smallest of those bounds them all; it falls to 0 at the singularities
+    where branches meet.
+    """
+    q, valid, shoulder_half_gap = _ik_branches(
+        np.asarray(T_base_flange, dtype=float), BRANCH_SIGNS[branch:branch + 1], q6_ref_rad, dh)
+    q, valid = q[:, 0], valid[:, 0]
+    gaps = np.stack([2.0 * shoulder_half_gap, 2.0 * q[:, 4], 2.0 * q[:, 2]])
+    separation = np.abs(np.remainder(gaps + np.pi, 2.0 * np.pi) - np.pi).min(axis=0)
+    return q, valid, separation
+
+
+def _ik_branches(
+    T: NDArray[np.float64], signs: NDArray[np.float64], q6_ref_rad: ArrayLike | float, dh: DHTable
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]]:
+    """The closed form for the branches with sign rows `signs` (b, 3): q (n, b, 6), valid (n, b) and
+    acos(d4 / r) (n,), half the θ1 gap between the two shoulder branches."""
     d1, _, _, d4, d5, d6 = dh.d_m
     a2, a3 = dh.a_m[1], dh.a_m[2]
     n = T.shape[0]
-    sh, wr, el = BRANCH_SIGNS[:, 0], BRANCH_SIGNS[:, 1], BRANCH_SIGNS[:, 2]
+    sh, wr, el = signs[:, 0], signs[:, 1], signs[:, 2]
     R = T[:, None, :3, :3]  # (n, 1, 3, 3)
 
     # θ1: the wrist centre p05 sits d4 off the plane of joints 2-4.
@@ -109,7 +139,8 @@ def ik_flange(
     ratio = d4 / np.where(r_xy > 0, r_xy, np.inf)
     ok1 = ratio <= 1.0 + _COS_TOL
     phi = np.arctan2(p05[:, 1], p05[:, 0])
-    th1 = phi[:, None] + np.pi / 2 + sh * np.arccos(np.clip(ratio, -1.0, 1.0))[:, None]  # (n, 8)
+    acos1 = np.arccos(np.clip(ratio, -1.0, 1.0))
+    th1 = phi[:, None] + np.pi / 2 + sh * acos1[:, None]  # (n, b)
     s1, c1 = np.sin(th1), np.cos(th1)
 
     # θ5, θ6: z1 = (s1, -c1, 0) seen from the flange is v = (s5·c6, -s5·s6, c5).
@@ -126,7 +157,7 @@ def ik_flange(
     s6, c6 = np.sin(th6), np.cos(th6)
 
     # Frame 4 in the base: x4 = R06·(c5c6, -c5s6, -s5), z4 = R06·(-s6, -c6, 0), o4 = p05 - d5·z4.
-    # matmul broadcasts R (n, 1, 3, 3) over the 8 branches far faster than einsum does
+    # matmul broadcasts R (n, 1, 3, 3) over the branches far faster than einsum does
     x4 = (R @ np.stack([c5 * c6, -c5 * s6, -s5], -1)[..., None])[..., 0]
     z4 = (R @ np.stack([-s6, -c6, np.zeros_like(s6)], -1)[..., None])[..., 0]
     o4 = p05[:, None, :] - d5 * z4
@@ -144,7 +175,7 @@ def ik_flange(
     q = np.angle(np.exp(1j * q))  # wrap into (-π, π]
     valid = ok1[:, None] & ok3
     q[~valid] = np.nan
-    return q, valid
+    return q, valid, acos1
 
 
 _NAN_ROW = [math.nan] * 6

@@ -45,8 +45,10 @@ def segment_distances(
     """Distance [m] between moving segments p0-p1 (n, 3) and fixed segments q0-q1 (m, 3): shape (n, m).
 
     Ericson, Real-Time Collision Detection §5.1.9, with both parameters
-    clamped. Every dot product is a small matrix product, so no (n, m, 3)
-    temporaries are made: a few µs per pose for four strings.
+    clamped. Every dot product is an (n, m) einsum, so no (n, m, 3)
+    temporaries are made: a few µs per pose for four strings. (Not `@`: a
+    BLAS product of n rows is multithreaded and stalls for tens of ms when
+    the other cores are busy.)
     """
     origin = q0.mean(axis=0)  # work near the fixed segments: smaller numbers, less cancellation
     p0, p1, q0, q1 = p0 - origin, p1 - origin, q0 - origin, q1 - origin
@@ -54,11 +56,12 @@ def segment_distances(
     d2 = q1 - q0  # (m, 3)
     a = np.einsum("ni,ni->n", d1, d1)[:, None]  # (n, 1)
     e = np.einsum("mi,mi->m", d2, d2)[None, :]  # (1, m)
-    b = d1 @ d2.T  # (n, m)
+    b = np.einsum("ni,mi->nm", d1, d2)  # (n, m)
     # r = p0 - q0 (n, m, 3) only through its dot products:
-    c = np.einsum("ni,ni->n", d1, p0)[:, None] - d1 @ q0.T  # d1·r
-    f = p0 @ d2.T - np.einsum("mi,mi->m", q0, d2)[None, :]  # d2·r
-    rr = np.einsum("ni,ni->n", p0, p0)[:, None] - 2.0 * (p0 @ q0.T) + np.einsum("mi,mi->m", q0, q0)[None, :]
+    c = np.einsum("ni,ni->n", d1, p0)[:, None] - np.einsum("ni,mi->nm", d1, q0)  # d1·r
+    f = np.einsum("ni,mi->nm", p0, d2) - np.einsum("mi,mi->m", q0, d2)[None, :]  # d2·r
+    rr = (np.einsum("ni,ni->n", p0, p0)[:, None] - 2.0 * np.einsum("ni,mi->nm", p0, q0)
+          + np.einsum("mi,mi->m", q0, q0)[None, :])
     den = a * e - b * b
     ok = den > _EPS
     s = np.where(ok, np.clip((b * f - c * e) / np.where(ok, den, 1.0), 0.0, 1.0), 0.0)

@@ -23,6 +23,9 @@ from compiler.sim.scene import BODY_NAMES, COLLISION_MARGIN_M
 
 # Below this gap [m] the checker simply checks every sample.
 _MIN_STEP_GAP_M = 1e-4
+# Samples ahead searched at once for the next sample to check (most steps are
+# shorter); beyond them, a binary search per frame.
+_LOOKAHEAD = 64
 
 
 @dataclass(frozen=True, slots=True)
@@ -99,6 +102,7 @@ class CollisionChecker:
             lo, hi = (centres - radii[:, None]).min(axis=0), (centres + radii[:, None]).max(axis=0)
             self._ref[k] = (lo + hi) / 2.0
             self._reach_m[k] = float(np.max(np.linalg.norm(centres - self._ref[k], axis=1) + radii))
+        self._frame_of_list = self._frame_of.tolist()  # per-contact lookups in plain Python: few contacts per check
         self._names = [self._label(g) for g in range(model.ngeom)]
         self._moving = np.isin(model.geom_bodyid, body_ids)
 
@@ -130,7 +134,7 @@ class CollisionChecker:
             bound[k, 1:] = np.sqrt(np.einsum("ni,ni->n", dc, dc)) + self._reach_m[k] * turn
         return bound
 
-    def _check(self, q: NDArray[np.float64]) -> tuple[NDArray[np.float64], list[tuple[int, int, float]]]:
+    def _check(self, q: NDArray[np.float64]) -> tuple[list[float], list[tuple[int, int, float]]]:
         """Per DH frame, how far its geoms may move before anything could touch [m] (6,), and the
         penetrating pairs, at joints q (6,).
 
@@ -141,17 +145,19 @@ class CollisionChecker:
         d.qpos[:] = q
         mujoco.mj_kinematics(self.model, d)
         mujoco.mj_collision(self.model, d)
-        allow = np.full(6, COLLISION_MARGIN_M / 2.0)
+        allow = [COLLISION_MARGIN_M / 2.0] * 6
+        pen: list[tuple[int, int, float]] = []
         if d.ncon == 0:
-            return allow, []
-        dist = d.contact.dist[: d.ncon]
-        geom = d.contact.geom[: d.ncon]
-        f1, f2 = self._frame_of[geom[:, 0]], self._frame_of[geom[:, 1]]
-        share = np.where((f1 >= 0) & (f2 >= 0), dist / 2.0, dist)
-        for f in (f1, f2):
-            m = f >= 0
-            np.minimum.at(allow, f[m], share[m])
-        pen = [(int(a), int(b), float(x)) for (a, b), x in zip(geom, dist) if x < 0] if dist.min() < 0 else []
+            return allow, pen
+        frame_of = self._frame_of_list
+        for (a, b), x in zip(d.contact.geom[: d.ncon].tolist(), d.contact.dist[: d.ncon].tolist()):
+            fa, fb = frame_of[a], frame_of[b]
+            share = x / 2.0 if fa >= 0 and fb >= 0 else x
+            for f in (fa, fb):
+                if f >= 0 and share < allow[f]:
+                    allow[f] = share
+            if x < 0:
+                pen.append((a, b, x))
         return allow, pen
 
     def scan(self, q_rad: NDArray[np.float64], frames: NDArray[np.float64] | None = None,
@@ -159,8 +165,8 @@ class CollisionChecker:
         """Unwanted contacts along joints (n, 6) [rad] (frames: their `dh_frames`, if already computed);
         every_sample checks all samples (for tests)."""
         W = dh_frames(q_rad) if frames is None else frames
-        cum = np.cumsum(self.motion_bounds_m(W), axis=1)  # (6, n)
         active = np.flatnonzero(self._reach_m)
+        cum = np.cumsum(self.motion_bounds_m(W)[active], axis=1)  # (frames with geoms, n), non-decreasing
         n = len(q_rad)
         contacts: list[Contact] = []
         k, checks = 0, 0
@@ -175,11 +181,14 @@ class CollisionChecker:
                 if pair not in seen:
                     seen.add(pair)
                     contacts.append(Contact(k, pair[0], pair[1], -x))
-            if every_sample or allow.min() < _MIN_STEP_GAP_M:
+            if every_sample or min(allow) < _MIN_STEP_GAP_M:
                 k += 1
                 continue
-            nxt = n
-            for f in active:
-                nxt = min(nxt, int(np.searchsorted(cum[f], cum[f, k] + allow[f], side="left")))
-            k = max(k + 1, nxt)
+            # The next check: the first sample at which some frame's accumulated bound reaches its allowance.
+            reach = cum[:, k] + np.array(allow)[active]
+            hit = (cum[:, k + 1:k + 1 + _LOOKAHEAD] >= reach[:, None]).any(axis=0)
+            if hit.any():
+                k += 1 + int(np.argmax(hit))
+            else:
+                k = max(k + 1, min(int(np.searchsorted(c, r, side="left")) for c, r in zip(cum, reach)))
         return CollisionScan(tuple(contacts), checks)

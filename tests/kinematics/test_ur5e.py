@@ -10,7 +10,7 @@ from compiler.kinematics.ur5e import (
     UR5eModel,
     manipulability_batch,
 )
-from compiler.kinematics.ur_ik import BRANCH_SIGNS, fk_flange, ik_flange, ik_flange_one
+from compiler.kinematics.ur_ik import BRANCH_SIGNS, fk_flange, ik_flange, ik_flange_branch, ik_flange_one
 
 SEED = 5
 # (actual_q, actual_TCP_pose) pairs logged on the reference UR5e with the rig's TCP
@@ -371,3 +371,75 @@ def test_shape_errors(model):
         model.ik_path(np.eye(4), np.zeros(6))
     with pytest.raises(KinematicsError, match=r"tcp_pose must be \(6,\)"):
         UR5eModel.from_rig([0, 0, 0.1], 0.2, [0, 0, 0])
+
+
+def test_one_branch_is_that_column_of_all_eight_and_bounds_the_others():
+    # ik_path's proof that no other branch is nearer rests on separation_rad
+    # being at most the distance (each joint modulo 2π) to every other branch.
+    rng = np.random.default_rng(SEED)
+    Q = random_q(rng, 2000)
+    Q[:100, 2] = rng.uniform(-0.02, 0.02, 100)  # near the elbow singularity
+    Q[100:200, 4] = rng.uniform(-0.02, 0.02, 100)  # near the wrist singularity
+    T = fk_flange(Q)
+    q_all, valid_all = ik_flange(T, Q[:, 5])
+    for k in range(8):
+        q, valid, separation = ik_flange_branch(T, k, Q[:, 5])
+        assert np.array_equal(valid, valid_all[:, k])
+        assert np.array_equal(q[valid], q_all[valid, k])
+        gap = np.abs(np.remainder(q_all - q[:, None] + np.pi, 2 * np.pi) - np.pi)
+        dist = np.where(valid_all, np.sqrt(np.sum(gap**2, -1)), np.inf)
+        dist[:, k] = np.inf
+        assert np.all(dist[valid].min(-1) >= separation[valid] - 1e-12)
+        assert separation[valid][:200].min() < 0.05  # the bound does fall where branches meet
+
+
+def _paths(model, rng, n_paths):
+    """Joint paths (n, 6) of several kinds, as tool poses: random walks, straight joint lines
+    through the elbow and wrist singularities, and walks that graze them."""
+    for i in range(n_paths):
+        q0 = np.array([-2.2, -0.4, 0.9, -1.3, -1.3, -2.5]) + rng.normal(scale=0.5, size=6)
+        n = int(rng.integers(2, 300))
+        kind = i % 3
+        if kind == 0:
+            Q = q0 + np.cumsum(rng.normal(scale=rng.choice([0.001, 0.01]), size=(n, 6)), axis=0)
+        elif kind == 1:
+            j = rng.choice([2, 4])
+            q1 = q0.copy()
+            q1[j] = -q0[j] * rng.uniform(0.5, 1.5)
+            Q = q0 + np.linspace(0, 1, n)[:, None] * (q1 - q0)
+        else:
+            j = rng.choice([2, 4])
+            q0[j] = rng.uniform(0.005, 0.05)
+            Q = q0 + np.cumsum(rng.normal(scale=0.003, size=(n, 6)), axis=0)
+        yield model.fk_batch(Q), Q[0] + rng.normal(scale=0.01, size=6)
+
+
+def test_ik_path_on_the_start_branch_alone_equals_solving_all_branches(model):
+    rng = np.random.default_rng(SEED)
+    flipped = 0
+    for T, q_start in _paths(model, rng, 150):
+        T_flange = T @ np.linalg.inv(model.T_flange_tcp)
+        fast = model._follow_start_branch(T_flange, q_start)
+        full = model._follow_all_branches(T, T_flange, q_start)
+        if fast is None:  # the start branch lost a pose: ik_path solves all branches
+            continue
+        assert np.array_equal(fast[0], full[0])
+        assert np.array_equal(fast[1], full[1])
+        flipped += bool(full[1].any())
+    assert flipped >= 20  # the singular crossings are among them, and are caught
+
+
+def test_ik_path_checks_all_branches_where_the_followed_one_nears_another(model, monkeypatch):
+    # Joint steps as large as the elbow angle: the separation bound no longer
+    # proves the followed branch nearest, so those samples solve all eight,
+    # which finds the flip through the straight elbow.
+    from compiler.kinematics import ur_ik
+
+    calls = []
+    ik_flange_all = ur_ik.ik_flange
+    monkeypatch.setattr(ur_ik, "ik_flange", lambda T, *a: calls.append(len(T)) or ik_flange_all(T, *a))
+    q0 = np.array([-2.2, -0.4, 0.05, -1.3, -1.3, -2.5])
+    Q = q0 + np.linspace(0, 1, 21)[:, None] * (np.array([0, 0, -0.1, 0, 0, 0]))
+    res = model.ik_path(model.fk_batch(Q), q0)
+    assert calls[0] == 1 and 1 < max(calls[1:]) < len(Q)  # sample 0, then a few samples around the elbow
+    assert res.branch_flips == [11]

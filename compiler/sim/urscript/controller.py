@@ -88,6 +88,7 @@ class Controller:
         self.qd = self.qdd = self.tcp_speed = self._zero
         self.tcp_pose = self._pose_of(self.q)
         self._motion: Motion | None = None
+        self._motion_tcp_pose: NDArray[np.float64] | None = None  # (n, 6), once step() shows the move
         self._k = 0
         self._hold_ticks = 0
         self._program_done = False
@@ -107,6 +108,11 @@ class Controller:
 
     def _pose_of(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
         return _frozen(matrix_to_pose(self.kinematics.fk_batch(q[None])[0] @ self._C))
+
+    def _poses_of(self, Q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """TCP poses (n, 6) of joints Q (n, 6). A move's are computed here rather than planned,
+        as whole-move stepping shows only the last; set_tcp cannot run while it moves."""
+        return _frozen(matrix_to_pose(self.kinematics.fk_batch(Q) @ self._C))
 
     def active_to_model(self, T_base_active: NDArray[np.float64]) -> NDArray[np.float64]:
         """T_base_tcp of the active TCP (4, 4) -> T_base_tcp of the model's TCP."""
@@ -134,9 +140,11 @@ class Controller:
         m = self._motion
         if m is not None:
             k = self._k
+            if self._motion_tcp_pose is None:
+                self._motion_tcp_pose = self._poses_of(m.q)
             self.q = self.target_q = m.q[k]
             self.qd, self.qdd = m.qd[k], m.qdd[k]
-            self.tcp_pose, self.tcp_speed = m.tcp_pose[k], m.tcp_speed[k]
+            self.tcp_pose, self.tcp_speed = self._motion_tcp_pose[k], m.tcp_speed[k]
             self.current_move = m.info
             self._k = k + 1
             if self._k == m.n_ticks:
@@ -164,7 +172,7 @@ class Controller:
             block = Block(n, m.q[k0:], m.qd[k0:], m.qdd[k0:], m.tcp_speed[k0:])
             self.q = self.target_q = m.q[-1]
             self.qd, self.qdd = m.qd[-1], m.qdd[-1]
-            self.tcp_pose, self.tcp_speed = m.tcp_pose[-1], m.tcp_speed[-1]
+            self.tcp_pose, self.tcp_speed = self._poses_of(m.q[-1:])[0], m.tcp_speed[-1]
             self.current_move = m.info
             self._motion = None
         else:
@@ -188,7 +196,7 @@ class Controller:
                 wait = next(self._thread)
                 if isinstance(wait, Motion):
                     if wait.n_ticks:
-                        self._motion, self._k = wait, 0
+                        self._motion, self._motion_tcp_pose, self._k = wait, None, 0
                         return
                 elif isinstance(wait, Hold):
                     if wait.n_ticks:

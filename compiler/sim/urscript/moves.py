@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from compiler import motion_model as mm
-from compiler.kinematics.pose import interpolate_pose, matrix_to_pose, matrix_to_rotvec, pose_to_matrix
+from compiler.kinematics.pose import matrix_to_rotvec, pose_to_matrix, rotvec_to_matrix
 from compiler.sim.urscript.functions import Wait
 from compiler.sim.urscript.values import BuiltinError
 
@@ -71,17 +71,17 @@ class MoveInfo:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class Motion(Wait):
-    """A planned move: per-tick samples, each array (n, 6) and read-only."""
+    """A planned move: per-tick samples, each array (n, 6) and read-only. The TCP poses are
+    not planned: they are FK of q, which the controller computes only for the ticks it shows."""
 
     info: MoveInfo
     q: NDArray[np.float64]
     qd: NDArray[np.float64]
     qdd: NDArray[np.float64]
-    tcp_pose: NDArray[np.float64]
     tcp_speed: NDArray[np.float64]
 
     def __post_init__(self) -> None:
-        for a in (self.q, self.qd, self.qdd, self.tcp_pose, self.tcp_speed):
+        for a in (self.q, self.qd, self.qdd, self.tcp_speed):
             a.flags.writeable = False
 
     @property
@@ -132,9 +132,10 @@ def plan_movej(
     q[-1:] = q1  # land exactly on the target
     qd = np.asarray(prof.sd(ts))[:, None] * direction
     qdd = np.asarray(prof.sdd(ts))[:, None] * direction
-    T = kin.fk_batch(q) @ C
-    speed = tcp_twist(kin.fk_batch(joints(ts - DIFF_STEP_S)) @ C, kin.fk_batch(joints(ts + DIFF_STEP_S)) @ C, DIFF_STEP_S)
-    return Motion(info, q, qd, qdd, matrix_to_pose(T), speed)
+    # t ∓ h in one batch: most movej are short, where the per-call cost dominates.
+    T = kin.fk_batch(joints(np.concatenate([ts - DIFF_STEP_S, ts + DIFF_STEP_S]))) @ C
+    speed = tcp_twist(T[:len(ts)], T[len(ts):], DIFF_STEP_S)
+    return Motion(info, q, qd, qdd, speed)
 
 
 def plan_movel(
@@ -150,7 +151,14 @@ def plan_movel(
     if n == 0:
         return _empty(info)
     u = np.asarray(prof.s(ts)) / D if D > 0 else np.zeros(n)
-    T_active = pose_to_matrix(interpolate_pose(p0, p1, u))
+    # The line as transforms: interpolate_pose's position and slerp, without its round trip
+    # through rotation vectors.
+    R0 = pose_to_matrix(p0)[:3, :3]
+    delta = matrix_to_rotvec(R0.T @ pose_to_matrix(p1)[:3, :3])
+    T_active = np.zeros((n, 4, 4))
+    T_active[:, :3, :3] = R0 @ rotvec_to_matrix(u[:, None] * delta)
+    T_active[:, :3, 3] = p0[:3] + u[:, None] * (p1[:3] - p0[:3])
+    T_active[:, 3, 3] = 1.0
     max_step = JUMP_FACTOR * UR5E_JOINT_SPEED_MAX_RAD_S * period_s
     path = kin.ik_path(T_active @ np.linalg.inv(C), q0, max_step_rad=max_step)
     if path.branch_flips:
@@ -163,10 +171,8 @@ def plan_movel(
     qd, qdd = grid_derivatives(ts, q, q0, period_s)
     # The tool's twist is the line's: position and the slerp's fixed axis, scaled by du/dt.
     du = (np.asarray(prof.sd(ts)) / D if D > 0 else np.zeros(n))[:, None]
-    R0 = pose_to_matrix(p0)[:3, :3]
-    delta = matrix_to_rotvec(R0.T @ pose_to_matrix(p1)[:3, :3])
     speed = np.concatenate([du * (p1[:3] - p0[:3]), du * (R0 @ delta)], axis=1)
-    return Motion(info, q, qd, qdd, matrix_to_pose(kin.fk_batch(q) @ C), speed)
+    return Motion(info, q, qd, qdd, speed)
 
 
 def grid_derivatives(
@@ -191,4 +197,4 @@ def grid_derivatives(
 def _empty(info: MoveInfo) -> Motion:
     """A move that takes no tick (zero distance, t = 0)."""
     z = np.zeros((0, 6))
-    return Motion(info, z, z.copy(), z.copy(), z.copy(), z.copy())
+    return Motion(info, z, z.copy(), z.copy(), z.copy())
