@@ -69,19 +69,18 @@ class SizeStrokes:
     def run(self, perf: Performance, rig: Rig, diags: list[Diagnostic]) -> Performance:
         u = 0.0  # the program starts at the frog of the first note's string
         last_bow: Bow | None = None
+        bow_len = {s: rig.line(s).length_m for s in {pn.string for pn in perf.notes}}
         items = []
         for item in perf.items:
             if not isinstance(item, PerfNote):
                 items.append(item)
                 continue
-            strokes, u, last_bow = self._size_note(item, u, last_bow, rig, perf.profile, diags)
+            strokes, u, last_bow = self._size_note(item, u, last_bow, rig, bow_len[item.string], perf.profile, diags)
             items.append(replace(item, strokes=strokes))
         return replace(perf, items=tuple(items))
 
-    def _size_note(self, pn: PerfNote, u: float, last_bow: Bow | None, rig: Rig, profile: str,
+    def _size_note(self, pn: PerfNote, u: float, last_bow: Bow | None, rig: Rig, bow_len: float, profile: str,
                    diags: list[Diagnostic]) -> tuple[tuple[Stroke, ...], float, Bow]:
-        line = rig.line(pn.string)
-        bow_len = line.length_m
         tol = rig.bowing.finish_tolerance_m / bow_len
         written = pn.note.duration_s
         d = written if self.bow_time_s is None else self.bow_time_s[pn.note.index]
