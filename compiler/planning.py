@@ -264,7 +264,11 @@ class Planner:
         if near is None:
             return None
         family, lift = near
-        found = self._attempt(tr, q_from, lift, family) or self._clear_lift(tr, q_from, family)
+        found = self._attempt(tr, q_from, lift, family)
+        # the lift needed changes along the bow: take a step less where that is clear too
+        lower = (self._attempt(tr, q_from, max(self.rig.crossing.clearance_m, lift - LIFT_STEP_M), family)
+                 if found is not None and lift > self.rig.crossing.clearance_m + 1e-9 else None)
+        found = lower or found or self._clear_lift(tr, q_from, family)
         if found is None:
             return None
         lift, moves, clearance = found
