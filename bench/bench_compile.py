@@ -1,12 +1,15 @@
-"""Compile throughput: `.venv/bin/python bench/bench_compile.py [NOTES]` prints notes per second.
+"""Compile throughput: `.venv/bin/python bench/bench_compile.py [NOTES] [RUNS]` prints notes per second.
 
 A synthetic score of NOTES (default 2,000) open-string notes at 50 bpm, quarter
 and half notes, a string change every few notes (adjacent strings), some rests;
-compiled with every check on and with the checks off. Figures, not assertions.
+compiled RUNS times (default 3; this VM's timings vary by 10-20 %) with every
+check on and with the checks off: the fastest run and the median. Figures, not
+assertions.
 """
 from __future__ import annotations
 
 import random
+import statistics
 import sys
 import tempfile
 import time
@@ -38,21 +41,24 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "synthetic.mid"
         build_midi([Track("synthetic", synthetic(n))], tempi=[(0, 50)]).save(str(path))
+        runs = int(sys.argv[2]) if len(sys.argv) > 2 else 3
         for label, checks in (("checks on", True), ("checks off", False)):
-            t0 = time.perf_counter()
-            result = compile_score(path, CompileOptions(checks=checks))
-            dt = time.perf_counter() - t0
+            times = []
+            for _ in range(runs):  # every run plans from scratch: a new Planner each compile
+                t0 = time.perf_counter()
+                result = compile_score(path, CompileOptions(checks=checks))
+                times.append(time.perf_counter() - t0)
+            dt, med = min(times), statistics.median(times)
             r = result.report
-            print(f"{label:10s}: {n} notes, {r['crossings']} crossings in {dt:.2f} s = {n / dt:,.0f} notes/s "
-                  f"(late {r['late_notes']}, {r['toppra_solves']} TOPP-RA solves, "
+            print(f"{label:10s}: {n} notes, {r['crossings']} crossings in {dt:.2f} s (median {med:.2f} s of {runs}) "
+                  f"= {n / dt:,.0f} notes/s (late {r['late_notes']}, {r['toppra_solves']} TOPP-RA solves, "
                   f"{result.script.count(chr(10))} script lines)")
             ratio = {kind: max((t.span.duration_s / t.lower_bound_s for t in result.performance.transitions
                                 if t.kind is kind and t.lower_bound_s), default=float("nan"))
                      for kind in TransitionKind}
             print("            time / lower bound at most: " + ", ".join(f"{k.value}s {v:.3f}" for k, v in ratio.items()))
             slow = sorted(result.pass_seconds.items(), key=lambda kv: -kv[1])[:4]
-            print("            " + ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in slow))
-
+            print("            last run: " + ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in slow))
 
 if __name__ == "__main__":
     main()

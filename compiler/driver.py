@@ -138,12 +138,14 @@ def compile_score(score_path: str | Path, opts: CompileOptions = CompileOptions(
 
 
 def _size_and_time(bowed: Performance, bow_time, timer, rig: Rig, opts: CompileOptions, after,
-                   diags: list[Diagnostic]) -> Performance:
+                   diags: list[Diagnostic], verify: bool = True) -> Performance:
+    """Strokes, transitions and timing; verify=False only for a sizing round whose IR is thrown away."""
     perf = bowed
     for p in (SizeStrokes(bow_time), InsertTransitions(), ScheduleTiming(timer, opts.timing)):
         t0 = time.perf_counter()
         perf = p.run(perf, rig, diags)
-        perf.verify(p.stage)
+        if verify:
+            perf.verify(p.stage)
         after(p.name, perf, t0)
     return perf
 
@@ -174,7 +176,8 @@ def _plan(score_path, opts: CompileOptions, rig: Rig, bowings, planner: Planner,
     estimate = EstimatingTimer(planner)
     for k in range(MAX_SIZING_ROUNDS):
         final = k == MAX_SIZING_ROUNDS - 1
-        perf = _size_and_time(bowed, bow_time, estimate, rig, opts, after, [])
+        # estimated rounds only find bow times (and the tempo search's lateness): their IR is thrown away
+        perf = _size_and_time(bowed, bow_time, estimate, rig, opts, after, [], verify=False)
         new = tuple(pn.sounding.duration_s for pn in perf.notes)
         converged = bow_time is not None and max(abs(a - b) for a, b in zip(new, bow_time)) < SIZING_TOLERANCE_S
         if final or converged:
