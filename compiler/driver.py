@@ -139,7 +139,7 @@ def compile_score(score_path: str | Path, opts: CompileOptions = CompileOptions(
 
 def _size_and_time(bowed: Performance, bow_time, timer, rig: Rig, opts: CompileOptions, after,
                    diags: list[Diagnostic], verify: bool = True) -> Performance:
-    """Strokes, transitions and timing; verify=False only for a sizing round whose IR is thrown away."""
+    """Strokes, transitions and timing; verify=False only for an estimated sizing round."""
     perf = bowed
     for p in (SizeStrokes(bow_time), InsertTransitions(), ScheduleTiming(timer, opts.timing)):
         t0 = time.perf_counter()
@@ -152,9 +152,11 @@ def _size_and_time(bowed: Performance, bow_time, timer, rig: Rig, opts: CompileO
 
 def _plan(score_path, opts: CompileOptions, rig: Rig, bowings, planner: Planner, diags: list[Diagnostic],
           after: Callable[[str, object, float], None], exact: bool = True) -> tuple[Score, Performance]:
-    """Frontend and performance passes up to timing, verified after each pass.
+    """Frontend and performance passes up to timing, verified after each pass (the estimated
+    sizing rounds' IR only yields bow times, and is not).
 
-    exact=False leaves the transitions timed by estimates (for the tempo search)."""
+    exact=False returns the last estimated round, unverified, for the tempo search's
+    lateness (which it confirms with an exact, verified plan)."""
     t0 = time.perf_counter()
     score, fe_diags = read_midi(score_path, track=opts.track, chords=opts.chords, tempo_scale=opts.tempo_scale)
     diags += fe_diags
@@ -176,7 +178,7 @@ def _plan(score_path, opts: CompileOptions, rig: Rig, bowings, planner: Planner,
     estimate = EstimatingTimer(planner)
     for k in range(MAX_SIZING_ROUNDS):
         final = k == MAX_SIZING_ROUNDS - 1
-        # estimated rounds only find bow times (and the tempo search's lateness): their IR is thrown away
+        # estimated rounds only find bow times (and the tempo search's lateness, confirmed exactly later)
         perf = _size_and_time(bowed, bow_time, estimate, rig, opts, after, [], verify=False)
         new = tuple(pn.sounding.duration_s for pn in perf.notes)
         converged = bow_time is not None and max(abs(a - b) for a, b in zip(new, bow_time)) < SIZING_TOLERANCE_S

@@ -110,7 +110,8 @@ def move_profile(distance: float, a: float, v: float, t: float = 0.0) -> MovePro
 
 def stack_profiles(profiles: list[MoveProfile]) -> MoveProfile:
     """n profiles as one whose fields are (n, 1) arrays: its s, sd and sdd then take (n, k)
-    times, row i on profile i (for checking many moves in one numpy call)."""
+    times, row i on profile i (for checking many moves in one numpy call). Only s, sd and sdd
+    are meant for it: `is_triangle` would return an array."""
     def col(name: str) -> NDArray[np.float64]:
         return np.array([getattr(p, name) for p in profiles], dtype=float)[:, None]
 

@@ -20,7 +20,7 @@ from compiler.rig import Rig
 from compiler.sim.cello_geometry import CelloGeometry
 from compiler.timing.limits import JointLimits
 from compiler.motion_model import move_profile, movel_distance, n_ticks
-from compiler.timing.bounds import bang_bang_time, capped_line_time, trapezoid_time
+from compiler.timing.bounds import bang_bang_time, capped_line_time, straight_line_time, trapezoid_time
 from compiler.timing.topp import min_duration_s, min_time
 
 # Samples per metre when a straight tool path is checked for reach and IK branch.
@@ -455,7 +455,8 @@ class Planner:
         v, a = min(v_joint, float(v_tcp.min())) * PLAN_MARGIN, a_joint * PLAN_MARGIN
         t_min = float(trapezoid_time(lead, v, a))
         t_ramp = v / a if lead >= v * v / a else t_min / 2
-        bound = (float(trapezoid_time(lead, v_joint, a_joint)) if v_tcp.min() >= v_joint
+        bound = (straight_line_time(q_to - q_from, lim.joint_speed_max_rad_s, lim.joint_accel_max_rad_s2)
+                 if v_tcp.min() >= v_joint
                  else capped_line_time(np.minimum(v_tcp, v_joint) / lead, a_joint / lead))
         return Segment(MoveKind.MOVEJ, q_to, None, self._ticks_up(t_min), label, t_ramp / t_min, bound)
 
@@ -471,7 +472,7 @@ class Planner:
         joint accelerations and TCP speed stay within the limits x margin on its IK path.
         q_to: the joint target, or None for the end of the controller's incremental IK path."""
         res = self._tool_path(q_from, pose_to, label)
-        # no profile is faster than TOPP-RA's on the same path: search up from its time
+        # no profile is faster than TOPP-RA's on the same path: no shorter time than its
         t_min = min_duration_s(res.q, self._limits)
         self.toppra_solves += 1
         start = max(self.rig.limits.control_period_s, t_min)

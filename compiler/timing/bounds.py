@@ -51,10 +51,12 @@ def capped_line_time(sd_cap: ArrayLike, sdd_max: float) -> float:
     """Minimum time [s] of a rest-to-rest motion along s in [0, 1] with |s̈| <= sdd_max [1/s^2]
     and ṡ <= sd_cap (n,) [1/s], the cap sampled at n >= 2 evenly spaced s.
 
-    Between two samples the larger of their caps is assumed, so sampling can only shorten
-    the time (a lower bound of the continuous problem when the cap varies slowly). Forward
-    and backward passes give the fastest speed at each sample; each interval is then the
-    exact bang-cruise-bang between them."""
+    Between two samples the larger of their caps is assumed, so the result is a lower bound
+    for any cap that stays below that between samples (the linear interpolation, for one);
+    a cap peaking between samples can make it exceed the true minimum (on the reference
+    rig's joint lines, 11 samples never gave more than 2,001 did). Forward and backward
+    passes give the fastest speed at each sample; each interval is then the exact
+    bang-cruise-bang between them."""
     cap = np.asarray(sd_cap, dtype=float)
     if cap.ndim != 1 or cap.size < 2 or np.any(cap <= 0) or sdd_max <= 0:
         raise TimingError(f"capped_line_time needs n >= 2 positive caps and sdd_max > 0, got {cap.size}, {sdd_max}")
