@@ -122,3 +122,29 @@ def test_a_neighbours_path_choice_is_close_to_a_fresh_search():
             assert reused.duration_s >= reused.lower_bound_s
             assert abs(reused.duration_s - fresh.duration_s) <= 0.01, (a, b, u)
         assert len(shared._choices[("default", a, b)]) == 1  # one search served them all
+
+
+def test_every_crossing_is_within_15_percent_of_its_bound_anywhere_on_the_bow():
+    """Between adjacent strings and C<->A, with the bow at eleven places, the planned crossing
+    (with the TCP speed limit in its bound) is within 15 % of its path's lower bound and clear
+    by 5 mm. Crossings that skip one string get 20 %: C->D at the tip crosses on a straight
+    tool move, one trapezoid where TOPP-RA varies the speed along the path (1.157)."""
+    from compiler.ir.common import String
+    from compiler.ir.performance import Transition
+    from compiler.planning import MIN_CLEARANCE_M
+
+    rig = load_rig(default_target())
+    planner = Planner(rig, "default")
+    worst = {}
+    for a in String:
+        for b in String:
+            if a is b:
+                continue
+            gap = abs(a.order - b.order)
+            for k in range(11):
+                plan = planner.transition(Transition(TransitionKind.CROSSING, a, b, k / 10, k / 10, 1))
+                assert plan.min_clearance_m >= MIN_CLEARANCE_M
+                ratio = plan.duration_s / plan.lower_bound_s
+                assert 1.0 <= ratio <= (1.20 if gap == 2 else 1.15), (a, b, k, ratio)
+                worst[gap] = max(worst.get(gap, 0.0), ratio)
+    assert worst[1] > 1.0 and worst[3] > 1.0  # the plans run at 95 % of the limits, never at the bound
