@@ -206,7 +206,8 @@ class Planner:
     def transition(self, tr: Transition) -> TransitionPlan:
         """The fastest lift-across-reseat that keeps the hair clear of the strings (memoised).
 
-        Candidate paths (see `_transition_path`) are tried with growing lifts; the
+        A transition near a fully searched one takes its family and lift (`_reuse_choice`);
+        otherwise candidate paths (see `_transition_path`) are tried with growing lifts. The
         geometry is checked for clearance first, and only clear candidates are timed.
         Each joint segment is the time-optimal trapezoid on its straight joint line
         (the stops between segments are the price of a path the controller executes
@@ -251,8 +252,9 @@ class Planner:
 
     def _reuse_choice(self, tr: Transition, q_from: np.ndarray):
         """The path family and lift of the nearest fully searched transition between the same
-        strings (within REUSE_RADIUS of the bow at both ends), planned for this one exactly; if
-        that lift is not clear here, the smallest clear lift of that family. None: search afresh.
+        strings (within REUSE_RADIUS of the bow at both ends), planned for this one exactly (one
+        LIFT_STEP_M lower where that is clear too); if that lift is not clear here, the smallest
+        clear lift of that family. None: search afresh.
 
         The best family and lift change slowly along the bow, so a neighbour's choice is
         within a few milliseconds of this transition's own search, at a fraction of its cost."""
