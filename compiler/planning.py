@@ -256,8 +256,9 @@ class Planner:
         LIFT_STEP_M lower where that is clear too); if that lift is not clear here, the smallest
         clear lift of that family. None: search afresh.
 
-        The best family and lift change slowly along the bow, so a neighbour's choice is
-        within a few milliseconds of this transition's own search, at a fraction of its cost."""
+        The best family and lift change slowly along the bow: on the 2,000-note benchmark a
+        neighbour's choice is 0 ms slower than a fresh search in the median and at most 22 ms
+        slower, at a fraction of its cost."""
         near, gap = None, REUSE_RADIUS
         for u_from, u_to, family, lift in self._choices.get((self.profile, tr.from_string, tr.to_string), ()):
             d = max(abs(u_from - tr.u_from), abs(u_to - tr.u_to))
@@ -474,7 +475,7 @@ class Planner:
         joint accelerations and TCP speed stay within the limits x margin on its IK path.
         q_to: the joint target, or None for the end of the controller's incremental IK path."""
         res = self._tool_path(q_from, pose_to, label)
-        # no profile is faster than TOPP-RA's on the same path: no shorter time than its
+        # no profile runs the same path faster than TOPP-RA's, so its time is where T starts
         t_min = min_duration_s(res.q, self._limits)
         self.toppra_solves += 1
         start = max(self.rig.limits.control_period_s, t_min)
