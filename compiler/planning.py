@@ -207,21 +207,40 @@ class Planner:
         """The fastest lift-across-reseat that keeps the hair clear of the strings (memoised).
 
         A transition near a fully searched one takes its family and lift (`_reuse_choice`);
-        otherwise candidate paths (see `_transition_path`) are tried with growing lifts. The
-        geometry is checked for clearance first, and only clear candidates are timed.
-        Each joint segment is the time-optimal trapezoid on its straight joint line
+        otherwise candidate paths (see `_transition_path`) are tried with growing lifts
+        (`_search`). The geometry is checked for clearance first, and only clear candidates
+        are timed. Each joint segment is the time-optimal trapezoid on its straight joint line
         (the stops between segments are the price of a path the controller executes
         exactly), slowed where the joint torques would exceed the limits.
+        `prepare` plans a whole round's transitions at once by the same rules.
         """
-        key = ("tr", self.profile, tr.from_string, tr.to_string, round(tr.u_from, 9), round(tr.u_to, 9))
+        key = self._key(tr)
         if key in self._cache:
             return self._cache[key]
-        q_from = self.q_at(self.pose_on(tr.from_string, tr.u_from), self.q_ref(tr.from_string),
-                           f"{tr.kind.value} start")
+        q_from = self.q_from(tr)
         best = self._reuse_choice(tr, q_from)
-        reused = best is not None
+        if best is None:
+            best = self._search(tr, q_from)
+        return self._finish(tr, best)
+
+    def prepare(self, transitions) -> None:
+        """Plan every transition of a round not planned yet, the common cases as numpy batches."""
+        from compiler.batch_planning import plan_batch  # it builds on this module
+        plan_batch(self, transitions)
+
+    def _key(self, tr: Transition) -> tuple:
+        return ("tr", self.profile, tr.from_string, tr.to_string, round(tr.u_from, 9), round(tr.u_to, 9))
+
+    def q_from(self, tr: Transition) -> np.ndarray:
+        """Joints (6,) [rad] of the seated bow a transition leaves."""
+        return self.q_at(self.pose_on(tr.from_string, tr.u_from), self.q_ref(tr.from_string), f"{tr.kind.value} start")
+
+    def _search(self, tr: Transition, q_from: np.ndarray):
+        """Every path family at its smallest clear lift, the fastest kept (and remembered as a
+        neighbour's choice): (total, segments, bound, clearance, lift, family) or None."""
+        best = None
         families = ("direct", "lift_first", "cartesian") if self.profile == "default" else ("paper",)
-        for family in families if best is None else ():
+        for family in families:
             found = self._clear_lift(tr, q_from, family)
             if found is None:
                 continue
@@ -235,9 +254,16 @@ class Planner:
                     best = (total, segs, bound, clearance, lift, family)
             if best is not None and best[4] <= self.rig.crossing.clearance_m + 1e-9:
                 break  # cleared at the rig's own lift: a path with more stops is not faster
-        if best is not None and not reused:
-            self._choices.setdefault((self.profile, tr.from_string, tr.to_string), []).append(
-                (tr.u_from, tr.u_to, best[5], best[4]))
+        if best is not None:
+            self.remember_choice(tr, best[5], best[4])
+        return best
+
+    def remember_choice(self, tr: Transition, family: str, lift_m: float) -> None:
+        self._choices.setdefault((self.profile, tr.from_string, tr.to_string), []).append(
+            (tr.u_from, tr.u_to, family, lift_m))
+
+    def _finish(self, tr: Transition, best) -> TransitionPlan:
+        """The memoised plan of a found (total, segments, bound, clearance, lift, family)."""
         if best is None:
             raise KinematicsError(
                 f"{tr.kind.value} {tr.from_string.value}->{tr.to_string.value} at u={tr.u_from:.2f}: no path "
@@ -247,7 +273,7 @@ class Planner:
         if total < bound - 1e-9:
             raise KinematicsError(f"internal: {tr.kind.value} planned in {total:.3f} s, below its bound {bound:.3f} s")
         plan = TransitionPlan(tuple(segs), total, bound, lift, clearance)
-        self._cache[key] = plan
+        self._cache[self._key(tr)] = plan
         return plan
 
     def _reuse_choice(self, tr: Transition, q_from: np.ndarray):
@@ -585,9 +611,21 @@ class EstimatingTimer:
 
     planner: Planner
 
+    def _key(self, tr: Transition) -> tuple:
+        return ("estimate", self.planner.profile, tr.from_string, tr.to_string,
+                round(tr.u_from / REUSE_RADIUS), round(tr.u_to / REUSE_RADIUS))
+
+    def prepare(self, transitions) -> None:
+        """Plan, as one batch, the first transition of each bucket not estimated yet."""
+        first: dict[tuple, Transition] = {}
+        for tr in transitions:
+            key = self._key(tr)
+            if key not in self.planner._cache:
+                first.setdefault(key, tr)
+        self.planner.prepare(first.values())
+
     def duration_s(self, tr: Transition) -> tuple[float, float | None]:
-        key = ("estimate", self.planner.profile, tr.from_string, tr.to_string,
-               round(tr.u_from / REUSE_RADIUS), round(tr.u_to / REUSE_RADIUS))
+        key = self._key(tr)
         cache = self.planner._cache
         if key not in cache:
             cache[key] = self.planner.duration_s(tr)

@@ -178,6 +178,25 @@ class UR5eModel:
             self._model, self._data, q, self._tcp_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         ).copy()
 
+    def tcp_velocity_batch(self, Q: ArrayLike, QD: ArrayLike) -> NDArray[np.float64]:
+        """TCP linear velocity (n, 3) [m/s] in base axes, J_v(q)·qd, for joints Q (n, 6) [rad] and
+        rates QD (n, 6) [rad/s] (vectorised DH, equal to `jacobian(q)[:3] @ qd`).
+
+        Joint i turns about z of DH frame i-1, so its column is z_{i-1} × (p_tcp - o_{i-1})."""
+        Q, QD = _as_q(Q, "Q"), _as_q(QD, "QD")
+        dh = ur_ik.UR5E_DH
+        T = np.broadcast_to(np.eye(4), Q.shape[:-1] + (4, 4))
+        frames = [T]
+        for i in range(6):
+            T = T @ ur_ik._dh(Q[..., i], dh.d_m[i], dh.a_m[i], dh.alpha_rad[i])
+            frames.append(T)
+        p_tcp = (T @ self._T_flange_tcp)[..., :3, 3]
+        v = np.zeros(Q.shape[:-1] + (3,))
+        for i in range(6):
+            z, o = frames[i][..., :3, 2], frames[i][..., :3, 3]
+            v += QD[..., i:i + 1] * np.cross(z, p_tcp - o)
+        return v
+
     def manipulability(self, q: ArrayLike) -> float:
         """Yoshikawa's sqrt(det(J Jᵀ)) = |det J| [m^3] of the full 6x6 Jacobian.
 

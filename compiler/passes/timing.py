@@ -27,6 +27,10 @@ REPORT_THRESHOLD_S = 0.0005
 class TransitionTimer(Protocol):
     """Where a transition's duration comes from: one place, replaceable."""
 
+    def prepare(self, transitions: list[Transition]) -> None:
+        """Called once with every transition of the performance before any duration_s (to batch work)."""
+        ...
+
     def duration_s(self, t: Transition) -> tuple[float, float | None]:
         """(duration to plan [s], lower bound of the motion [s] or None if not computed)."""
         ...
@@ -83,6 +87,7 @@ class ScheduleTiming:
             the lowering's rounding can never disagree with them."""
             return round(t_s / period) * period
 
+        self.timer.prepare([it for it in items if isinstance(it, Transition)])
         late: list[tuple[PerfNote, float, float]] = []
         start = grid(notes[0].note.onset_s)
         for k, pn in enumerate(notes):
