@@ -122,7 +122,8 @@ def _search(pl: Planner, items: list[Transition], q_from: np.ndarray, idx: list[
 
 def _reuse(pl: Planner, items: list[Transition], q_from: np.ndarray, near: list) -> None:
     """`Planner._reuse_choice` for the items whose neighbour chose a BATCHED family: its lift, or one
-    LIFT_STEP_M lower where that is clear too (the rest is left to the Planner)."""
+    LIFT_STEP_M lower where that is clear too, or else the smallest clear lift of that family
+    (from the rig's lift; the rest is left to the Planner)."""
     base = pl.rig.crossing.clearance_m
     for family in BATCHED:
         idx, lifts = [], []
@@ -138,6 +139,8 @@ def _reuse(pl: Planner, items: list[Transition], q_from: np.ndarray, near: list)
         step = [i for i in idx if i in at and lift_m[i] > base + 1e-9]
         at.update(_attempt(pl, items, q_from, step, np.array([max(base, lift_m[i] - LIFT_STEP_M) for i in step]),
                            family))
+        # not clear at the neighbour's lift here: the smallest clear lift of that family
+        at.update(_lift_search(pl, items, q_from, [i for i in idx if i not in at], family))
         for i, best in _timed(pl, items, q_from, at, family).items():
             _one_by_one(pl, lambda tr=items[i], best=best: pl._finish(tr, best))
 
@@ -236,8 +239,9 @@ def _clearance(pl: Planner, trs: list[Transition], ways: list[np.ndarray]) -> np
     n, moves, samples = len(trs), len(ways) - 1, CLEARANCE_SAMPLES
     u = np.linspace(0.0, 1.0, samples)
     lines = [qa[:, None, :] + u[None, :, None] * (qb - qa)[:, None, :] for qa, qb in zip(ways, ways[1:])]
-    frames = pl.model.fk_batch(np.concatenate(lines, axis=1).reshape(-1, 6))
-    dist = pl.geometry.hair_string_distances(frames).reshape(n, moves * samples, 4)
+    g = pl.geometry
+    frog, tip = pl.model.points_batch(np.concatenate(lines, axis=1).reshape(-1, 6), [g.hair_frog_tcp_m, g.hair_tip_tcp_m])
+    dist = g.hair_string_distances_between(frog, tip).reshape(n, moves * samples, 4)
     d, last = dist[:, :(moves - 1) * samples], dist[:, (moves - 1) * samples:]  # the reseat is last
     i_from = np.array([tr.from_string.order for tr in trs])
     i_to = np.array([tr.to_string.order for tr in trs])

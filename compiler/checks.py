@@ -5,7 +5,8 @@ controller's own profile (compiler.motion_model): peak joint speed, joint
 acceleration and TCP speed of every move, and the IK branch along every
 straight tool move. Strokes all lie on a string's taught line, so their
 joint-space derivatives along the line are computed once per string and
-bound every stroke on it; transitions and lifts are sampled one by one.
+bound every stroke on it; joint moves are sampled in one batch, and straight tool moves
+that are not strokes one by one.
 """
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from compiler.ir.common import String
 from compiler.ir.motion import Mark, MotionProgram, Move, MoveKind
 from compiler.ir.performance import Performance
 from compiler.kinematics.pose import interpolate_pose
-from compiler.motion_model import MoveProfile, move_profile, movej_distance, movel_distance, stack_profiles
+from compiler.motion_model import MoveProfile, move_profile, movel_distance, stack_profiles
 from compiler.planning import Planner
 from compiler.rig import Rig
 
@@ -74,34 +75,19 @@ def _line_derivs(pl: Planner, s: String) -> _LineDerivs:
     return _LineDerivs(d1, d2, line.length_m)
 
 
-@dataclass(frozen=True, slots=True)
-class _Line:
-    frog_m: np.ndarray  # (3,) TCP position at the frog, base frame
-    direction: np.ndarray  # (3,) unit frog -> tip
-    length_m: float
-
-    def bow_place(self, position_m: np.ndarray) -> float | None:
-        """Bow fraction u of a TCP position (3,) on this taught line, or None if off the line."""
-        rel = position_m - self.frog_m
-        along = float(rel @ self.direction)
-        on = np.linalg.norm(rel - along * self.direction) < 1e-6 and -1e-6 <= along <= self.length_m + 1e-6
-        return along / self.length_m if on else None
-
-
-def _stroke(pose_from: np.ndarray, pose_to: np.ndarray,
-            lines: dict[String, _Line]) -> tuple[String, float, float] | None:
-    """(string, u_from, u_to) when a movel runs along one string's line (a stroke), else None."""
-    for s, line in lines.items():
-        u1 = line.bow_place(pose_to[:3])
-        if u1 is not None:
-            u0 = line.bow_place(pose_from[:3])
-            return (s, u0, u1) if u0 is not None else None
-    return None
+def _bow_places(pl: Planner, s: String, positions_m: np.ndarray) -> np.ndarray:
+    """Bow fraction u (n,) of TCP positions (n, 3) on string s's taught line; NaN off the line."""
+    line = pl.rig.line(s)
+    rel = positions_m - line.frog_pose[:3]
+    along = rel @ line.direction
+    off = np.linalg.norm(rel - along[:, None] * line.direction, axis=1)
+    on = (off < 1e-6) & (along >= -1e-6) & (along <= line.length_m + 1e-6)
+    return np.where(on, along / line.length_m, np.nan)
 
 
 @dataclass(frozen=True, slots=True)
 class _Sampled:
-    """One move sampled at MOVE_SAMPLES times through the controller's profile: (n, 6) arrays."""
+    """One straight tool move sampled at MOVE_SAMPLES times through the controller's profile: (n, 6) arrays."""
 
     q: np.ndarray
     qd: np.ndarray
@@ -111,18 +97,9 @@ class _Sampled:
 
 
 def _sample_move(move: Move, q0: np.ndarray, pose0: np.ndarray, pl: Planner) -> _Sampled:
+    """A straight tool move that is not a stroke: the IK path along its line, then the profile along it."""
     T = move.duration_ticks * pl.rig.limits.control_period_s
     t = np.linspace(0.0, T, MOVE_SAMPLES)
-    if move.kind is MoveKind.MOVEJ:
-        dist = movej_distance(q0, move.q_target_rad)
-        prof = move_profile(dist, move.accel, move.speed, T)
-        dq = (move.q_target_rad - q0) / dist
-        q, qd, qdd = q0 + np.outer(prof.s(t), dq), np.outer(prof.sd(t), dq), np.outer(prof.sdd(t), dq)
-        every = max(1, MOVE_SAMPLES // 10)
-        J = np.stack([pl.model.jacobian(qi)[:3] for qi in q[::every]])
-        tcp = float(np.linalg.norm(np.einsum("nij,nj->ni", J, qd[::every]), axis=1).max())
-        return _Sampled(q, qd, qdd, tcp, 0)
-    # movel: the IK path along the straight tool line, then the profile along it
     dist, _ = movel_distance(pose0, move.pose_target)
     prof = move_profile(dist, move.accel, move.speed, T)
     u = np.linspace(0.0, 1.0, MOVE_SAMPLES)
@@ -140,42 +117,83 @@ def _sample_move(move: Move, q0: np.ndarray, pose0: np.ndarray, pl: Planner) -> 
     return _Sampled(at(res.q), q1 * sd, at(d2) * sd ** 2 + q1 * sdd, prof.cruise_speed, len(res.branch_flips))
 
 
-def _stroke_peaks(prog: MotionProgram, pl: Planner, period_s: float) -> dict[int, tuple[np.ndarray, np.ndarray, float]]:
-    """{instruction index: (peak |qd| (6,), peak |qdd| (6,), TCP speed)} of every stroke, computed
-    per string in one batch (strokes all lie on their string's line, see _LineDerivs)."""
-    lines = {s: _Line(pl.rig.line(s).frog_pose[:3], pl.rig.line(s).direction, pl.rig.line(s).length_m)
-             for s in String}
-    per_string: dict[String, list[tuple[int, float, float, object]]] = {}
-    pose = pl.model.fk(prog.q_start_rad)
-    for i, ins in enumerate(prog.instrs):
-        if not isinstance(ins, Move):
-            continue
-        stroke = _stroke(pose, ins.pose_target, lines) if ins.kind is MoveKind.MOVEL else None
-        if stroke is not None:
-            s, u0, u1 = stroke
-            dist, _ = movel_distance(pose, ins.pose_target)
-            per_string.setdefault(s, []).append(
-                (i, u0, u1, move_profile(dist, ins.accel, ins.speed, ins.duration_ticks * period_s)))
-        pose = ins.pose_target if ins.pose_target is not None else pl.model.fk(ins.q_target_rad)
+def _starts(prog: MotionProgram, pl: Planner) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """{instruction index: (joints (6,), TCP pose (6,))} where each move starts."""
+    q, pose = prog.q_start_rad, pl.model.fk(prog.q_start_rad)
     out = {}
-    for s, rows in per_string.items():
-        idx, u0, u1, profs = zip(*rows)
-        qd, qdd = _line_derivs(pl, s).stroke_peaks(np.array(u0), np.array(u1), stack_profiles(list(profs)))
-        out.update({i: (qd[k], qdd[k], profs[k].cruise_speed) for k, i in enumerate(idx)})
+    for i, ins in enumerate(prog.instrs):
+        if isinstance(ins, Move):
+            out[i] = (q, pose)
+            q = ins.q_target_rad
+            pose = ins.pose_target if ins.pose_target is not None else pl.model.fk(q)
     return out
+
+
+def _stroke_peaks(prog: MotionProgram, pl: Planner, period_s: float,
+                  starts: dict) -> dict[int, tuple[np.ndarray, np.ndarray, float]]:
+    """{instruction index: (peak |qd| (6,), peak |qdd| (6,), TCP speed)} of every stroke (a movel
+    from one place on a string's line to another), computed per string in one batch (see _LineDerivs)."""
+    idx = [i for i in starts if prog.instrs[i].kind is MoveKind.MOVEL]
+    if not idx:
+        return {}
+    p0 = np.array([starts[i][1][:3] for i in idx])
+    p1 = np.array([prog.instrs[i].pose_target[:3] for i in idx])
+    taken = np.zeros(len(idx), dtype=bool)
+    out = {}
+    for s in String:  # the first string whose line holds the target, as the strings are apart
+        u1 = _bow_places(pl, s, p1)
+        u0 = _bow_places(pl, s, p0)
+        mine = ~taken & ~np.isnan(u1)
+        taken |= mine
+        rows = np.flatnonzero(mine & ~np.isnan(u0))
+        if not rows.size:
+            continue
+        moves = [prog.instrs[idx[k]] for k in rows]
+        profs = [move_profile(movel_distance(starts[idx[k]][1], m.pose_target)[0], m.accel, m.speed,
+                              m.duration_ticks * period_s) for k, m in zip(rows, moves)]
+        qd, qdd = _line_derivs(pl, s).stroke_peaks(u0[rows], u1[rows], stack_profiles(profs))
+        out.update({idx[k]: (qd[j], qdd[j], profs[j].cruise_speed) for j, k in enumerate(rows)})
+    return out
+
+
+def _joint_move_peaks(prog: MotionProgram, pl: Planner, period_s: float,
+                      starts: dict) -> dict[int, tuple[np.ndarray, np.ndarray, float, np.ndarray]]:
+    """{instruction index: (peak |qd| (6,), peak |qdd| (6,), TCP speed, peak |tau| (6,))} of every
+    movej, all sampled in one batch at MOVE_SAMPLES times through the profile (TCP speed at every
+    fourth), torques by RNEA."""
+    idx = [i for i in starts if prog.instrs[i].kind is MoveKind.MOVEJ]
+    if not idx:
+        return {}
+    q0 = np.array([starts[i][0] for i in idx])
+    q1 = np.array([prog.instrs[i].q_target_rad for i in idx])
+    dist = np.abs(q1 - q0).max(axis=1)
+    profs = [move_profile(float(d), prog.instrs[i].accel, prog.instrs[i].speed,
+                          prog.instrs[i].duration_ticks * period_s) for i, d in zip(idx, dist)]
+    prof = stack_profiles(profs)
+    t = np.linspace(0.0, 1.0, MOVE_SAMPLES)[None, :] * prof.duration_s  # (k, MOVE_SAMPLES)
+    dq = (q1 - q0) / dist[:, None]
+    q = q0[:, None, :] + prof.s(t)[..., None] * dq[:, None, :]
+    qd, qdd = prof.sd(t)[..., None] * dq[:, None, :], prof.sdd(t)[..., None] * dq[:, None, :]
+    every = max(1, MOVE_SAMPLES // 10)
+    v = pl.model.tcp_velocity_batch(q[:, ::every].reshape(-1, 6), qd[:, ::every].reshape(-1, 6))
+    tcp = np.linalg.norm(v, axis=1).reshape(len(idx), -1).max(axis=1)
+    tau = np.abs(pl.model.rnea_batch(q.reshape(-1, 6), qd.reshape(-1, 6), qdd.reshape(-1, 6)))
+    tau = tau.reshape(len(idx), MOVE_SAMPLES, 6).max(axis=1)
+    qd_m, qdd_m = np.abs(qd).max(axis=1), np.abs(qdd).max(axis=1)
+    return {i: (qd_m[k], qdd_m[k], float(tcp[k]), tau[k]) for k, i in enumerate(idx)}
 
 
 def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig) -> MotionCheck:
     """Peak joint speed/acceleration and TCP speed of every move; raises at the first violation."""
     lim = rig.limits
     qd_max, qdd_max = lim.joint_speed_max_rad_s, lim.joint_accel_max_rad_s2
-    strokes = _stroke_peaks(prog, pl, lim.control_period_s)
+    starts = _starts(prog, pl)
+    strokes = _stroke_peaks(prog, pl, lim.control_period_s, starts)
+    joint_moves = _joint_move_peaks(prog, pl, lim.control_period_s, starts)
     peak_qd = np.zeros(6)
     peak_qdd = np.zeros(6)
     peak_tcp = 0.0
     peak_tau = 0.0
-    q = prog.q_start_rad
-    pose = pl.model.fk(q)
     note = -1
     for i, ins in enumerate(prog.instrs):
         if isinstance(ins, Mark):
@@ -187,12 +205,15 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig) 
         if i in strokes:
             qd_m, qdd_m, tcp = strokes[i]
         else:
-            sm = _sample_move(ins, q, pose, pl)
-            if sm.branch_flips:
-                raise KinematicsError(f"{ins.label}: the IK branch flips along this straight move",
-                                      where=_where(perf, note))
-            qd_m, qdd_m, tcp = np.abs(sm.qd).max(0), np.abs(sm.qdd).max(0), sm.tcp_speed_m_s
-            tau = np.abs(pl.model.rnea_batch(sm.q, sm.qd, sm.qdd)).max(0)
+            if i in joint_moves:
+                qd_m, qdd_m, tcp, tau = joint_moves[i]
+            else:
+                sm = _sample_move(ins, *starts[i], pl)
+                if sm.branch_flips:
+                    raise KinematicsError(f"{ins.label}: the IK branch flips along this straight move",
+                                          where=_where(perf, note))
+                qd_m, qdd_m, tcp = np.abs(sm.qd).max(0), np.abs(sm.qdd).max(0), sm.tcp_speed_m_s
+                tau = np.abs(pl.model.rnea_batch(sm.q, sm.qd, sm.qdd)).max(0)
             peak_tau = max(peak_tau, float(np.max(tau / lim.joint_torque_max_n_m)))
             if np.any(tau > lim.joint_torque_max_n_m):
                 j = int(np.argmax(tau / lim.joint_torque_max_n_m))
@@ -211,11 +232,6 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig) 
         peak_qd = np.maximum(peak_qd, qd_m)
         peak_qdd = np.maximum(peak_qdd, qdd_m)
         peak_tcp = max(peak_tcp, tcp)
-        q = ins.q_target_rad
-        if ins.pose_target is not None:
-            pose = ins.pose_target
-        else:
-            pose = pl.model.fk(q)
     clearances = [c for c in (pl.transition(t).min_clearance_m for t in perf.transitions) if c is not None]
     # a flip anywhere raised above: a script that is written has none
     return MotionCheck(float(peak_qd.max()), float(peak_qdd.max()), peak_tcp, 0,

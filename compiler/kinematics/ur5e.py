@@ -36,6 +36,8 @@ DEFAULT_MAX_STEP_RAD = 0.2
 # rounding of the closed form and of the distances (~1e-15 rad).
 _SEPARATION_MARGIN_RAD = 1e-9
 _UNIT_WEIGHTS = np.ones(6)
+# Samples from which rnea_batch's numpy Newton-Euler beats a Pinocchio call per sample (measured).
+_RNEA_BATCH_MIN = 400
 
 
 def _as_T(x: ArrayLike, what: str) -> NDArray[np.float64]:
@@ -83,7 +85,8 @@ class IKPathResult:
 class UR5eModel:
     """A UR5e with a TCP and payload. Not thread-safe (one Pinocchio Data)."""
 
-    __slots__ = ("_model", "_data", "_tcp_id", "_T_flange_tcp", "_T_tcp_flange", "_q_min", "_q_max", "_tcp_pose")
+    __slots__ = ("_model", "_data", "_tcp_id", "_T_flange_tcp", "_T_tcp_flange", "_q_min", "_q_max", "_tcp_pose",
+                 "_chain")
 
     def __init__(
         self,
@@ -113,6 +116,7 @@ class UR5eModel:
         self._q_max = q_max
         for a in (self._tcp_pose, self._T_flange_tcp, self._T_tcp_flange, self._q_min, self._q_max):
             a.flags.writeable = False
+        self._chain = _Chain.of(self._model)
 
     @classmethod
     def from_rig(cls, tcp_pose: ArrayLike, payload_kg: float, payload_cog_m: ArrayLike) -> UR5eModel:
@@ -169,6 +173,28 @@ class UR5eModel:
     def fk_batch(self, Q: ArrayLike) -> NDArray[np.float64]:
         """T_base_tcp (n, 4, 4) for joints (n, 6) [rad] (vectorised DH, equal to fk_matrix)."""
         return ur_ik.fk_flange(_as_q(Q, "Q")) @ self._T_flange_tcp
+
+    def points_batch(self, Q: ArrayLike, points_tcp_m: ArrayLike) -> NDArray[np.float64]:
+        """Base-frame positions (k, n, 3) [m] of points (k, 3) fixed in the TCP frame, for joints
+        Q (n, 6) [rad]: fk_batch(Q) applied to each point, with the DH chain written out per
+        component (a fifth of the cost of stacked 4x4 products)."""
+        Q = _as_q(Q, "Q").reshape(-1, 6)
+        pts = np.asarray(points_tcp_m, dtype=float).reshape(-1, 3)
+        dh = ur_ik.UR5E_DH
+        n = len(Q)
+        x, y, z = (np.repeat(np.eye(3)[:, k:k + 1], n, axis=1) for k in range(3))  # columns of R, (3, n)
+        pos = np.zeros((3, n))
+        for i in range(6):
+            c, s = np.cos(Q[:, i]), np.sin(Q[:, i])
+            ca, sa = np.cos(dh.alpha_rad[i]), np.sin(dh.alpha_rad[i])
+            x, y = c * x + s * y, c * y - s * x  # R Rz(q)
+            pos = pos + dh.a_m[i] * x + dh.d_m[i] * z
+            y, z = ca * y + sa * z, ca * z - sa * y  # R Rz(q) Rx(alpha)
+        flange = self._T_flange_tcp[:3, :3] @ pts.T + self._T_flange_tcp[:3, 3:4]  # (3, k) in the flange frame
+        out = np.empty((len(pts), n, 3))
+        for j in range(len(pts)):
+            out[j] = (pos + flange[0, j] * x + flange[1, j] * y + flange[2, j] * z).T
+        return out
 
     # -- differential kinematics ---------------------------------------------
     def jacobian(self, q: ArrayLike) -> NDArray[np.float64]:
@@ -442,9 +468,88 @@ class UR5eModel:
         return pin.rnea(self._model, self._data, _as_q(q), _as_q(qd, "qd"), _as_q(qdd, "qdd")).copy()
 
     def rnea_batch(self, Q: ArrayLike, QD: ArrayLike, QDD: ArrayLike) -> NDArray[np.float64]:
-        """Joint torques (n, 6) [N m] along a trajectory: Q [rad], QD [rad/s], QDD [rad/s^2], each (n, 6)."""
-        Q, QD, QDD = (np.ascontiguousarray(_as_q(x)) for x in (Q, QD, QDD))
+        """Joint torques (n, 6) [N m] along a trajectory: Q [rad], QD [rad/s], QDD [rad/s^2], each (n, 6);
+        equal to `rnea` per sample (the same model's links, in vectorised Newton-Euler from
+        _RNEA_BATCH_MIN samples on: below that Pinocchio's per-sample call is faster)."""
+        Q, QD, QDD = (np.ascontiguousarray(_as_q(x)).reshape(-1, 6) for x in (Q, QD, QDD))
+        if len(Q) >= _RNEA_BATCH_MIN:
+            return self._chain.rnea(Q, QD, QDD)
         return np.array([pin.rnea(self._model, self._data, q, v, a) for q, v, a in zip(Q, QD, QDD)]).reshape(-1, 6)
+
+
+@dataclass(frozen=True)
+class _Chain:
+    """The Pinocchio model's serial chain of z-axis revolute joints, for vectorised inverse dynamics.
+
+    Per joint i: placement in its parent (rotation R (3, 3), translation p (3,)), link mass [kg],
+    centre of mass c (3,) [m] and rotational inertia about it (3, 3) [kg m^2], in the joint's frame."""
+
+    R: NDArray[np.float64]  # (6, 3, 3)
+    p: NDArray[np.float64]  # (6, 3)
+    mass: NDArray[np.float64]  # (6,)
+    com: NDArray[np.float64]  # (6, 3)
+    inertia: NDArray[np.float64]  # (6, 3, 3)
+    gravity: NDArray[np.float64]  # (3,) [m/s^2]
+
+    @classmethod
+    def of(cls, model: pin.Model) -> _Chain:
+        if model.njoints != 7 or any(model.joints[i].shortname() != "JointModelRZ" or model.parents[i] != i - 1
+                                     for i in range(1, 7)):
+            raise KinematicsError("the UR5e model must be a chain of six z-axis revolute joints")
+        ids = range(1, 7)
+        return cls(np.array([model.jointPlacements[i].rotation for i in ids]),
+                   np.array([model.jointPlacements[i].translation for i in ids]),
+                   np.array([model.inertias[i].mass for i in ids]),
+                   np.array([model.inertias[i].lever for i in ids]),
+                   np.array([model.inertias[i].inertia for i in ids]),
+                   np.array(model.gravity.linear))
+
+    def rnea(self, Q: NDArray[np.float64], QD: NDArray[np.float64], QDD: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Torques (n, 6) [N m]: outward velocities and accelerations (the base accelerating against
+        gravity), inward forces and moments, each joint's torque their z component. Vectors are
+        (3, n) and products are written out: numpy's cross and einsum cost more than the maths."""
+        n = len(Q)
+        w, dw = np.zeros((3, n)), np.zeros((3, n))
+        a = np.repeat(-self.gravity[:, None], n, axis=1)
+        c, s = np.cos(Q).T, np.sin(Q).T
+        F, N = [], []
+        for i in range(6):
+            p = self.p[i][:, None]
+            a = a + _cross(dw, p) + _cross(w, _cross(w, p))  # at the child's origin, parent axes
+            # into the child's axes: R = R_placement Rz(q), so R^T x = Rz^T (R_placement^T x)
+            w, dw, a = (_rot_z_t(self.R[i].T @ x, c[i], s[i]) for x in (w, dw, a))
+            dw = dw + np.stack([w[1] * QD[:, i], -w[0] * QD[:, i], QDD[:, i]])  # + w x (z qd) + z qdd
+            w = w + np.stack([np.zeros(n), np.zeros(n), QD[:, i]])
+            com, inertia = self.com[i][:, None], self.inertia[i]
+            F.append(self.mass[i] * (a + _cross(dw, com) + _cross(w, _cross(w, com))))
+            N.append(inertia @ dw + _cross(w, inertia @ w))
+        tau = np.empty((n, 6))
+        f, m = np.zeros((3, n)), np.zeros((3, n))
+        for i in range(5, -1, -1):
+            if i < 5:  # the child's force and moment, in this frame's axes, about this origin
+                f_c = self.R[i + 1] @ _rot_z(f, c[i + 1], s[i + 1])
+                m = self.R[i + 1] @ _rot_z(m, c[i + 1], s[i + 1]) + _cross(self.p[i + 1][:, None], f_c)
+                f = f_c
+            m = m + N[i] + _cross(self.com[i][:, None], F[i])
+            f = f + F[i]
+            tau[:, i] = m[2]
+        return tau
+
+
+def _cross(x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
+    """x × y for (3, n) or (3, 1) columns."""
+    return np.stack(np.broadcast_arrays(x[1] * y[2] - x[2] * y[1], x[2] * y[0] - x[0] * y[2],
+                                        x[0] * y[1] - x[1] * y[0]))
+
+
+def _rot_z(x: NDArray[np.float64], c: NDArray[np.float64], s: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rz(q) x for (3, n) vectors, c = cos q, s = sin q (n,)."""
+    return np.stack([c * x[0] - s * x[1], s * x[0] + c * x[1], x[2]])
+
+
+def _rot_z_t(x: NDArray[np.float64], c: NDArray[np.float64], s: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rz(q)^T x for (3, n) vectors."""
+    return np.stack([c * x[0] + s * x[1], -s * x[0] + c * x[1], x[2]])
 
 
 def manipulability_batch(Q: ArrayLike) -> NDArray[np.float64]:

@@ -163,6 +163,13 @@ class CelloGeometry:
         """
         return self._tool_segment_distances(T_base_tcp, self.hair_frog_tcp_m, self.hair_tip_tcp_m, self.hair_radius_m)
 
+    def hair_string_distances_between(self, frog_base_m: ArrayLike, tip_base_m: ArrayLike) -> NDArray[np.float64]:
+        """hair_string_distances (n, 4) [m] for the hair's ends already in the base frame, (n, 3) each
+        (from UR5eModel.points_batch of hair_frog_tcp_m and hair_tip_tcp_m)."""
+        a0, a1 = np.asarray(frog_base_m, dtype=float), np.asarray(tip_base_m, dtype=float)
+        d = segment_distances(a0, a1, self.string_bridge_base_m, self.string_nut_base_m)
+        return d - self.hair_radius_m - self.string_radius_m
+
     def stick_string_distances(self, T_base_tcp: ArrayLike) -> NDArray[np.float64]:
         """Signed surface distance [m] from the bow stick to each string, (n, 4, 4) -> (n, 4)."""
         return self._tool_segment_distances(T_base_tcp, self.stick_frog_tcp_m, self.stick_tip_tcp_m, self.stick_radius_m)
