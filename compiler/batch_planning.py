@@ -2,19 +2,15 @@
 
 The timing pass meets hundreds of transitions per round, and most are a direct
 joint move above the target string and a reseat: on the 2,000-note benchmark
-92 % of the searched choices, most of them clear at the rig's own lift. Those
-(a neighbour's direct choice, with one lift step lower tried as in
-`Planner._reuse_choice`, and a fresh search's first candidate, direct at the
-rig's lift) are solved, checked for clearance and timed here for the whole
-round at once. Everything else (other path families, higher lifts to search,
-moves the torque screen slows, errors) is left to the Planner one by one, in
-the round's order; errors are raised there, when the timing pass asks for that
-transition, so they keep their musical place.
-
-The one difference from planning one by one: which searched transition is a
-later one's neighbour is decided before any of the round is searched, so a
-neighbour whose choice falls back to a fresh search is not replaced by it.
+nine in ten of the anchors' choices, most of them clear at the rig's own lift.
+Those (an anchor's search for the direct and lift-first families, and each
+transition planned from its anchor's choice of them) are solved, checked for
+clearance and timed here for the whole round at once. Everything else (the
+cartesian family, moves the torque screen slows, errors) is left to the Planner
+one by one. A plan depends only on its transition (see `Planner.transition`),
+so planning in batches gives the plans of planning one by one.
 """
+
 from __future__ import annotations
 
 from collections.abc import Iterable
@@ -24,24 +20,28 @@ import numpy as np
 from compiler.errors import CelloccError
 from compiler.ir.motion import MoveKind
 from compiler.ir.performance import Transition
-from compiler.kinematics.pose import pose_to_matrix
+from compiler.kinematics.pose import matrix_to_rotvec, pose_to_matrix, rotvec_to_matrix
 from compiler.motion_model import move_profile, n_ticks
 from compiler.planning import (CLEARANCE_SAMPLES, CLEARANCE_SAMPLING_MARGIN_M, JOINT_RAMP_FRACTION, LIFT_STEP_M,
-                               MAX_LIFT_M, MIN_CLEARANCE_M, MIN_DISTANCE, PLAN_MARGIN, REUSE_RADIUS,
-                               SEATED_TOLERANCE_M, TCP_GAIN_SAMPLES, TORQUE_SAMPLES, Planner, Segment, trapezoid_av)
+                               MAX_LIFT_M, MIN_CLEARANCE_M, MIN_DISTANCE, PLAN_MARGIN,
+                               SEATED_TOLERANCE_M, TCP_GAIN_SAMPLES, TOOL_PATH_SAMPLES, TORQUE_SAMPLES, Planner, Segment,
+                               trapezoid_av)
 from compiler.timing.bounds import capped_line_time, trapezoid_time
 
 
-# Families whose moves are all joint moves, planned here; "cartesian" (a straight tool move
-# across, timed by TOPP-RA) is planned one by one.
+# Families whose moves are all joint moves, timed here; "cartesian" (a straight tool move
+# across) is found here but timed one by one, with TOPP-RA.
 BATCHED = ("direct", "lift_first")
-LABELS = {"direct": ("across", "reseat"), "lift_first": ("lift", "across", "reseat")}
+FAMILIES = BATCHED + ("cartesian",)
+LABELS = {"direct": ("across", "reseat"), "lift_first": ("lift", "across", "reseat"),
+          "cartesian": ("lift", "across", "reseat")}
 
 
 def plan_batch(pl: Planner, transitions: Iterable[Transition]) -> None:
-    """Plan (into pl's memo) every one of `transitions` not planned yet, in their order: the
-    batchable steps together, the rest one by one. A transition that fails is left unplanned,
-    for its caller to meet again (and raise, with its musical place)."""
+    """Plan (into pl's memo) every one of `transitions` not planned yet, as `Planner.transition`
+    would one by one: the anchors' searches first, then each transition from its anchor's
+    choice, the batchable steps together. A transition that fails is left unplanned, for its
+    caller to meet again (and raise, with its musical place)."""
     if pl.profile != "default":
         return  # the paper's path is one movel-movej-movel: planned one by one
     todo: dict[tuple, Transition] = {}
@@ -51,106 +51,69 @@ def plan_batch(pl: Planner, transitions: Iterable[Transition]) -> None:
             todo[key] = tr
     if not todo:
         return
-    items = list(todo.values())
+    anchors: dict[tuple, Transition] = {}
+    for tr in todo.values():
+        if pl.bucket(tr) not in pl._cache:
+            anchors.setdefault(pl.bucket(tr), pl.anchor(tr))
+    _search_anchors(pl, list(anchors.values()))
+    items = [tr for key, tr in todo.items() if key not in pl._cache]  # the anchors are planned
     q_from, reached = _seated(pl, [(tr.from_string, tr.u_from) for tr in items],
-                              np.array([pl.q_ref(tr.from_string) for tr in items]))
-    # per item: ("choice", family, lift), ("pending", index of the search), ("search",), or None
-    near: list = []
-    pending: dict[tuple, list] = {}
-    for i, tr in enumerate(items):
-        if not reached[i]:
-            near.append(None)
-            continue
-        pair = (pl.profile, tr.from_string, tr.to_string)
-        best, gap = None, REUSE_RADIUS
-        for u_from, u_to, family, lift in pl._choices.get(pair, ()):
-            d = max(abs(u_from - tr.u_from), abs(u_to - tr.u_to))
-            if d <= gap:
-                best, gap = ("choice", family, lift), d
-        for u_from, u_to, j in pending.get(pair, ()):
-            d = max(abs(u_from - tr.u_from), abs(u_to - tr.u_to))
-            if d <= gap:
-                best, gap = ("pending", j), d
-        if best is None:
-            pending.setdefault(pair, []).append((tr.u_from, tr.u_to, i))
-            best = ("search",)
-        near.append(best)
-
-    _search(pl, items, q_from, [i for i, b in enumerate(near) if b == ("search",)])
-    _reuse(pl, items, q_from, near)
-    for i, tr in enumerate(items):  # what is left (other families, failures), one by one, in order
-        if near[i] is not None and pl._key(tr) not in pl._cache:
+                              np.array([pl.q_ref(tr.from_string) for tr in items]).reshape(-1, 6))
+    choices = [pl._cache[pl.bucket(tr)] if reached[i] else None for i, tr in enumerate(items)]
+    _from_choices(pl, items, q_from, choices)
+    for tr in items:  # what is left (the cartesian family, failures), one by one, in order
+        if pl._key(tr) not in pl._cache:
             _one_by_one(pl, lambda tr=tr: pl.transition(tr))
 
 
-def _search(pl: Planner, items: list[Transition], q_from: np.ndarray, idx: list[int]) -> None:
-    """`Planner._search` for items[idx], in order, the lift searches of BATCHED families batched."""
+def _search_anchors(pl: Planner, anchors: list[Transition]) -> None:
+    """`Planner._search` at each anchor, its result memoised (`Planner.set_anchor_choice`), with
+    each family's lift search batched over the anchors still searching."""
+    if not anchors:
+        return
+    q_from, reached = _seated(pl, [(a.from_string, a.u_from) for a in anchors],
+                              np.array([pl.q_ref(a.from_string) for a in anchors]))
+    idx = [i for i in range(len(anchors)) if reached[i]]
     base = pl.rig.crossing.clearance_m
-    found = {"direct": _lift_search(pl, items, q_from, idx, "direct")}
-    # a direct path clear at the rig's own lift ends the search, as one by one
-    harder = [i for i in idx if i not in found["direct"] or found["direct"][i][0] > base + 1e-9]
-    found["lift_first"] = _lift_search(pl, items, q_from, harder, "lift_first")
-    timed = {family: _timed(pl, items, q_from, found[family], family) for family in BATCHED}
-    for i in idx:
-        tr = items[i]
-
-        def search(tr=tr, i=i):
-            best = None
-            for family in ("direct", "lift_first", "cartesian"):
-                cand = found[family].get(i) if family in found else pl._clear_lift(tr, q_from[i], family)
-                if cand is None:
-                    continue
-                lift, moves, clearance = cand
-                if best is None or pl._analytic_time([q_from[i]] + [m[1] for m in moves]) < best[0]:
-                    t = timed[family].get(i) if family in timed else None
-                    if t is None:
-                        t = _time_one(pl, tr, q_from[i], cand, family)
-                    if best is None or t[0] < best[0]:
-                        best = t
-                if best is not None and best[4] <= base + 1e-9:
-                    break
-            if best is not None:
-                pl.remember_choice(tr, best[5], best[4])
-                for family in BATCHED:
-                    if i in found[family]:
-                        pl._cache.setdefault(("lifts", pl.profile, tr.from_string, tr.to_string, family), {})[
-                            round(tr.u_from, 3)] = found[family][i][0]
-            return best
-
-        _one_by_one(pl, lambda tr=tr, search=search: pl._finish(tr, search()))
+    found: dict[str, dict] = {}
+    timed: dict[str, dict] = {}
+    best: dict[int, tuple | None] = dict.fromkeys(idx)
+    searching = idx
+    for family in FAMILIES:  # each family where the ones before have not cleared at the rig's lift
+        found[family] = _lift_search(pl, anchors, q_from, searching, family)
+        screened = {i: cand for i, cand in found[family].items()
+                    if best[i] is None or pl._analytic_time([q_from[i]] + [m[1] for m in cand[1]]) < best[i][0]}
+        timed[family] = _timed(pl, anchors, q_from, screened, family)
+        for i in searching:
+            t = timed[family].get(i)
+            if t is not None and (best[i] is None or t[0] < best[i][0]):
+                best[i] = t
+            elif i in screened and t is None:  # timing failed: as one by one, no choice here
+                best[i] = "failed"
+        searching = [i for i in searching if best[i] != "failed" and (best[i] is None or best[i][4] > base + 1e-9)]
+    for i, a in enumerate(anchors):
+        if not reached[i]:
+            pl.anchor_choice(a)  # its own error, memoised as no choice
+        else:
+            pl.set_anchor_choice(a, None if best[i] == "failed" else best[i])
 
 
-def _reuse(pl: Planner, items: list[Transition], q_from: np.ndarray, near: list) -> None:
-    """`Planner._reuse_choice` for the items whose neighbour chose a BATCHED family: its lift, or one
-    LIFT_STEP_M lower where that is clear too, or else the smallest clear lift of that family
-    (from the rig's lift; the rest is left to the Planner)."""
+def _from_choices(pl: Planner, items: list[Transition], q_from: np.ndarray, choices: list) -> None:
+    """`Planner._from_choice` for the items with an anchor's choice: its lift, or one LIFT_STEP_M
+    lower where that is clear too, or else the smallest clear lift of that family (the rest is
+    left to the Planner)."""
     base = pl.rig.crossing.clearance_m
-    for family in BATCHED:
-        idx, lifts = [], []
-        for i, b in enumerate(near):
-            if b is None or b[0] == "search":
-                continue
-            choice = b[1:] if b[0] == "choice" else _choice_of(pl, items[b[1]])
-            if choice is not None and choice[0] == family:
-                idx.append(i)
-                lifts.append(choice[1])
-        lift_m = dict(zip(idx, lifts))
-        at = _attempt(pl, items, q_from, idx, np.array(lifts, dtype=float), family)
+    for family in FAMILIES:
+        idx = [i for i, c in enumerate(choices) if c is not None and c[0] == family]
+        lift_m = {i: choices[i][1] for i in idx}
+        at = _attempt(pl, items, q_from, idx, np.array([lift_m[i] for i in idx], dtype=float), family)
         step = [i for i in idx if i in at and lift_m[i] > base + 1e-9]
         at.update(_attempt(pl, items, q_from, step, np.array([max(base, lift_m[i] - LIFT_STEP_M) for i in step]),
                            family))
-        # not clear at the neighbour's lift here: the smallest clear lift of that family
+        # not clear at the anchor's lift here: the smallest clear lift of that family
         at.update(_lift_search(pl, items, q_from, [i for i in idx if i not in at], family))
         for i, best in _timed(pl, items, q_from, at, family).items():
             _one_by_one(pl, lambda tr=items[i], best=best: pl._finish(tr, best))
-
-
-def _choice_of(pl: Planner, tr: Transition) -> tuple[str, float] | None:
-    """The (family, lift) a searched transition chose, if its search found one."""
-    for u_from, u_to, family, lift in reversed(pl._choices.get((pl.profile, tr.from_string, tr.to_string), ())):
-        if u_from == tr.u_from and u_to == tr.u_to:
-            return family, lift
-    return None
 
 
 def _one_by_one(pl: Planner, plan) -> None:
@@ -165,14 +128,11 @@ def _seated(pl: Planner, places: list, q_near: np.ndarray, lift_m: np.ndarray | 
     them along the rig's lift direction if given, and reached (n,)."""
     if not places:
         return np.zeros((0, 6)), np.zeros(0, dtype=bool)
-    poses = np.array([pl.pose_on(s, u) for s, u in places])
-    if lift_m is not None:
-        poses[:, :3] += lift_m[:, None] * pl.rig.crossing.lift_direction[None, :]
-    return pl.model.ik_near_batch(pose_to_matrix(poses), q_near)
+    return pl.model.ik_near_batch(pose_to_matrix(_poses(pl, places, lift_m)), q_near)
 
 
 def _lift_search(pl: Planner, items: list[Transition], q_from: np.ndarray, idx: list[int], family: str) -> dict:
-    """`Planner._clear_lift` (from the rig's lift, no warm start) for items[idx] in lockstep:
+    """`Planner._clear_lift` for items[idx] in lockstep:
     {i: (lift, moves, clearance)} where a clear lift up to MAX_LIFT_M exists."""
     lo = dict.fromkeys(idx, 0.0)
     lift = dict.fromkeys(idx, pl.rig.crossing.clearance_m)
@@ -202,31 +162,70 @@ def _lift_search(pl: Planner, items: list[Transition], q_from: np.ndarray, idx: 
 def _attempt(pl: Planner, items: list[Transition], q_from: np.ndarray, idx: list[int], lift_m: np.ndarray,
              family: str) -> dict:
     """`Planner._attempt` for items[idx] at lifts lift_m (n,): {i: (lift, moves, clearance)} where
-    the path is reachable and keeps the hair clear."""
+    the path is reachable, keeps the IK branch along a straight tool move, and keeps the hair
+    clear. Tool paths the batch cannot follow (see UR5eModel.ik_paths_batch) are tried one by one."""
     if not idx:
         return {}
     trs = [items[i] for i in idx]
     qa = q_from[idx]
-    ways, ok = [qa], np.ones(len(idx), dtype=bool)
-    if family == "lift_first":
+    ok = np.ones(len(idx), dtype=bool)
+    ways = [qa]  # joints after each move
+    if family in ("lift_first", "cartesian"):
         q_up, reached = _seated(pl, [(tr.from_string, tr.u_from) for tr in trs], qa, lift_m)
-        ways.append(q_up)
+        ways.append(_finite(q_up, qa))
         ok &= reached
-    q_over, reached = _seated(pl, [(tr.to_string, tr.u_to) for tr in trs], _finite(ways[-1], qa), lift_m)
-    ways.append(q_over)
-    ok &= reached
-    q_down, reached = _seated(pl, [(tr.to_string, tr.u_to) for tr in trs], _finite(q_over, qa))
-    ways.append(q_down)
+    over = None
+    if family == "cartesian":  # across as the controller's incremental IK runs the straight tool move
+        over = _poses(pl, [(tr.to_string, tr.u_to) for tr in trs], lift_m)
+        T_up = pl.model.fk_batch(ways[-1])
+        T = _tool_line(T_up, pose_to_matrix(over), np.linspace(0.0, 1.0, TOOL_PATH_SAMPLES))
+        path, flips, done = pl.model.ik_paths_batch(T, ways[-1])
+        ok &= done & ~flips.any(axis=1)
+        ways.append(_finite(path[:, -1], qa))
+    else:
+        q_over, reached = _seated(pl, [(tr.to_string, tr.u_to) for tr in trs], ways[-1], lift_m)
+        ways.append(_finite(q_over, qa))
+        ok &= reached
+    q_down, reached = _seated(pl, [(tr.to_string, tr.u_to) for tr in trs], ways[-1])
+    ways.append(_finite(q_down, qa))
     ok &= reached
     if pl.checks:
-        clearance = _clearance(pl, trs, [_finite(w, qa) for w in ways])
+        clearance = _clearance(pl, trs, ways, over)
         ok &= clearance >= MIN_CLEARANCE_M + CLEARANCE_SAMPLING_MARGIN_M
     else:
         clearance = [None] * len(idx)
-    labels = LABELS[family]
-    return {i: (float(lift_m[k]), [(MoveKind.MOVEJ, w[k], None, label) for w, label in zip(ways[1:], labels)],
-                None if clearance[k] is None else float(clearance[k]))
-            for k, i in enumerate(idx) if ok[k]}
+    out = {}
+    for k, i in enumerate(idx):
+        if ok[k]:
+            moves = [(MoveKind.MOVEJ, w[k], None, label) for w, label in zip(ways[1:], LABELS[family])]
+            if over is not None:
+                moves[1] = (MoveKind.MOVEL, ways[2][k], over[k], "across")
+            out[i] = (float(lift_m[k]), moves, None if clearance[k] is None else float(clearance[k]))
+        elif family == "cartesian" and not done[k]:
+            found = pl._attempt(items[i], q_from[i], float(lift_m[k]), family)
+            if found is not None:
+                out[i] = found
+    return out
+
+
+def _poses(pl: Planner, places: list, lift_m: np.ndarray | None = None) -> np.ndarray:
+    """TCP poses (n, 6) of the bow on (string, u) places, `lift_m` (n,) above them if given."""
+    poses = np.array([pl.pose_on(s, u) for s, u in places]).reshape(-1, 6)
+    if lift_m is not None:
+        poses[:, :3] += lift_m[:, None] * pl.rig.crossing.lift_direction[None, :]
+    return poses
+
+
+def _tool_line(T_a: np.ndarray, T_b: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Frames (n, k, 4, 4) at fractions u (k,) of the straight tool moves T_a -> T_b (n, 4, 4):
+    position linear, rotation along the shortest arc (`interpolate_pose`)."""
+    R_a = T_a[:, :3, :3]
+    delta = matrix_to_rotvec(np.swapaxes(R_a, 1, 2) @ T_b[:, :3, :3])  # (n, 3)
+    out = np.zeros((len(T_a), len(u), 4, 4))
+    out[..., :3, :3] = R_a[:, None] @ rotvec_to_matrix(u[None, :, None] * delta[:, None, :])
+    out[..., :3, 3] = T_a[:, None, :3, 3] + u[None, :, None] * (T_b[:, None, :3, 3] - T_a[:, None, :3, 3])
+    out[..., 3, 3] = 1.0
+    return out
 
 
 def _finite(q: np.ndarray, fallback: np.ndarray) -> np.ndarray:
@@ -234,14 +233,23 @@ def _finite(q: np.ndarray, fallback: np.ndarray) -> np.ndarray:
     return np.where(np.isnan(q).any(axis=1, keepdims=True), fallback, q)
 
 
-def _clearance(pl: Planner, trs: list[Transition], ways: list[np.ndarray]) -> np.ndarray:
-    """`Planner._clearance` (n,) [m] of the joint paths through waypoints `ways` (k+1 arrays (n, 6))."""
+def _clearance(pl: Planner, trs: list[Transition], ways: list[np.ndarray], over: np.ndarray | None) -> np.ndarray:
+    """`Planner._clearance` (n,) [m] of the paths through joints `ways` (k+1 arrays (n, 6)): joint
+    moves, but the second a straight tool move to the poses `over` (n, 6) where given."""
     n, moves, samples = len(trs), len(ways) - 1, CLEARANCE_SAMPLES
     u = np.linspace(0.0, 1.0, samples)
-    lines = [qa[:, None, :] + u[None, :, None] * (qb - qa)[:, None, :] for qa, qb in zip(ways, ways[1:])]
     g = pl.geometry
-    frog, tip = pl.model.points_batch(np.concatenate(lines, axis=1).reshape(-1, 6), [g.hair_frog_tcp_m, g.hair_tip_tcp_m])
-    dist = g.hair_string_distances_between(frog, tip).reshape(n, moves * samples, 4)
+    hair = np.array([g.hair_frog_tcp_m, g.hair_tip_tcp_m])
+    parts = []
+    for m, (qa, qb) in enumerate(zip(ways, ways[1:])):
+        if m == 1 and over is not None:
+            T = _tool_line(pl.model.fk_batch(qa), pose_to_matrix(over), u)
+            parts.append(np.einsum("nkij,pj->pnki", T[..., :3, :3], hair) + T[None, ..., :3, 3])
+        else:
+            line = qa[:, None, :] + u[None, :, None] * (qb - qa)[:, None, :]
+            parts.append(pl.model.points_batch(line.reshape(-1, 6), hair).reshape(2, n, samples, 3))
+    pts = np.concatenate(parts, axis=2).reshape(2, -1, 3)  # hair frog and tip, (2, n * moves * samples, 3)
+    dist = g.hair_string_distances_between(pts[0], pts[1]).reshape(n, moves * samples, 4)
     d, last = dist[:, :(moves - 1) * samples], dist[:, (moves - 1) * samples:]  # the reseat is last
     i_from = np.array([tr.from_string.order for tr in trs])
     i_to = np.array([tr.to_string.order for tr in trs])
@@ -268,6 +276,14 @@ def _timed(pl: Planner, items: list[Transition], q_from: np.ndarray, found: dict
     fails, the item is left out)."""
     if not found:
         return {}
+    if family == "cartesian":  # its straight tool move is timed with TOPP-RA, one by one
+        out = {}
+        for i, cand in found.items():
+            try:
+                out[i] = _time_one(pl, items[i], q_from[i], cand, family)
+            except CelloccError:
+                pass
+        return out
     idx = list(found)
     ways = [q_from[idx]] + [np.array([found[i][1][m][1] for i in idx]) for m in range(len(LABELS[family]))]
     segs = [_joint_segments(pl, qa, qb, label) for qa, qb, label in zip(ways, ways[1:], LABELS[family])]

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from compiler.errors import Diagnostic, KinematicsError, Level, RigError, Where
+from compiler.errors import CelloccError, Diagnostic, KinematicsError, Level, RigError, Where
 from compiler.ir.common import String
 from compiler.ir.motion import MoveKind
 from compiler.ir.performance import Transition
@@ -102,8 +102,6 @@ class Planner:
     _q_frog: dict[String, np.ndarray] = field(default_factory=dict)
     _checked_lines: set = field(default_factory=set)
     _cache: dict = field(default_factory=dict)
-    # (profile, from, to) -> [(u_from, u_to, family, lift_m)] of fully searched transitions
-    _choices: dict = field(default_factory=dict)
     toppra_solves: int = 0
     line_manipulability: dict = field(default_factory=dict)  # String -> smallest |det J| on its line [m^3]
 
@@ -206,19 +204,25 @@ class Planner:
     def transition(self, tr: Transition) -> TransitionPlan:
         """The fastest lift-across-reseat that keeps the hair clear of the strings (memoised).
 
-        A transition near a fully searched one takes its family and lift (`_reuse_choice`);
-        otherwise candidate paths (see `_transition_path`) are tried with growing lifts
-        (`_search`). The geometry is checked for clearance first, and only clear candidates
-        are timed. Each joint segment is the time-optimal trapezoid on its straight joint line
-        (the stops between segments are the price of a path the controller executes
-        exactly), slowed where the joint torques would exceed the limits.
-        `prepare` plans a whole round's transitions at once by the same rules.
+        A transition takes the path family and lift found by a full search at the centre of its
+        bucket of the bow (`anchor`, `anchor_choice`), planned for its own place (`_from_choice`);
+        only where that family cannot clear the strings here is it searched afresh (`_search`:
+        every family, with growing lifts). The geometry is checked for clearance first, and
+        only clear candidates are timed. Each joint segment is the time-optimal trapezoid on
+        its straight joint line (the stops between segments are the price of a path the
+        controller executes exactly), slowed where the joint torques would exceed the limits.
+
+        A plan depends on the transition alone, not on what was planned before: a tempo
+        search's trial plans are those a fresh compile at that tempo makes. `prepare` plans a
+        round's transitions at once by the same rules.
         """
         key = self._key(tr)
-        if key in self._cache:
+        if key not in self._cache:
+            choice = self.anchor_choice(tr)
+        if key in self._cache:  # the anchor itself: planned by its search
             return self._cache[key]
         q_from = self.q_from(tr)
-        best = self._reuse_choice(tr, q_from)
+        best = None if choice is None else self._from_choice(tr, q_from, choice)
         if best is None:
             best = self._search(tr, q_from)
         return self._finish(tr, best)
@@ -231,13 +235,45 @@ class Planner:
     def _key(self, tr: Transition) -> tuple:
         return ("tr", self.profile, tr.from_string, tr.to_string, round(tr.u_from, 9), round(tr.u_to, 9))
 
+    def bucket(self, tr: Transition) -> tuple:
+        """The REUSE_RADIUS-wide cells of the bow both ends of tr fall in, with its strings."""
+        return ("choice", self.profile, tr.from_string, tr.to_string,
+                round(tr.u_from / REUSE_RADIUS), round(tr.u_to / REUSE_RADIUS))
+
+    def anchor(self, tr: Transition) -> Transition:
+        """The transition between the same strings at the centres of tr's bucket."""
+        return replace(tr, u_from=min(1.0, round(tr.u_from / REUSE_RADIUS) * REUSE_RADIUS),
+                       u_to=min(1.0, round(tr.u_to / REUSE_RADIUS) * REUSE_RADIUS), span=None, lower_bound_s=None)
+
+    def anchor_choice(self, tr: Transition) -> tuple[str, float] | None:
+        """(family, lift) of the full search at tr's anchor (memoised per bucket, the anchor's plan
+        with it), or None where nothing clears the strings there."""
+        key = self.bucket(tr)
+        if key not in self._cache:
+            a = self.anchor(tr)
+            try:
+                best = self._search(a, self.q_from(a))
+            except CelloccError:
+                best = None
+            self.set_anchor_choice(a, best)
+        return self._cache[key]
+
+    def set_anchor_choice(self, anchor: Transition, best) -> None:
+        """Memoise an anchor's search result (total, segments, bound, clearance, lift, family) or None."""
+        self._cache[self.bucket(anchor)] = None if best is None else (best[5], best[4])
+        if best is not None and self._key(anchor) not in self._cache:
+            try:
+                self._finish(anchor, best)
+            except CelloccError:
+                pass
+
     def q_from(self, tr: Transition) -> np.ndarray:
         """Joints (6,) [rad] of the seated bow a transition leaves."""
         return self.q_at(self.pose_on(tr.from_string, tr.u_from), self.q_ref(tr.from_string), f"{tr.kind.value} start")
 
     def _search(self, tr: Transition, q_from: np.ndarray):
-        """Every path family at its smallest clear lift, the fastest kept (and remembered as a
-        neighbour's choice): (total, segments, bound, clearance, lift, family) or None."""
+        """Every path family at its smallest clear lift, the fastest kept:
+        (total, segments, bound, clearance, lift, family), or None."""
         best = None
         families = ("direct", "lift_first", "cartesian") if self.profile == "default" else ("paper",)
         for family in families:
@@ -254,13 +290,7 @@ class Planner:
                     best = (total, segs, bound, clearance, lift, family)
             if best is not None and best[4] <= self.rig.crossing.clearance_m + 1e-9:
                 break  # cleared at the rig's own lift: a path with more stops is not faster
-        if best is not None:
-            self.remember_choice(tr, best[5], best[4])
         return best
-
-    def remember_choice(self, tr: Transition, family: str, lift_m: float) -> None:
-        self._choices.setdefault((self.profile, tr.from_string, tr.to_string), []).append(
-            (tr.u_from, tr.u_to, family, lift_m))
 
     def _finish(self, tr: Transition, best) -> TransitionPlan:
         """The memoised plan of a found (total, segments, bound, clearance, lift, family)."""
@@ -276,23 +306,14 @@ class Planner:
         self._cache[self._key(tr)] = plan
         return plan
 
-    def _reuse_choice(self, tr: Transition, q_from: np.ndarray):
-        """The path family and lift of the nearest fully searched transition between the same
-        strings (within REUSE_RADIUS of the bow at both ends), planned for this one exactly (one
-        LIFT_STEP_M lower where that is clear too); if that lift is not clear here, the smallest
-        clear lift of that family. None: search afresh.
+    def _from_choice(self, tr: Transition, q_from: np.ndarray, choice: tuple[str, float]):
+        """The anchor's path family and lift, planned for tr exactly (one LIFT_STEP_M lower where that
+        is clear too); if that lift is not clear here, the smallest clear lift of that family.
+        None: nothing of that family is clear here.
 
-        The best family and lift change slowly along the bow: on the 2,000-note benchmark a
-        neighbour's choice is 0 ms slower than a fresh search in the median and at most 22 ms
-        slower, at a fraction of its cost."""
-        near, gap = None, REUSE_RADIUS
-        for u_from, u_to, family, lift in self._choices.get((self.profile, tr.from_string, tr.to_string), ()):
-            d = max(abs(u_from - tr.u_from), abs(u_to - tr.u_to))
-            if d <= gap:
-                near, gap = (family, lift), d
-        if near is None:
-            return None
-        family, lift = near
+        The best family and lift change slowly along the bow: on the 2,000-note benchmark an
+        anchor's choice is as fast as a fresh search in the median, at a fraction of its cost."""
+        family, lift = choice
         found = self._attempt(tr, q_from, lift, family)
         # the lift needed changes along the bow: take a step less where that is clear too
         lower = (self._attempt(tr, q_from, max(self.rig.crossing.clearance_m, lift - LIFT_STEP_M), family)
@@ -320,30 +341,11 @@ class Planner:
 
     def _clear_lift(self, tr: Transition, q_from: np.ndarray, family: str):
         """(lift, moves, clearance) with the smallest lift (to LIFT_STEP_M) at which `family` keeps
-        the hair clear, or None. Lifts grow geometrically, then the last step is bisected."""
-        def attempt(lift: float):
-            return self._attempt(tr, q_from, lift, family)
-
-        base = self.rig.crossing.clearance_m
-        # warm start: the lift this family needed for the nearest place planned on this pair
-        # (the needed lift changes smoothly along the bow); the bisection below keeps it minimal
-        seen = self._cache.setdefault(("lifts", self.profile, tr.from_string, tr.to_string, family), {})
-        near = min(seen.items(), key=lambda kv: abs(kv[0] - tr.u_from))[1] if seen else None
-        lo, lift = 0.0, base
-        if near is not None and near > base + 1e-9:
-            trial = attempt(near)
-            if trial is not None:
-                lo_try = max(base, near - 2 * LIFT_STEP_M)
-                below = attempt(lo_try)
-                if below is not None:
-                    lo, lift = 0.0, base  # it needs less here: search from the bottom
-                else:
-                    lo, lift = lo_try, near
-            else:
-                lo, lift = near, min(MAX_LIFT_M, near * 1.5)
-        found = None
+        the hair clear, or None. Lifts grow geometrically from the rig's, then the last step is
+        bisected."""
+        lo, lift = 0.0, self.rig.crossing.clearance_m
         while True:
-            found = attempt(lift)
+            found = self._attempt(tr, q_from, lift, family)
             if found is not None or lift >= MAX_LIFT_M - 1e-9:
                 break
             lo, lift = lift, min(MAX_LIFT_M, lift * 1.5)
@@ -351,13 +353,11 @@ class Planner:
             hi = lift
             while hi - lo > LIFT_STEP_M:
                 mid = 0.5 * (lo + hi)
-                trial = attempt(mid)
+                trial = self._attempt(tr, q_from, mid, family)
                 if trial is not None:
                     found, hi = trial, mid
                 else:
                     lo = mid
-        if found is not None:
-            seen[round(tr.u_from, 3)] = found[0]
         return found
 
     def _transition_path(self, tr: Transition, q_from: np.ndarray, lift_m: float, family: str):
@@ -568,7 +568,7 @@ class Planner:
         The path is straight joint (or tool) segments, rest to rest; each segment's minimum time
         at the full limits comes with it (see Segment.min_time_s).
         Torques are screened on the planned trapezoids (RNEA); where they bind, TOPP-RA with the
-        torque constraint gives that segment's bound (memoised per string pair and bow region)."""
+        torque constraint gives that segment's bound."""
         lim = self._limits
         bound = 0.0
         out = []
@@ -577,13 +577,9 @@ class Planner:
             if seg.kind is MoveKind.MOVEJ and self.checks:
                 seg, slowed = self._torque_safe(qa, seg)
                 if slowed:
-                    key = ("torque", self.profile, tr.from_string, tr.to_string, i,
-                           round(tr.u_from * 4), round(tr.u_to * 4))
-                    if key not in self._cache:
-                        res = min_time(np.array([qa, qb]), lim, model=self.model, margin=1.0)
-                        self.toppra_solves += 1
-                        self._cache[key] = res.duration_s if res.ok else analytic
-                    analytic = max(analytic, self._cache[key])
+                    res = min_time(np.array([qa, qb]), lim, model=self.model, margin=1.0)
+                    self.toppra_solves += 1
+                    analytic = max(analytic, res.duration_s if res.ok else analytic)
             bound += analytic
             out.append(seg)
         return out, bound
@@ -606,27 +602,18 @@ class Planner:
 @dataclass(frozen=True)
 class EstimatingTimer:
     """A TransitionTimer for the sizing rounds and the tempo search: a transition takes the time
-    planned for the first transition met between the same strings in its REUSE_RADIUS bucket of
-    the bow. The final round of every compile is timed by the Planner itself, exactly."""
+    planned for its anchor (the same strings at the centres of its REUSE_RADIUS bucket of the
+    bow; its own, where the anchor has no path). The final round of every compile is timed by
+    the Planner itself, exactly."""
 
     planner: Planner
 
-    def _key(self, tr: Transition) -> tuple:
-        return ("estimate", self.planner.profile, tr.from_string, tr.to_string,
-                round(tr.u_from / REUSE_RADIUS), round(tr.u_to / REUSE_RADIUS))
-
     def prepare(self, transitions) -> None:
-        """Plan, as one batch, the first transition of each bucket not estimated yet."""
-        first: dict[tuple, Transition] = {}
-        for tr in transitions:
-            key = self._key(tr)
-            if key not in self.planner._cache:
-                first.setdefault(key, tr)
-        self.planner.prepare(first.values())
+        """Plan, as one batch, the anchors not planned yet."""
+        self.planner.prepare({self.planner.bucket(tr): self.planner.anchor(tr) for tr in transitions}.values())
 
     def duration_s(self, tr: Transition) -> tuple[float, float | None]:
-        key = self._key(tr)
-        cache = self.planner._cache
-        if key not in cache:
-            cache[key] = self.planner.duration_s(tr)
-        return cache[key]
+        try:
+            return self.planner.duration_s(self.planner.anchor(tr))
+        except CelloccError:
+            return self.planner.duration_s(tr)

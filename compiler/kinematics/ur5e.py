@@ -364,6 +364,58 @@ class UR5eModel:
             argmin_manipulability=i_min,
         )
 
+    def ik_paths_batch(
+        self,
+        T_base_tcp: ArrayLike,
+        q_start: ArrayLike,
+        *,
+        max_step_rad: float = DEFAULT_MAX_STEP_RAD,
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]]:
+        """`ik_path` for p tool paths of m samples at once, T_base_tcp (p, m, 4, 4), each continuous
+        with its row of q_start (p, 6) [rad]: joints (p, m, 6), flips (p, m - 1) (True at sample
+        i + 1 where ik_path lists i + 1 in branch_flips), and done (p,).
+
+        As ik_path, only each path's start branch is solved, and all eight only where the others
+        may be nearer. A path is not done (its rows are NaN) where ik_path would solve all eight
+        everywhere: the start branch losing a pose (or sample 0 out of reach); and not where a
+        sample is outside the joint limits (ik_path raises). ik_path gives the answer there."""
+        T = _as_T(T_base_tcp, "T_base_tcp")
+        q_start = _as_q(q_start, "q_start").reshape(-1, 6)
+        if T.ndim != 4 or T.shape[0] != len(q_start) or T.shape[1] < 1:
+            raise KinematicsError(f"ik_paths_batch takes poses (p, m, 4, 4) and q_start (p, 6), got "
+                                  f"{T.shape}, {q_start.shape}")
+        p, m = T.shape[:2]
+        T_flange = T @ self._T_tcp_flange
+        raw0, valid0 = ur_ik.ik_flange(T_flange[:, 0], q_start[:, 5])
+        q0 = self._wrap_into_limits(raw0, q_start[:, None, :])  # (p, 8, 6)
+        d0 = np.where(valid0 & ~np.isnan(q0).any(-1), np.sum((q0 - q_start[:, None, :]) ** 2, -1), np.inf)
+        k0 = np.argmin(d0, axis=1)
+        rows = np.arange(p)
+        done = np.isfinite(d0[rows, k0])
+        branch = np.zeros((p, m, 6))
+        separation = np.zeros((p, m))
+        for k in np.unique(k0[done]):
+            mine = np.flatnonzero(done & (k0 == k))
+            q_k, valid, sep = ur_ik.ik_flange_branch(T_flange[mine].reshape(-1, 4, 4), int(k),
+                                                     np.repeat(q_start[mine, 5], m))
+            branch[mine], separation[mine] = q_k.reshape(-1, m, 6), sep.reshape(-1, m)
+            done[mine] &= valid.reshape(-1, m).all(-1)
+        branch = np.where(done[:, None, None], branch, 0.0)
+        steps = np.angle(np.exp(1j * np.diff(branch, axis=1)))
+        q = q0[rows, k0][:, None, :] + np.concatenate([np.zeros((p, 1, 6)), np.cumsum(steps, axis=1)], axis=1)
+        own = np.sum(np.diff(q, axis=1) ** 2, -1)  # (p, m - 1)
+        flips = np.zeros((p, m - 1), dtype=bool)
+        # as _follow_start_branch: another branch can be nearer only where separation < 2 sqrt(own)
+        near = done[:, None] & (separation[:, 1:] < 2.0 * np.sqrt(own) + _SEPARATION_MARGIN_RAD)
+        pi, si = np.nonzero(near)
+        if pi.size:
+            raw, valid8 = ur_ik.ik_flange(T_flange[pi, si + 1], q_start[pi, 5])
+            flips[pi, si] = self._nearer_branch(raw, valid8, q[pi, si], own[pi, si])
+        flips |= np.abs(np.diff(q, axis=1)).max(-1, initial=0.0) > max_step_rad
+        done &= ~((q < self._q_min) | (q > self._q_max)).any((1, 2))
+        q[~done] = np.nan
+        return q, flips & done[:, None], done
+
     def _start_branch(
         self, raw0: NDArray[np.float64], valid0: NDArray[np.bool_], q_start: NDArray[np.float64]
     ) -> tuple[int, NDArray[np.float64]] | None:

@@ -105,23 +105,25 @@ def test_paper_profile_lifts_by_delta_out_where_the_arm_reaches():
     assert paper.report["profile"] == "paper" and "# profile: paper" in paper.script
 
 
-def test_a_neighbours_path_choice_is_close_to_a_fresh_search():
-    """Transitions near a searched one take its path family and lift (REUSE_RADIUS): each is
-    planned and checked exactly, and is within a few ms of what its own search finds."""
+def test_an_anchors_path_choice_is_close_to_a_fresh_search():
+    """Transitions in one bucket of the bow take the path family and lift searched at its centre
+    (REUSE_RADIUS): each is planned and checked exactly, and is within a few ms of what its own
+    full search finds."""
     from compiler.ir.common import String
     from compiler.ir.performance import Transition
     from compiler.planning import MIN_CLEARANCE_M, REUSE_RADIUS
 
     rig = load_rig(default_target())
-    shared = Planner(rig, "default")
-    for a, b in ((String.A, String.D), (String.D, String.G), (String.G, String.C)):
-        for u in (0.30, 0.31, 0.33, 0.30 + REUSE_RADIUS):
+    pl = Planner(rig, "default")
+    for a, b in ((String.A, String.D), (String.D, String.G), (String.G, String.C), (String.C, String.A)):
+        for u in (0.30 - 0.49 * REUSE_RADIUS, 0.29, 0.30, 0.31, 0.30 + 0.49 * REUSE_RADIUS):
             tr = Transition(TransitionKind.CROSSING, a, b, u, u, 1)
-            reused, fresh = shared.transition(tr), Planner(rig, "default").transition(tr)
-            assert reused.min_clearance_m >= MIN_CLEARANCE_M
-            assert reused.duration_s >= reused.lower_bound_s
-            assert abs(reused.duration_s - fresh.duration_s) <= 0.01, (a, b, u)
-        assert len(shared._choices[("default", a, b)]) == 1  # one search served them all
+            assert pl.bucket(tr) == pl.bucket(pl.anchor(tr)) and pl.anchor(tr).u_from == pytest.approx(0.30)
+            planned = pl.transition(tr)
+            fresh = pl._search(tr, pl.q_from(tr))[0]
+            assert planned.min_clearance_m >= MIN_CLEARANCE_M
+            assert planned.duration_s >= planned.lower_bound_s
+            assert abs(planned.duration_s - fresh) <= 0.01, (a, b, u)
 
 
 def test_every_crossing_is_within_15_percent_of_its_bound_anywhere_on_the_bow():

@@ -246,13 +246,29 @@ def test_rnea_gravity_and_payload(rig, model, safe_q):
     assert sum(i.mass for i in pm.inertias) == pytest.approx(3.761 + 8.058 + 2.846 + 1.37 + 1.3 + 0.365 + 0.26)
 
 
-def test_rnea_batch_equals_single(model):
+@pytest.mark.parametrize("n", [5, 600])  # Pinocchio per sample, and the numpy Newton-Euler
+def test_rnea_batch_equals_single(model, n):
     rng = np.random.default_rng(SEED)
-    Q, QD, QDD = random_q(rng, 5), rng.normal(size=(5, 6)), rng.normal(size=(5, 6))
+    Q, QD, QDD = random_q(rng, n), 3 * rng.normal(size=(n, 6)), 30 * rng.normal(size=(n, 6))
     tau = model.rnea_batch(Q, QD, QDD)
-    assert tau.shape == (5, 6)
-    for i in range(5):
-        assert np.allclose(tau[i], model.rnea(Q[i], QD[i], QDD[i]))
+    assert tau.shape == (n, 6)
+    single = np.array([model.rnea(q, qd, qdd) for q, qd, qdd in zip(Q, QD, QDD)])
+    assert np.abs(tau - single).max() <= 1e-9 * np.abs(single).max()
+
+
+def test_tcp_velocity_batch_is_the_jacobian_times_the_rates(model):
+    rng = np.random.default_rng(SEED)
+    Q, QD = random_q(rng, 30), rng.normal(size=(30, 6))
+    v = model.tcp_velocity_batch(Q, QD)
+    assert np.allclose(v, [model.jacobian(q)[:3] @ qd for q, qd in zip(Q, QD)], rtol=0.0, atol=1e-12)
+
+
+def test_points_batch_is_fk_applied_to_tool_points(model):
+    rng = np.random.default_rng(SEED)
+    Q, pts = random_q(rng, 30), rng.normal(scale=0.3, size=(3, 3))
+    T = model.fk_batch(Q)
+    expected = np.stack([T[:, :3, :3] @ p + T[:, :3, 3] for p in pts])
+    assert np.allclose(model.points_batch(Q, pts), expected, rtol=0.0, atol=1e-12)
 
 
 def test_rig_dict_errors(rig):
