@@ -20,7 +20,7 @@ import numpy as np
 from compiler.errors import CelloccError
 from compiler.ir.motion import MoveKind
 from compiler.ir.performance import Transition
-from compiler.kinematics.pose import matrix_to_rotvec, pose_to_matrix, rotvec_to_matrix
+from compiler.kinematics.pose import interpolate_frames, pose_to_matrix
 from compiler.motion_model import move_profile, n_ticks
 from compiler.planning import (CLEARANCE_SAMPLES, CLEARANCE_SAMPLING_MARGIN_M, JOINT_RAMP_FRACTION, LIFT_STEP_M,
                                MAX_LIFT_M, MIN_CLEARANCE_M, MIN_DISTANCE, PLAN_MARGIN,
@@ -178,7 +178,7 @@ def _attempt(pl: Planner, items: list[Transition], q_from: np.ndarray, idx: list
     if family == "cartesian":  # across as the controller's incremental IK runs the straight tool move
         over = _poses(pl, [(tr.to_string, tr.u_to) for tr in trs], lift_m)
         T_up = pl.model.fk_batch(ways[-1])
-        T = _tool_line(T_up, pose_to_matrix(over), np.linspace(0.0, 1.0, TOOL_PATH_SAMPLES))
+        T = interpolate_frames(T_up, pose_to_matrix(over), np.linspace(0.0, 1.0, TOOL_PATH_SAMPLES))
         path, flips, done = pl.model.ik_paths_batch(T, ways[-1])
         ok &= done & ~flips.any(axis=1)
         ways.append(_finite(path[:, -1], qa))
@@ -216,18 +216,6 @@ def _poses(pl: Planner, places: list, lift_m: np.ndarray | None = None) -> np.nd
     return poses
 
 
-def _tool_line(T_a: np.ndarray, T_b: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Frames (n, k, 4, 4) at fractions u (k,) of the straight tool moves T_a -> T_b (n, 4, 4):
-    position linear, rotation along the shortest arc (`interpolate_pose`)."""
-    R_a = T_a[:, :3, :3]
-    delta = matrix_to_rotvec(np.swapaxes(R_a, 1, 2) @ T_b[:, :3, :3])  # (n, 3)
-    out = np.zeros((len(T_a), len(u), 4, 4))
-    out[..., :3, :3] = R_a[:, None] @ rotvec_to_matrix(u[None, :, None] * delta[:, None, :])
-    out[..., :3, 3] = T_a[:, None, :3, 3] + u[None, :, None] * (T_b[:, None, :3, 3] - T_a[:, None, :3, 3])
-    out[..., 3, 3] = 1.0
-    return out
-
-
 def _finite(q: np.ndarray, fallback: np.ndarray) -> np.ndarray:
     """Rows of q (n, 6), fallback's where q is unreached (NaN): any finite path, rejected later."""
     return np.where(np.isnan(q).any(axis=1, keepdims=True), fallback, q)
@@ -243,7 +231,7 @@ def _clearance(pl: Planner, trs: list[Transition], ways: list[np.ndarray], over:
     parts = []
     for m, (qa, qb) in enumerate(zip(ways, ways[1:])):
         if m == 1 and over is not None:
-            T = _tool_line(pl.model.fk_batch(qa), pose_to_matrix(over), u)
+            T = interpolate_frames(pl.model.fk_batch(qa), pose_to_matrix(over), u)
             parts.append(np.einsum("nkij,pj->pnki", T[..., :3, :3], hair) + T[None, ..., :3, 3])
         else:
             line = qa[:, None, :] + u[None, :, None] * (qb - qa)[:, None, :]

@@ -5,8 +5,8 @@ controller's own profile (compiler.motion_model): peak joint speed, joint
 acceleration and TCP speed of every move, and the IK branch along every
 straight tool move. Strokes all lie on a string's taught line, so their
 joint-space derivatives along the line are computed once per string and
-bound every stroke on it; joint moves are sampled in one batch, and straight tool moves
-that are not strokes one by one.
+bound every stroke on it; joint moves, and straight tool moves that are not strokes, are
+sampled in one batch each.
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from compiler.errors import KinematicsError, TimingError, Where
 from compiler.ir.common import String
 from compiler.ir.motion import Mark, MotionProgram, Move, MoveKind
 from compiler.ir.performance import Performance
-from compiler.kinematics.pose import interpolate_pose
+from compiler.kinematics.pose import interpolate_frames, interpolate_pose, pose_to_matrix
 from compiler.motion_model import MoveProfile, move_profile, movel_distance, stack_profiles
 from compiler.planning import Planner
 from compiler.rig import Rig
@@ -170,7 +170,7 @@ def _joint_move_peaks(prog: MotionProgram, pl: Planner, period_s: float,
     profs = [move_profile(float(d), prog.instrs[i].accel, prog.instrs[i].speed,
                           prog.instrs[i].duration_ticks * period_s) for i, d in zip(idx, dist)]
     prof = stack_profiles(profs)
-    t = np.linspace(0.0, 1.0, MOVE_SAMPLES)[None, :] * prof.duration_s  # (k, MOVE_SAMPLES)
+    t = np.linspace(0.0, prof.duration_s[:, 0], MOVE_SAMPLES, axis=1)  # (k, MOVE_SAMPLES)
     dq = (q1 - q0) / dist[:, None]
     q = q0[:, None, :] + prof.s(t)[..., None] * dq[:, None, :]
     qd, qdd = prof.sd(t)[..., None] * dq[:, None, :], prof.sdd(t)[..., None] * dq[:, None, :]
@@ -183,6 +183,57 @@ def _joint_move_peaks(prog: MotionProgram, pl: Planner, period_s: float,
     return {i: (qd_m[k], qdd_m[k], float(tcp[k]), tau[k]) for k, i in enumerate(idx)}
 
 
+def _tool_move_peaks(prog: MotionProgram, pl: Planner, period_s: float, starts: dict,
+                     strokes: dict) -> dict[int, tuple[np.ndarray, np.ndarray, float, np.ndarray, int]]:
+    """{instruction index: (peak |qd| (6,), peak |qdd| (6,), TCP speed, peak |tau| (6,), branch flips)}
+    of the straight tool moves that are not strokes, sampled in one batch as `_sample_move` (those
+    the batched IK path cannot follow are sampled one by one)."""
+    idx = [i for i in starts if prog.instrs[i].kind is MoveKind.MOVEL and i not in strokes]
+    if not idx:
+        return {}
+    moves = [prog.instrs[i] for i in idx]
+    pose0 = np.array([starts[i][1] for i in idx])
+    target = np.array([m.pose_target for m in moves])
+    dist = np.array([movel_distance(p0, m.pose_target)[0] for p0, m in zip(pose0, moves)])
+    u = np.linspace(0.0, 1.0, MOVE_SAMPLES)
+    T = interpolate_frames(pose_to_matrix(pose0), pose_to_matrix(target), u)
+    q, flips, done = pl.model.ik_paths_batch(T, np.array([starts[i][0] for i in idx]))
+    out = {}
+    for k in np.flatnonzero(~done):  # one by one, as ik_path decides (or raises) there
+        sm = _sample_move(moves[k], *starts[idx[k]], pl)
+        tau = np.abs(pl.model.rnea_batch(sm.q, sm.qd, sm.qdd)).max(0)
+        out[idx[k]] = (np.abs(sm.qd).max(0), np.abs(sm.qdd).max(0), sm.tcp_speed_m_s, tau, sm.branch_flips)
+    rows = np.flatnonzero(done)
+    if not rows.size:
+        return out
+    q, flips, dist = q[rows], flips[rows], dist[rows]
+    profs = [move_profile(float(d), moves[k].accel, moves[k].speed, moves[k].duration_ticks * period_s)
+             for k, d in zip(rows, dist)]
+    prof = stack_profiles(profs)
+    t = np.linspace(0.0, prof.duration_s[:, 0], MOVE_SAMPLES, axis=1)  # (k, MOVE_SAMPLES), as one by one
+    per_m = np.where(dist > 0, (MOVE_SAMPLES - 1) / np.where(dist > 0, dist, 1.0), 0.0)[:, None, None]
+    d1 = np.gradient(q, axis=1) * per_m  # dq/ds along the uniform path samples
+    d2 = np.gradient(d1, axis=1) * per_m
+    # the profile's s(t) at the path samples: linear interpolation, as np.interp
+    x = np.where(dist[:, None] > 0, prof.s(t) / np.where(dist > 0, dist, 1.0)[:, None], 0.0) * (MOVE_SAMPLES - 1)
+    lo = np.clip(np.floor(x).astype(int), 0, MOVE_SAMPLES - 2)
+    w = (x - lo)[..., None]
+    r = np.arange(len(rows))[:, None]
+
+    def at(a: np.ndarray) -> np.ndarray:
+        return a[r, lo] * (1.0 - w) + a[r, lo + 1] * w
+
+    sd, sdd = prof.sd(t)[..., None], prof.sdd(t)[..., None]
+    q1 = at(d1)
+    qt, qd, qdd = at(q), q1 * sd, at(d2) * sd ** 2 + q1 * sdd
+    tau = np.abs(pl.model.rnea_batch(qt.reshape(-1, 6), qd.reshape(-1, 6), qdd.reshape(-1, 6)))
+    tau = tau.reshape(len(rows), MOVE_SAMPLES, 6).max(axis=1)
+    qd_m, qdd_m = np.abs(qd).max(axis=1), np.abs(qdd).max(axis=1)
+    for j, k in enumerate(rows):
+        out[idx[k]] = (qd_m[j], qdd_m[j], profs[j].cruise_speed, tau[j], int(flips[j].sum()))
+    return out
+
+
 def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig) -> MotionCheck:
     """Peak joint speed/acceleration and TCP speed of every move; raises at the first violation."""
     lim = rig.limits
@@ -190,6 +241,7 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig) 
     starts = _starts(prog, pl)
     strokes = _stroke_peaks(prog, pl, lim.control_period_s, starts)
     joint_moves = _joint_move_peaks(prog, pl, lim.control_period_s, starts)
+    tool_moves = _tool_move_peaks(prog, pl, lim.control_period_s, starts, strokes)
     peak_qd = np.zeros(6)
     peak_qdd = np.zeros(6)
     peak_tcp = 0.0
@@ -208,12 +260,10 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig) 
             if i in joint_moves:
                 qd_m, qdd_m, tcp, tau = joint_moves[i]
             else:
-                sm = _sample_move(ins, *starts[i], pl)
-                if sm.branch_flips:
+                qd_m, qdd_m, tcp, tau, flips = tool_moves[i]
+                if flips:
                     raise KinematicsError(f"{ins.label}: the IK branch flips along this straight move",
                                           where=_where(perf, note))
-                qd_m, qdd_m, tcp = np.abs(sm.qd).max(0), np.abs(sm.qdd).max(0), sm.tcp_speed_m_s
-                tau = np.abs(pl.model.rnea_batch(sm.q, sm.qd, sm.qdd)).max(0)
             peak_tau = max(peak_tau, float(np.max(tau / lim.joint_torque_max_n_m)))
             if np.any(tau > lim.joint_torque_max_n_m):
                 j = int(np.argmax(tau / lim.joint_torque_max_n_m))

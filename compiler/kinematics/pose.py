@@ -230,6 +230,21 @@ def interpolate_pose(
     return np.concatenate([pos, rot], axis=-1)
 
 
+def interpolate_frames(T_from: ArrayLike, T_to: ArrayLike, u: ArrayLike) -> NDArray[np.float64]:
+    """Frames (n, k, 4, 4) at fractions u (k,) of the straight lines T_from -> T_to (n, 4, 4):
+    position linear, rotation along the shortest arc (`interpolate_pose` as transforms, for many
+    lines at once)."""
+    T_a, T_b = np.asarray(T_from, dtype=float), np.asarray(T_to, dtype=float)
+    u = np.asarray(u, dtype=float)
+    R_a = T_a[:, :3, :3]
+    delta = matrix_to_rotvec(np.swapaxes(R_a, 1, 2) @ T_b[:, :3, :3])  # (n, 3)
+    out = np.zeros((len(T_a), len(u), 4, 4))
+    out[..., :3, :3] = R_a[:, None] @ rotvec_to_matrix(u[None, :, None] * delta[:, None, :])
+    out[..., :3, 3] = T_a[:, None, :3, 3] + u[None, :, None] * (T_b[:, None, :3, 3] - T_a[:, None, :3, 3])
+    out[..., 3, 3] = 1.0
+    return out
+
+
 def pose_trans(p_from: ArrayLike, p_from_to: ArrayLike) -> NDArray[np.float64]:
     """URScript pose_trans: the pose T_from · T_from_to (..., 6); rotation vector near p_from's."""
     p_from = _as_vec(p_from, 6, "p_from")

@@ -290,6 +290,27 @@ class UR5eModel:
         out[~ok] = np.nan
         return out, ok
 
+    def ik_raw_batch(self, T_base_tcp: ArrayLike, q6_ref_rad: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """The closed form's 8 branches (n, 8, 6) [rad] in [-π, π] and valid (n, 8) for poses (n, 6)
+        or (n, 4, 4), before any wrapping: with `ik_near_raw`, ik_near for many poses whose
+        reference joints are known only one at a time. q6_ref_rad (n,) is used where the wrist
+        is singular."""
+        T = _as_T(T_base_tcp, "T_base_tcp").reshape(-1, 4, 4)
+        return ur_ik.ik_flange(T @ self._T_tcp_flange, q6_ref_rad)
+
+    def ik_near_raw(self, raw: NDArray[np.float64], valid: NDArray[np.bool_], q_near: ArrayLike) -> NDArray[np.float64]:
+        """ik_near from one pose's ik_raw_batch row, raw (8, 6) and valid (8,); KinematicsError if
+        no branch is within the joint limits. Equal to ik_near where the wrist is not singular
+        (there ik_near takes q_near's wrist 3)."""
+        q_near = _as_q(q_near, "q_near")
+        q = self._wrap_into_limits(raw, q_near)
+        ok = valid & ~np.isnan(q).any(-1)
+        if not ok.any():
+            raise KinematicsError("pose out of reach within the joint limits")
+        dist = (q - q_near) ** 2 @ _UNIT_WEIGHTS
+        dist[~ok] = np.inf
+        return q[int(np.argmin(dist))]
+
     def ik_near(self, T_base_tcp: ArrayLike, q_near: ArrayLike, weights: ArrayLike | None = None) -> NDArray[np.float64]:
         """The solution (6,) [rad] nearest q_near (6,) [rad] in weighted squared joint distance;
         KinematicsError if the pose (6,) or T (4, 4) is unreachable within the joint limits."""

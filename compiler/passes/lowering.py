@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from compiler.errors import Diagnostic, IRVerificationError
+from compiler.errors import Diagnostic, IRVerificationError, KinematicsError
 from compiler.ir.common import String
 from compiler.ir.motion import Comment, Mark, MotionProgram, Move, MoveKind, Wait
 from compiler.ir.performance import Performance, PerfNote, PerfRest, Transition, TransitionKind
@@ -82,6 +82,18 @@ class _Builder:
             self.tick = end_tick
 
 
+def _stroke_ends(perf: Performance, pl: Planner) -> dict:
+    """{(string, u): (raw (8, 6), valid (8,))} the IK branches of every stroke's end pose, solved in
+    one batch (the lowering picks each one nearest the joints before it); singular wrists left out."""
+    places = sorted({(pn.string, st.u_end) for pn in perf.notes for st in pn.strokes}, key=lambda k: (k[0].order, k[1]))
+    if not places:
+        return {}
+    poses = np.array([pl.pose_on(s, u) for s, u in places])
+    raw, valid = pl.model.ik_raw_batch(poses, np.array([pl.q_ref(s)[5] for s, _ in places]))
+    singular = (np.abs(np.sin(raw[..., 4])) < 1e-9).any(-1)
+    return {k: (raw[i], valid[i]) for i, k in enumerate(places) if not singular[i]}
+
+
 @dataclass(frozen=True)
 class Lower:
     """Needs timing; guarantees back-to-back moves on the tick grid whose starts match the planned times."""
@@ -117,9 +129,10 @@ class Lower:
         def at(t_s: float) -> int:
             return start_tick + round(t_s / period)
 
+        ends = _stroke_ends(perf, pl)
         for item in perf.items:
             if isinstance(item, PerfNote):
-                self._note(b, item, at, pl)
+                self._note(b, item, at, pl, ends)
             elif isinstance(item, PerfRest):
                 self._rest(b, item, at, pl, rig)
             elif isinstance(item, Transition):
@@ -143,7 +156,7 @@ class Lower:
                              instrs=tuple(b.instrs))
 
     @staticmethod
-    def _note(b: _Builder, pn: PerfNote, at, pl: Planner) -> None:
+    def _note(b: _Builder, pn: PerfNote, at, pl: Planner, ends: dict) -> None:
         n = pn.note
         b.instrs.append(Comment(f"note {n.index}: {n.name} on {pn.string.value}, bar {n.bar} beat {n.beat:g}, "
                                 f"{pn.strokes[0].bow.value}-bow"))
@@ -157,7 +170,14 @@ class Lower:
             else:
                 b.mark(n.index, EVENT_BOW_CHANGE, f"note {n.index} bow change")
             pose = pl.pose_on(pn.string, st.u_end)
-            q = pl.q_at(pose, b.q, f"note {n.index}", n.where)
+            raw, valid = ends.get((pn.string, st.u_end), (None, None))
+            if raw is None:  # at a wrist singularity ik_near takes the previous wrist 3
+                q = pl.q_at(pose, b.q, f"note {n.index}", n.where)
+            else:
+                try:
+                    q = pl.model.ik_near_raw(raw, valid, b.q)
+                except KinematicsError as exc:
+                    raise KinematicsError(f"note {n.index}: {exc.message}", where=n.where) from None
             b.move(MoveKind.MOVEL, q, pose, at(end_s), f"note {n.index} stroke {i}",
                    STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S)
             t = end_s

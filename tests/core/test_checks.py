@@ -1,0 +1,61 @@
+"""The motion check's batched sampling equals sampling each move on its own."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from compiler import checks
+from compiler.driver import CompileOptions, compile_score
+from compiler.ir.motion import Move, MoveKind
+from compiler.motion_model import move_profile, movej_distance, movej_joint_peaks
+from compiler.planning import Planner
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def compiled():
+    """etude_tempo: crossings, retakes, rests lifted off the string (straight tool moves)."""
+    result = compile_score(ROOT / "scores" / "etude_tempo.mid", CompileOptions())
+    from compiler.rig import load_rig
+    from compiler.resources import default_target
+
+    return result.motion, Planner(load_rig(default_target()), "default")
+
+
+def test_tool_moves_sampled_together_equal_one_by_one(compiled):
+    prog, pl = compiled
+    period = pl.rig.limits.control_period_s
+    starts = checks._starts(prog, pl)
+    strokes = checks._stroke_peaks(prog, pl, period, starts)
+    batch = checks._tool_move_peaks(prog, pl, period, starts, strokes)
+    assert len(batch) >= 10 and not set(batch) & set(strokes)
+    for i, (qd, qdd, tcp, tau, flips) in batch.items():
+        one = checks._sample_move(prog.instrs[i], *starts[i], pl)
+        assert np.allclose(qd, np.abs(one.qd).max(0), rtol=1e-8, atol=1e-9)
+        assert np.allclose(qdd, np.abs(one.qdd).max(0), rtol=1e-8, atol=1e-9)
+        assert tcp == pytest.approx(one.tcp_speed_m_s) and flips == one.branch_flips == 0
+        assert np.allclose(tau, np.abs(pl.model.rnea_batch(one.q, one.qd, one.qdd)).max(0), rtol=1e-8)
+
+
+def test_joint_moves_peak_at_the_profiles_rates(compiled):
+    """A movej's joints move in proportion: peaks are share x the profile's cruise speed and
+    acceleration (motion_model.movej_joint_peaks); its TCP speed is |J qd| at the samples."""
+    prog, pl = compiled
+    period = pl.rig.limits.control_period_s
+    starts = checks._starts(prog, pl)
+    peaks = checks._joint_move_peaks(prog, pl, period, starts)
+    movej = [i for i, ins in enumerate(prog.instrs) if isinstance(ins, Move) and ins.kind is MoveKind.MOVEJ]
+    assert sorted(peaks) == movej
+    for i in movej:
+        ins, (q0, _) = prog.instrs[i], starts[i]
+        prof = move_profile(movej_distance(q0, ins.q_target_rad), ins.accel, ins.speed, ins.duration_ticks * period)
+        v, a = movej_joint_peaks(q0, ins.q_target_rad, prof)
+        qd, qdd, tcp, _ = peaks[i]
+        assert np.allclose(qd, v, rtol=1e-9) and np.allclose(qdd, a, rtol=1e-9)
+        t = np.linspace(0.0, prof.duration_s, checks.MOVE_SAMPLES)[::checks.MOVE_SAMPLES // 10]
+        dq = (ins.q_target_rad - q0) / prof.distance
+        tcp_one = max(np.linalg.norm(pl.model.jacobian(q0 + prof.s(ti) * dq)[:3] @ (prof.sd(ti) * dq)) for ti in t)
+        assert tcp == pytest.approx(tcp_one, rel=1e-9)
