@@ -21,11 +21,10 @@ from compiler.errors import CelloccError
 from compiler.ir.motion import MoveKind
 from compiler.ir.performance import Transition
 from compiler.kinematics.pose import interpolate_frames, pose_to_matrix
-from compiler.motion_model import move_profile, n_ticks
+from compiler.motion_model import move_profiles, n_ticks
 from compiler.planning import (CLEARANCE_SAMPLES, CLEARANCE_SAMPLING_MARGIN_M, JOINT_RAMP_FRACTION, LIFT_STEP_M,
                                MAX_LIFT_M, MIN_CLEARANCE_M, MIN_DISTANCE, PLAN_MARGIN,
-                               SEATED_TOLERANCE_M, TCP_GAIN_SAMPLES, TOOL_PATH_SAMPLES, TORQUE_SAMPLES, Planner, Segment,
-                               trapezoid_av)
+                               SEATED_TOLERANCE_M, TCP_GAIN_SAMPLES, TOOL_PATH_SAMPLES, TORQUE_SAMPLES, Planner, Segment)
 from compiler.timing.bounds import capped_line_time, trapezoid_time
 
 
@@ -323,40 +322,43 @@ def _joint_segments(pl: Planner, qa: np.ndarray, qb: np.ndarray, label: str) -> 
     v_tcp_min = v_tcp.min(axis=1)
     v = np.minimum(v_joint, v_tcp_min) * PLAN_MARGIN
     a = a_joint * PLAN_MARGIN
+    still = lead < MIN_DISTANCE
+    lead_s = np.where(still, 1.0, lead)
+    t_min = trapezoid_time(lead_s, v, a)
+    t_ramp = np.where(lead_s >= v * v / a, v / a, t_min / 2)
+    capped = v_tcp_min < v_joint
+    bound = trapezoid_time(np.ones_like(v_per), v_per, a_per)  # straight_line_time, where the TCP limit does not bind
     out = []
     for k in range(len(qa)):
-        if lead[k] < MIN_DISTANCE:
+        if still[k]:
             out.append(Segment(MoveKind.MOVEJ, qb[k], None, pl._ticks_up(0.0), label, JOINT_RAMP_FRACTION, 0.0))
             continue
-        t_min = float(trapezoid_time(lead[k], v[k], a[k]))
-        t_ramp = v[k] / a[k] if lead[k] >= v[k] * v[k] / a[k] else t_min / 2
-        if v_tcp_min[k] >= v_joint[k]:
-            bound = float(trapezoid_time(1.0, v_per[k], a_per[k]))  # straight_line_time
-        else:
-            bound = capped_line_time(np.minimum(v_tcp[k], v_joint[k]) / lead[k], a_joint[k] / lead[k])
-        duration = max(1, n_ticks(t_min, period)) * period
-        out.append(Segment(MoveKind.MOVEJ, qb[k], None, duration, label, float(t_ramp / t_min), bound))
+        b_k = (capped_line_time(np.minimum(v_tcp[k], v_joint[k]) / lead[k], a_joint[k] / lead[k]) if capped[k]
+               else float(bound[k]))
+        duration = max(1, n_ticks(float(t_min[k]), period)) * period
+        out.append(Segment(MoveKind.MOVEJ, qb[k], None, duration, label, float(t_ramp[k] / t_min[k]), b_k))
     return out
 
 
 def _torque_ok(pl: Planner, qa: np.ndarray, segs: list[Segment]) -> np.ndarray:
     """Whether each planned joint move's torques stay within the limits x margin (`Planner._torque_ratio`)."""
-    qs, qds, qdds, rows = [], [], [], []
-    for k, seg in enumerate(segs):
-        lead = float(np.max(np.abs(seg.q_target_rad - qa[k])))
-        if lead < MIN_DISTANCE:
-            continue
-        acc, vel = trapezoid_av(lead, seg.duration_s, seg.ramp_fraction * seg.duration_s)
-        prof = move_profile(lead, acc, vel, seg.duration_s)
-        t = np.linspace(0.0, seg.duration_s, TORQUE_SAMPLES)
-        direction = (seg.q_target_rad - qa[k]) / lead
-        qs.append(qa[k] + np.outer(prof.s(t), direction))
-        qds.append(np.outer(prof.sd(t), direction))
-        qdds.append(np.outer(prof.sdd(t), direction))
-        rows.append(k)
     ok = np.ones(len(segs), dtype=bool)
-    if rows:
-        tau = pl.model.rnea_batch(np.concatenate(qs), np.concatenate(qds), np.concatenate(qdds))
-        ratio = np.max(np.abs(tau) / pl.rig.limits.joint_torque_max_n_m, axis=1).reshape(len(rows), TORQUE_SAMPLES)
-        ok[rows] = ratio.max(axis=1) <= PLAN_MARGIN
+    if not segs:
+        return ok
+    qb = np.array([sg.q_target_rad for sg in segs])
+    lead = np.abs(qb - qa).max(axis=1)
+    rows = np.flatnonzero(lead >= MIN_DISTANCE)
+    if not rows.size:
+        return ok
+    T = np.array([segs[k].duration_s for k in rows])
+    ramp = np.minimum(np.array([segs[k].ramp_fraction for k in rows]) * T, T / 2.0)  # trapezoid_av
+    vel = lead[rows] / (T - ramp)
+    prof = move_profiles(lead[rows], vel / ramp, vel, T)
+    t = np.linspace(0.0, T, TORQUE_SAMPLES, axis=1)  # (k, TORQUE_SAMPLES)
+    direction = ((qb - qa)[rows] / lead[rows, None])[:, None, :]
+    q = qa[rows][:, None, :] + prof.s(t)[..., None] * direction
+    tau = pl.model.rnea_batch(q.reshape(-1, 6), (prof.sd(t)[..., None] * direction).reshape(-1, 6),
+                              (prof.sdd(t)[..., None] * direction).reshape(-1, 6))
+    ratio = np.max(np.abs(tau) / pl.rig.limits.joint_torque_max_n_m, axis=1).reshape(len(rows), TORQUE_SAMPLES)
+    ok[rows] = ratio.max(axis=1) <= PLAN_MARGIN
     return ok

@@ -118,6 +118,21 @@ def stack_profiles(profiles: list[MoveProfile]) -> MoveProfile:
     return MoveProfile(col("distance"), col("duration_s"), col("cruise_speed"), col("accel"), col("t_accel_s"))
 
 
+def move_profiles(distance: ArrayLike, a: ArrayLike, v: ArrayLike, t: ArrayLike) -> MoveProfile:
+    """move_profile for n fixed-duration moves at once (distance > 0, a, v, t > 0, each (n,)),
+    stacked as stack_profiles stacks them: the same arithmetic, element by element."""
+    d, a, v, t = (np.asarray(x, dtype=float).reshape(-1, 1) for x in (distance, a, v, t))
+    if not (np.all(np.isfinite(d) & np.isfinite(a) & np.isfinite(v) & np.isfinite(t))
+            and np.all(d > 0) and np.all(a > 0) and np.all(v > 0) and np.all(t > 0)):
+        raise ValueError("move_profiles needs finite distance, a, v, t > 0")
+    cruise = d * a >= v * v
+    t_accel = np.where(cruise, v / a, np.sqrt(d / a))
+    peak = np.where(cruise, v, a * t_accel)
+    fastest = np.where(cruise, d / v + v / a, 2.0 * t_accel)
+    k = t / fastest
+    return MoveProfile(d, t, peak / k, a / (k * k), t_accel * k)
+
+
 def movej_distance(q_from_rad: ArrayLike, q_to_rad: ArrayLike) -> float:
     """movej's path length: the leading (largest) joint displacement [rad] between (6,) vectors."""
     dq = np.asarray(q_to_rad, dtype=float) - np.asarray(q_from_rad, dtype=float)

@@ -242,8 +242,8 @@ class Planner:
 
     def anchor(self, tr: Transition) -> Transition:
         """The transition between the same strings at the centres of tr's bucket."""
-        return replace(tr, u_from=min(1.0, round(tr.u_from / REUSE_RADIUS) * REUSE_RADIUS),
-                       u_to=min(1.0, round(tr.u_to / REUSE_RADIUS) * REUSE_RADIUS), span=None, lower_bound_s=None)
+        return tr.at(min(1.0, round(tr.u_from / REUSE_RADIUS) * REUSE_RADIUS),
+                     min(1.0, round(tr.u_to / REUSE_RADIUS) * REUSE_RADIUS))
 
     def anchor_choice(self, tr: Transition) -> tuple[str, float] | None:
         """(family, lift) of the full search at tr's anchor (memoised per bucket, the anchor's plan
@@ -493,7 +493,7 @@ class Planner:
         """A straight tool move (a seat, lift or reseat) with half-time ramps that takes at least
         `min_s`, longer if the joint limits need it (no lower bound is reported for these)."""
         res = self._tool_path(q_from, pose_to, label)
-        T = self._shortest_tool_time(q_from, res.q, pose_to, 0.5, self._ticks_up(min_s), label)
+        T = self._shortest_tool_time(q_from, res.q, pose_to, (0.5,), self._ticks_up(min_s), label)[0]
         return Segment(MoveKind.MOVEL, res.q[-1], pose_to, self._ticks_up(T), label, 0.5)
 
     def _tool_segment(self, q_from: np.ndarray, q_to: np.ndarray | None, pose_to: np.ndarray, label: str) -> Segment:
@@ -505,14 +505,14 @@ class Planner:
         t_min = min_duration_s(res.q, self._limits)
         self.toppra_solves += 1
         start = max(self.rig.limits.control_period_s, t_min)
-        T, ramp = min((self._shortest_tool_time(q_from, res.q, pose_to, r, start, label), r)
-                      for r in TOOL_RAMP_FRACTIONS)
+        T, ramp = min(zip(self._shortest_tool_time(q_from, res.q, pose_to, TOOL_RAMP_FRACTIONS, start, label),
+                          TOOL_RAMP_FRACTIONS))
         q_end = res.q[-1] if q_to is None else q_to
         return Segment(MoveKind.MOVEL, q_end, pose_to, self._ticks_up(T), label, ramp, t_min)
 
-    def _shortest_tool_time(self, q_from: np.ndarray, q_path: np.ndarray, pose_to: np.ndarray, ramp: float,
-                            start_s: float, label: str) -> float:
-        """Shortest duration >= start_s [s] of a trapezoid with `ramp` (fraction of the move) along
+    def _shortest_tool_time(self, q_from: np.ndarray, q_path: np.ndarray, pose_to: np.ndarray,
+                            ramps: tuple[float, ...], start_s: float, label: str) -> list[float]:
+        """Shortest duration >= start_s [s], for each ramp fraction in `ramps`, of a trapezoid along
         the IK path q_path (n, 6) that keeps joint speeds, accelerations and the TCP speed within
         the limits x margin, at 4n samples of the move.
 
@@ -523,19 +523,23 @@ class Planner:
         u = np.linspace(0.0, 1.0, len(q_path))
         d1 = np.gradient(q_path, u, axis=0)  # dq/du
         d2 = np.gradient(d1, u, axis=0)
-        a, v = trapezoid_av(1.0, 1.0, ramp)  # the profile of a unit-duration move, in u per second
-        prof = move_profile(1.0, a, v, 1.0)
         tau = np.linspace(0.0, 1.0, 4 * len(u))
-        uu, ud, udd = prof.s(tau), prof.sd(tau)[:, None], prof.sdd(tau)[:, None]
-        g1 = np.stack([np.interp(uu, u, d1[:, j]) for j in range(6)], axis=1)
-        g2 = np.stack([np.interp(uu, u, d2[:, j]) for j in range(6)], axis=1)
-        t_speed = float(np.max(np.abs(g1 * ud) / (lim.joint_speed_max_rad_s * PLAN_MARGIN)))
-        t_accel = math.sqrt(float(np.max(np.abs(g1 * udd + g2 * ud ** 2) / (lim.joint_accel_max_rad_s2 * PLAN_MARGIN))))
-        t_tcp = v * dist / (lim.tcp_speed_max_m_s * PLAN_MARGIN)
-        T = max(start_s, t_speed, t_accel, t_tcp)
-        if not math.isfinite(T) or T > 60.0:
-            raise KinematicsError(f"{label}: no timing of the straight tool move keeps the joints in their limits")
-        return T
+        out = []
+        for ramp in ramps:
+            a, v = trapezoid_av(1.0, 1.0, ramp)  # the profile of a unit-duration move, in u per second
+            prof = move_profile(1.0, a, v, 1.0)
+            uu, ud, udd = prof.s(tau), prof.sd(tau)[:, None], prof.sdd(tau)[:, None]
+            g1 = np.stack([np.interp(uu, u, d1[:, j]) for j in range(6)], axis=1)
+            g2 = np.stack([np.interp(uu, u, d2[:, j]) for j in range(6)], axis=1)
+            t_speed = float(np.max(np.abs(g1 * ud) / (lim.joint_speed_max_rad_s * PLAN_MARGIN)))
+            t_accel = math.sqrt(float(np.max(np.abs(g1 * udd + g2 * ud ** 2)
+                                             / (lim.joint_accel_max_rad_s2 * PLAN_MARGIN))))
+            t_tcp = v * dist / (lim.tcp_speed_max_m_s * PLAN_MARGIN)
+            T = max(start_s, t_speed, t_accel, t_tcp)
+            if not math.isfinite(T) or T > 60.0:
+                raise KinematicsError(f"{label}: no timing of the straight tool move keeps the joints in their limits")
+            out.append(T)
+        return out
 
     def _torque_ratio(self, q_from: np.ndarray, seg: Segment) -> float:
         """Largest |tau| / tau_max (RNEA, gravity and payload) along a planned joint move."""

@@ -89,6 +89,13 @@ class PerfNote:
     def u_end(self) -> float:
         return self.strokes[-1].u_end
 
+    # the passes rebuild thousands of these per sizing round: the constructor, not dataclasses.replace
+    def with_strokes(self, strokes: tuple[Stroke, ...]) -> PerfNote:
+        return PerfNote(self.note, self.string, self.fingered, self.bow_mark, self.bow_explicit, strokes, self.sounding)
+
+    def with_sounding(self, sounding: Span) -> PerfNote:
+        return PerfNote(self.note, self.string, self.fingered, self.bow_mark, self.bow_explicit, self.strokes, sounding)
+
 
 class TransitionKind(enum.Enum):
     CROSSING = "crossing"  # to another string
@@ -112,6 +119,14 @@ class Transition:
         if (self.kind is TransitionKind.CROSSING) == (self.from_string is self.to_string):
             raise IRVerificationError(f"{self.kind.value} from {self.from_string.value} to {self.to_string.value}")
 
+    def timed(self, span: Span, lower_bound_s: float | None) -> Transition:
+        return Transition(self.kind, self.from_string, self.to_string, self.u_from, self.u_to, self.before_note,
+                          span, lower_bound_s)
+
+    def at(self, u_from: float, u_to: float) -> Transition:
+        """The same transition leaving and landing at other bow places, untimed."""
+        return Transition(self.kind, self.from_string, self.to_string, u_from, u_to, self.before_note)
+
 
 @dataclass(frozen=True, slots=True)
 class PerfRest:
@@ -121,6 +136,9 @@ class PerfRest:
     after_note: int
     lifted: bool
     span: Span | None = None  # planned, what remains of the rest after transitions
+
+    def timed(self, span: Span, lifted: bool) -> PerfRest:
+        return PerfRest(self.written, self.after_note, lifted, span)
 
 
 Item = Union[PerfNote, Transition, PerfRest]

@@ -76,7 +76,7 @@ class SizeStrokes:
                 items.append(item)
                 continue
             strokes, u, last_bow = self._size_note(item, u, last_bow, rig, bow_len[item.string], perf.profile, diags)
-            items.append(replace(item, strokes=strokes))
+            items.append(item.with_strokes(strokes))
         return replace(perf, items=tuple(items))
 
     def _size_note(self, pn: PerfNote, u: float, last_bow: Bow | None, rig: Rig, bow_len: float, profile: str,

@@ -96,7 +96,7 @@ class ScheduleTiming:
             if k + 1 == len(notes):
                 end = max(written_end, start + math.ceil(fmin * n.duration_s / period - 1e-9) * period,
                           start + period)  # every note sounds for at least one tick
-                items[note_pos[k]] = replace(pn, sounding=Span(ScoreSeconds(start), ScoreSeconds(end)))
+                items[note_pos[k]] = pn.with_sounding(Span(ScoreSeconds(start), ScoreSeconds(end)))
                 break
             nxt = notes[k + 1].note
             t_idx, r_idx = between[k]
@@ -119,16 +119,14 @@ class ScheduleTiming:
                                         f"{n.name} shortened by {(written_end - end) * 1000:.0f} ms for the "
                                         f"{items[t_idx].kind.value} to note {nxt.index}", n.where))
             next_start = max(onset_next, end + cross)
-            items[note_pos[k]] = replace(pn, sounding=Span(ScoreSeconds(start), ScoreSeconds(end)))
+            items[note_pos[k]] = pn.with_sounding(Span(ScoreSeconds(start), ScoreSeconds(end)))
             if r_idx is not None:
                 rest: PerfRest = items[r_idx]
                 rest_end = next_start - cross
                 lifted = rest.lifted and rest_end - end >= 2 * rig.rests.lift_time_s + period
-                items[r_idx] = replace(rest, span=Span(ScoreSeconds(end), ScoreSeconds(max(end, rest_end))),
-                                       lifted=lifted)
+                items[r_idx] = rest.timed(Span(ScoreSeconds(end), ScoreSeconds(max(end, rest_end))), lifted)
             if t_idx is not None:
-                items[t_idx] = replace(items[t_idx], span=Span(ScoreSeconds(next_start - cross), ScoreSeconds(next_start)),
-                                       lower_bound_s=lower)
+                items[t_idx] = items[t_idx].timed(Span(ScoreSeconds(next_start - cross), ScoreSeconds(next_start)), lower)
             lateness = next_start - onset_next
             if lateness > REPORT_THRESHOLD_S:
                 late.append((notes[k + 1], lateness, cross))
