@@ -37,7 +37,7 @@ DEFAULT_MAX_STEP_RAD = 0.2
 _SEPARATION_MARGIN_RAD = 1e-9
 _UNIT_WEIGHTS = np.ones(6)
 # Samples from which rnea_batch's numpy Newton-Euler beats a Pinocchio call per sample (measured).
-_RNEA_BATCH_MIN = 400
+_RNEA_BATCH_MIN = 500
 
 
 def _as_T(x: ArrayLike, what: str) -> NDArray[np.float64]:
@@ -579,50 +579,67 @@ class _Chain:
 
     def rnea(self, Q: NDArray[np.float64], QD: NDArray[np.float64], QDD: NDArray[np.float64]) -> NDArray[np.float64]:
         """Torques (n, 6) [N m]: outward velocities and accelerations (the base accelerating against
-        gravity), inward forces and moments, each joint's torque their z component. Vectors are
-        (3, n) and products are written out: numpy's cross and einsum cost more than the maths."""
+        gravity), inward forces and moments, each joint's torque their z component. A vector is a
+        tuple of its three (n,) components and every product is written out: numpy's cross,
+        einsum and stacking cost more than the maths."""
         n = len(Q)
-        w, dw = np.zeros((3, n)), np.zeros((3, n))
-        a = np.repeat(-self.gravity[:, None], n, axis=1)
+        zero = np.zeros(n)
+        w = dw = (zero, zero, zero)
+        a = tuple(np.full(n, -g) for g in self.gravity)
         c, s = np.cos(Q).T, np.sin(Q).T
         F, N = [], []
         for i in range(6):
-            p = self.p[i][:, None]
-            a = a + _cross(dw, p) + _cross(w, _cross(w, p))  # at the child's origin, parent axes
+            p = self.p[i]
+            a = _add(a, _cross(dw, p), _cross(w, _cross(w, p)))  # at the child's origin, parent axes
             # into the child's axes: R = R_placement Rz(q), so R^T x = Rz^T (R_placement^T x)
-            w, dw, a = (_rot_z_t(self.R[i].T @ x, c[i], s[i]) for x in (w, dw, a))
-            dw = dw + np.stack([w[1] * QD[:, i], -w[0] * QD[:, i], QDD[:, i]])  # + w x (z qd) + z qdd
-            w = w + np.stack([np.zeros(n), np.zeros(n), QD[:, i]])
-            com, inertia = self.com[i][:, None], self.inertia[i]
-            F.append(self.mass[i] * (a + _cross(dw, com) + _cross(w, _cross(w, com))))
-            N.append(inertia @ dw + _cross(w, inertia @ w))
+            w, dw, a = (_rot_z_t(_mat_t(self.R[i], x), c[i], s[i]) for x in (w, dw, a))
+            qd, qdd = QD[:, i], QDD[:, i]
+            dw = (dw[0] + w[1] * qd, dw[1] - w[0] * qd, dw[2] + qdd)  # + w x (z qd) + z qdd
+            w = (w[0], w[1], w[2] + qd)
+            com, inertia = self.com[i], self.inertia[i]
+            a_com = _add(a, _cross(dw, com), _cross(w, _cross(w, com)))
+            F.append(tuple(self.mass[i] * x for x in a_com))
+            N.append(_add(_mat(inertia, dw), _cross(w, _mat(inertia, w))))
         tau = np.empty((n, 6))
-        f, m = np.zeros((3, n)), np.zeros((3, n))
+        f = m = (zero, zero, zero)
         for i in range(5, -1, -1):
             if i < 5:  # the child's force and moment, in this frame's axes, about this origin
-                f_c = self.R[i + 1] @ _rot_z(f, c[i + 1], s[i + 1])
-                m = self.R[i + 1] @ _rot_z(m, c[i + 1], s[i + 1]) + _cross(self.p[i + 1][:, None], f_c)
+                f_c = _mat(self.R[i + 1], _rot_z(f, c[i + 1], s[i + 1]))
+                m = _add(_mat(self.R[i + 1], _rot_z(m, c[i + 1], s[i + 1])), _cross(self.p[i + 1], f_c))
                 f = f_c
-            m = m + N[i] + _cross(self.com[i][:, None], F[i])
-            f = f + F[i]
+            m = _add(m, N[i], _cross(self.com[i], F[i]))
+            f = _add(f, F[i])
             tau[:, i] = m[2]
         return tau
 
 
-def _cross(x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
-    """x × y for (3, n) or (3, 1) columns."""
-    return np.stack(np.broadcast_arrays(x[1] * y[2] - x[2] * y[1], x[2] * y[0] - x[0] * y[2],
-                                        x[0] * y[1] - x[1] * y[0]))
+def _add(*vs):
+    return tuple(sum(c) for c in zip(*vs))
 
 
-def _rot_z(x: NDArray[np.float64], c: NDArray[np.float64], s: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Rz(q) x for (3, n) vectors, c = cos q, s = sin q (n,)."""
-    return np.stack([c * x[0] - s * x[1], s * x[0] + c * x[1], x[2]])
+def _cross(x, y):
+    """x × y, each a vector (three (n,) arrays or floats)."""
+    return (x[1] * y[2] - x[2] * y[1], x[2] * y[0] - x[0] * y[2], x[0] * y[1] - x[1] * y[0])
 
 
-def _rot_z_t(x: NDArray[np.float64], c: NDArray[np.float64], s: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Rz(q)^T x for (3, n) vectors."""
-    return np.stack([c * x[0] + s * x[1], -s * x[0] + c * x[1], x[2]])
+def _mat(R: NDArray[np.float64], x):
+    """R (3, 3) times the vector x."""
+    return tuple(R[r, 0] * x[0] + R[r, 1] * x[1] + R[r, 2] * x[2] for r in range(3))
+
+
+def _mat_t(R: NDArray[np.float64], x):
+    """R^T x."""
+    return tuple(R[0, r] * x[0] + R[1, r] * x[1] + R[2, r] * x[2] for r in range(3))
+
+
+def _rot_z(x, c: NDArray[np.float64], s: NDArray[np.float64]):
+    """Rz(q) x, c = cos q, s = sin q (n,)."""
+    return (c * x[0] - s * x[1], s * x[0] + c * x[1], x[2])
+
+
+def _rot_z_t(x, c: NDArray[np.float64], s: NDArray[np.float64]):
+    """Rz(q)^T x."""
+    return (c * x[0] + s * x[1], -s * x[0] + c * x[1], x[2])
 
 
 def manipulability_batch(Q: ArrayLike) -> NDArray[np.float64]:

@@ -246,7 +246,7 @@ def test_rnea_gravity_and_payload(rig, model, safe_q):
     assert sum(i.mass for i in pm.inertias) == pytest.approx(3.761 + 8.058 + 2.846 + 1.37 + 1.3 + 0.365 + 0.26)
 
 
-@pytest.mark.parametrize("n", [5, 600])  # Pinocchio per sample, and the numpy Newton-Euler
+@pytest.mark.parametrize("n", [5, 700])  # Pinocchio per sample, and the numpy Newton-Euler
 def test_rnea_batch_equals_single(model, n):
     rng = np.random.default_rng(SEED)
     Q, QD, QDD = random_q(rng, n), 3 * rng.normal(size=(n, 6)), 30 * rng.normal(size=(n, 6))
