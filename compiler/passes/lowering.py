@@ -51,7 +51,13 @@ class _Builder:
     fk: object  # q (6,) -> TCP pose (6,): where a joint move leaves the tool
     tick: int = 0
     q: np.ndarray | None = None
-    pose: np.ndarray | None = None
+    _pose: np.ndarray | None = None  # where the tool is; after a movej, found from q when first needed
+
+    @property
+    def pose(self) -> np.ndarray:
+        if self._pose is None:
+            self._pose = self.fk(self.q)
+        return self._pose
 
     def mark(self, note: int, event: int, label: str) -> None:
         self.instrs.append(Mark(self.tick, note, event, label))
@@ -74,7 +80,7 @@ class _Builder:
                                     a, v, label))
         self.tick = end_tick
         self.q = q
-        self.pose = pose if pose is not None else self.fk(q)
+        self._pose = pose
 
     def wait(self, end_tick: int, label: str) -> None:
         if end_tick > self.tick:
