@@ -117,7 +117,11 @@ def read_midi(path: str | Path, *, track: str | None = None, chords: str = "erro
         data = Path(path).read_bytes()
     except OSError as exc:
         raise MidiError(f"cannot read file: {exc.strerror or exc}", path=p) from None
-    mid = _parse(data, p)
+    digest = hashlib.sha256(data).hexdigest()
+    mid = _PARSED.get(digest) or _parse(data, p)
+    _PARSED[digest] = mid
+    while len(_PARSED) > _PARSED_KEPT:
+        del _PARSED[next(iter(_PARSED))]
     diags: list[Diagnostic] = []
     tempo_changes: list[tuple[int, int]] = []
     sigs: list[tuple[int, int, int]] = []
@@ -166,11 +170,17 @@ def read_midi(path: str | Path, *, track: str | None = None, chords: str = "erro
              for k, v in sorted(parts_by_key.items()) if v]
     part = _choose_part(parts, track, p, mid.type)
     notes = _monophonic(part.notes, tempo, meter, chords, tempo_scale, p, diags)
-    score = Score(source_path=p, source_sha256=hashlib.sha256(data).hexdigest(), title=title,
+    score = Score(source_path=p, source_sha256=digest, title=title,
                   track=part.number, track_name=part.name if mid.type == 1 else names.get(0, ""),
                   notes=notes, tempo_scale=tempo_scale,
                   time_signatures=tuple(TimeSignature(t / mid.ticks_per_beat, n, d) for t, n, d in sigs_sorted))
     return score, diags
+
+
+# Parsed files by the SHA-256 of their bytes (read only): a tempo search reads its score once
+# per trial tempo, and a changed file has another digest.
+_PARSED: dict[str, mido.MidiFile] = {}
+_PARSED_KEPT = 4
 
 
 def _parse(data: bytes, path: str) -> mido.MidiFile:
