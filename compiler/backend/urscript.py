@@ -93,7 +93,7 @@ def environment() -> jinja2.Environment:
 
 @dataclass(frozen=True, slots=True)
 class _Op:
-    """A flattened instruction for the template: `op` selects the macro."""
+    """A flattened instruction for the template: `op` selects its branch."""
 
     op: str
     args: dict
@@ -125,7 +125,7 @@ def render(prog: MotionProgram, header: list[tuple[str, str]], events, notes, di
     text = tmpl.render(
         name=prog.name, header_version=HEADER_VERSION, header=header, events=events, notes=notes,
         tcp=fmt_pose(prog.tcp_pose), payload_kg=fmt_num(prog.payload_kg), cog=fmt_vec(prog.payload_cog_m),
-        reg_note=REGISTER_NOTE_INDEX, reg_event=REGISTER_EVENT, ops=_ops(prog),
+        reg_note=REGISTER_NOTE_INDEX, reg_event=REGISTER_EVENT, ops=[(o.op, o.args) for o in _ops(prog)],
     )
     text = seal(text)
     _check_structure(text)
