@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -75,18 +76,38 @@ class Segment:
     duration_s: float  # on the controller's tick grid
     label: str
     ramp_fraction: float  # of duration_s spent accelerating (and again decelerating)
-    # minimum time of the segment's path at the full limits: TOPP-RA's for a movel, the closed
-    # form of the straight joint line (TCP speed limit included) for a movej
+    # minimum time of the segment's path at the full limits: the closed form of the straight joint
+    # line (TCP speed limit included) for a movej; for a movel TOPP-RA's, found from its IK path
+    # path_rad (n, 6) only when a plan's bound is asked for (the sizing rounds never ask)
     min_time_s: float | None = None
+    path_rad: np.ndarray | None = None
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class TransitionPlan:
+    """A transition's segments; its lower bound is completed (TOPP-RA on its straight tool moves)
+    the first time it is read."""
+
     segments: tuple[Segment, ...]
     duration_s: float
-    lower_bound_s: float | None
+    known_bound_s: float  # the segments' minimum times known when planned
     lift_m: float
     min_clearance_m: float | None  # hair to strings while moving across (None: no cello geometry)
+    limits: JointLimits | None = None
+    solves: list | None = None  # the planner's TOPP-RA count, [int]
+
+    @cached_property
+    def lower_bound_s(self) -> float:
+        """Minimum time [s] of the transition's path at the full limits."""
+        bound = self.known_bound_s
+        for sg in self.segments:
+            if sg.min_time_s is None and sg.path_rad is not None:
+                bound += min_duration_s(sg.path_rad, self.limits)
+                self.solves[0] += 1
+        if self.duration_s < bound - 1e-9:
+            raise KinematicsError(f"internal: a transition planned in {self.duration_s:.3f} s, below its bound "
+                                  f"{bound:.3f} s")
+        return bound
 
 
 @dataclass
@@ -102,7 +123,7 @@ class Planner:
     _q_frog: dict[String, np.ndarray] = field(default_factory=dict)
     _checked_lines: set = field(default_factory=set)
     _cache: dict = field(default_factory=dict)
-    toppra_solves: int = 0
+    _solves: list = field(default_factory=lambda: [0])
     line_manipulability: dict = field(default_factory=dict)  # String -> smallest |det J| on its line [m^3]
 
     def __post_init__(self) -> None:
@@ -302,7 +323,7 @@ class Planner:
         total, segs, bound, clearance, lift, _ = best
         if total < bound - 1e-9:
             raise KinematicsError(f"internal: {tr.kind.value} planned in {total:.3f} s, below its bound {bound:.3f} s")
-        plan = TransitionPlan(tuple(segs), total, bound, lift, clearance)
+        plan = TransitionPlan(tuple(segs), total, bound, lift, clearance, self._limits, self._solves)
         self._cache[self._key(tr)] = plan
         return plan
 
@@ -501,14 +522,13 @@ class Planner:
         joint accelerations and TCP speed stay within the limits x margin on its IK path.
         q_to: the joint target, or None for the end of the controller's incremental IK path."""
         res = self._tool_path(q_from, pose_to, label)
-        # no profile runs the same path faster than TOPP-RA's, so its time is where T starts
-        t_min = min_duration_s(res.q, self._limits)
-        self.toppra_solves += 1
-        start = max(self.rig.limits.control_period_s, t_min)
-        T, ramp = min(zip(self._shortest_tool_time(q_from, res.q, pose_to, TOOL_RAMP_FRACTIONS, start, label),
+        # TOPP-RA's minimum time (the bound) waits until a plan's bound is read: no trapezoid beats
+        # it, and on the benchmark's 157 tool moves the closed form was 1.07-1.49x of it
+        period = self.rig.limits.control_period_s
+        T, ramp = min(zip(self._shortest_tool_time(q_from, res.q, pose_to, TOOL_RAMP_FRACTIONS, period, label),
                           TOOL_RAMP_FRACTIONS))
         q_end = res.q[-1] if q_to is None else q_to
-        return Segment(MoveKind.MOVEL, q_end, pose_to, self._ticks_up(T), label, ramp, t_min)
+        return Segment(MoveKind.MOVEL, q_end, pose_to, self._ticks_up(T), label, ramp, None, res.q)
 
     def _shortest_tool_time(self, q_from: np.ndarray, q_path: np.ndarray, pose_to: np.ndarray,
                             ramps: tuple[float, ...], start_s: float, label: str) -> list[float]:
@@ -567,7 +587,8 @@ class Planner:
                               f"({ratio:.2f} of the limit): gravity alone is too much here")
 
     def _lower_bound(self, tr: Transition, segs: list[Segment], waypoints: np.ndarray) -> tuple[list[Segment], float]:
-        """(segments made torque-safe, minimum time [s] of the transition's path).
+        """(segments made torque-safe, minimum time [s] of the transition's path as far as known
+        here: straight tool moves add theirs in TransitionPlan.lower_bound_s).
 
         The path is straight joint (or tool) segments, rest to rest; each segment's minimum time
         at the full limits comes with it (see Segment.min_time_s).
@@ -582,11 +603,16 @@ class Planner:
                 seg, slowed = self._torque_safe(qa, seg)
                 if slowed:
                     res = min_time(np.array([qa, qb]), lim, model=self.model, margin=1.0)
-                    self.toppra_solves += 1
+                    self._solves[0] += 1
                     analytic = max(analytic, res.duration_s if res.ok else analytic)
-            bound += analytic
+            if analytic is not None:  # a straight tool move's is found with the plan's bound
+                bound += analytic
             out.append(seg)
         return out, bound
+
+    @property
+    def toppra_solves(self) -> int:
+        return self._solves[0]
 
     @property
     def _limits(self) -> JointLimits:
@@ -617,7 +643,8 @@ class EstimatingTimer:
         self.planner.prepare({self.planner.bucket(tr): self.planner.anchor(tr) for tr in transitions}.values())
 
     def duration_s(self, tr: Transition) -> tuple[float, float | None]:
+        """(the anchor's duration, None): an estimate has no bound."""
         try:
-            return self.planner.duration_s(self.planner.anchor(tr))
+            return self.planner.transition(self.planner.anchor(tr)).duration_s, None
         except CelloccError:
-            return self.planner.duration_s(tr)
+            return self.planner.transition(tr).duration_s, None
