@@ -6,9 +6,11 @@ and returns diagnostics as data; it never chooses an exit status.
 """
 from __future__ import annotations
 
+import gc
 import math
 import statistics
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
@@ -69,9 +71,29 @@ class CompileResult:
     motion: MotionProgram | None = None
 
 
+@contextmanager
+def _no_cycle_collection():
+    """The compile makes and drops hundreds of thousands of small IR objects, all freed by
+    reference counting; the cyclic collector's passes over them cost 5-8 % of a compile. It is
+    paused while compiling and runs again afterwards."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
 def compile_score(score_path: str | Path, opts: CompileOptions = CompileOptions(),
                   on_dump: Callable[[str, str], None] | None = None) -> CompileResult:
     """Compile a MIDI file into a URScript program and its report."""
+    with _no_cycle_collection():
+        return _compile(score_path, opts, on_dump)
+
+
+def _compile(score_path: str | Path, opts: CompileOptions,
+             on_dump: Callable[[str, str], None] | None) -> CompileResult:
     if opts.profile not in PROFILES:
         raise CelloccError(f"unknown profile {opts.profile!r}; valid: {', '.join(PROFILES)}")
     if opts.dump_ir_after is not None and opts.dump_ir_after not in PASS_NAMES:
