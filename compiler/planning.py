@@ -15,7 +15,7 @@ from compiler.errors import CelloccError, Diagnostic, KinematicsError, Level, Ri
 from compiler.ir.common import String
 from compiler.ir.motion import MoveKind
 from compiler.ir.performance import Transition
-from compiler.kinematics.pose import interpolate_pose, pose_to_matrix
+from compiler.kinematics.pose import interpolate_frames, interpolate_pose, pose_to_matrix
 from compiler.kinematics.ur5e import MANIPULABILITY_MIN_M3, UR5eModel
 from compiler.rig import Rig
 from compiler.sim.cello_geometry import CelloGeometry
@@ -516,6 +516,24 @@ class Planner:
         res = self._tool_path(q_from, pose_to, label)
         T = self._shortest_tool_time(q_from, res.q, pose_to, (0.5,), self._ticks_up(min_s), label)[0]
         return Segment(MoveKind.MOVEL, res.q[-1], pose_to, self._ticks_up(T), label, 0.5)
+
+    def tool_moves(self, q_from: np.ndarray, poses_to: np.ndarray, labels: list[str], min_s: float) -> list[Segment]:
+        """`tool_move` for k moves at once, q_from (k, 6) [rad] to poses_to (k, 6): the IK paths in
+        one batch (UR5eModel.ik_paths_batch), and one by one where the batch cannot follow them."""
+        if not len(q_from):
+            return []
+        u = np.linspace(0.0, 1.0, TOOL_PATH_SAMPLES)
+        T = interpolate_frames(self.model.fk_batch(q_from), pose_to_matrix(poses_to), u)
+        path, flips, done = self.model.ik_paths_batch(T, q_from)
+        start = self._ticks_up(min_s)
+        out = []
+        for k, label in enumerate(labels):
+            if not done[k] or flips[k].any():  # raises there, or follows what the batch cannot
+                out.append(self.tool_move(q_from[k], poses_to[k], label, min_s))
+                continue
+            t = self._shortest_tool_time(q_from[k], path[k], poses_to[k], (0.5,), start, label)[0]
+            out.append(Segment(MoveKind.MOVEL, path[k][-1], poses_to[k], self._ticks_up(t), label, 0.5))
+        return out
 
     def _tool_segment(self, q_from: np.ndarray, q_to: np.ndarray | None, pose_to: np.ndarray, label: str) -> Segment:
         """A straight tool move (movel): the shortest trapezoid in tool space whose joint speeds,

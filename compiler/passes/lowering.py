@@ -101,6 +101,34 @@ def _stroke_ends(perf: Performance, pl: Planner) -> dict:
 
 
 @dataclass(frozen=True)
+class _RestLift:
+    """A rest the bow may lift for, from tick to end_tick (on the string at joints q_on, pose on)."""
+
+    tick: int
+    end_tick: int
+    next_note: int
+    q_on: np.ndarray
+    on: np.ndarray
+    up: np.ndarray
+
+    def lowered(self, lift, like: _Builder) -> list:
+        """Its instructions, given the planned lift (a Segment)."""
+        b = _Builder(like.period_s, [], like.fk, self.tick, self.q_on, self.on)
+        nxt, end = self.next_note, self.end_tick
+        # the reseat runs the same straight line back with the same profile: the same time holds
+        up_ticks = down_ticks = round(lift.duration_s / b.period_s)
+        if up_ticks + down_ticks >= end - b.tick:  # the arm cannot lift and reseat in time: stay on the string
+            b.mark(nxt, EVENT_REST, f"rest before note {nxt}")
+            b.wait(end, f"rest before note {nxt}")
+            return b.instrs
+        b.mark(nxt, EVENT_REST_LIFTED, f"rest before note {nxt} (lifted)")
+        b.move(MoveKind.MOVEL, lift.q_target_rad, self.up, b.tick + up_ticks, "rest lift", lift.ramp_fraction)
+        b.wait(end - down_ticks, "rest")
+        b.move(MoveKind.MOVEL, self.q_on, self.on, end, "rest reseat", lift.ramp_fraction)
+        return b.instrs
+
+
+@dataclass(frozen=True)
 class Lower:
     """Needs timing; guarantees back-to-back moves on the tick grid whose starts match the planned times."""
 
@@ -144,6 +172,7 @@ class Lower:
             elif isinstance(item, Transition):
                 self._transition(b, item, at, pl)
 
+        b.instrs = self._rest_lifts(b, pl, rig)
         last = perf.notes[-1]
         b.mark(-1, EVENT_RETREAT, "retreat")
         b.instrs.append(Comment("lift clear and return to the safe pose"))
@@ -201,18 +230,18 @@ class Lower:
         on = b.pose.copy()
         up = on.copy()
         up[:3] += rig.crossing.lift_direction * rig.rests.lift_clearance_m
-        q_on = b.q
-        lift = pl.tool_move(q_on, up, f"lift for the rest before note {nxt}", rig.rests.lift_time_s)
-        # the reseat runs the same straight line back with the same profile: the same time holds
-        up_ticks = down_ticks = round(lift.duration_s / b.period_s)
-        if up_ticks + down_ticks >= end - b.tick:  # the arm cannot lift and reseat in time: stay on the string
-            b.mark(nxt, EVENT_REST, f"rest before note {nxt}")
-            b.wait(end, f"rest before note {nxt}")
-            return
-        b.mark(nxt, EVENT_REST_LIFTED, f"rest before note {nxt} (lifted)")
-        b.move(MoveKind.MOVEL, lift.q_target_rad, up, b.tick + up_ticks, "rest lift", lift.ramp_fraction)
-        b.wait(end - down_ticks, "rest")
-        b.move(MoveKind.MOVEL, q_on, on, end, "rest reseat", lift.ramp_fraction)
+        # the lift's time is planned for all rests at once (_RestLift.lowered); the rest ends reseated
+        b.instrs.append(_RestLift(b.tick, end, nxt, b.q, on, up))
+        b.tick = end
+
+    @staticmethod
+    def _rest_lifts(b: _Builder, pl: Planner, rig: Rig) -> list:
+        """b's instructions with every _RestLift lowered, their lifts planned in one batch."""
+        slots = [ins for ins in b.instrs if isinstance(ins, _RestLift)]
+        lifts = pl.tool_moves(np.array([s.q_on for s in slots]).reshape(-1, 6), np.array([s.up for s in slots]).reshape(-1, 6),
+                              [f"lift for the rest before note {s.next_note}" for s in slots], rig.rests.lift_time_s)
+        lowered = {id(s): s.lowered(lift, b) for s, lift in zip(slots, lifts)}
+        return [x for ins in b.instrs for x in (lowered[id(ins)] if isinstance(ins, _RestLift) else (ins,))]
 
     @staticmethod
     def _transition(b: _Builder, tr: Transition, at, pl: Planner) -> None:
