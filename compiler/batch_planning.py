@@ -1,14 +1,15 @@
 """A round's transitions planned as numpy batches, by the Planner's own rules.
 
-The timing pass meets hundreds of transitions per round, and most are a direct
-joint move above the target string and a reseat: on the 2,000-note benchmark
-nine in ten of the anchors' choices, most of them clear at the rig's own lift.
-Those (an anchor's search for the direct and lift-first families, and each
-transition planned from its anchor's choice of them) are solved, checked for
-clearance and timed here for the whole round at once. Everything else (the
-cartesian family, moves the torque screen slows, errors) is left to the Planner
-one by one. A plan depends only on its transition (see `Planner.transition`),
-so planning in batches gives the plans of planning one by one.
+The timing pass meets hundreds of transitions per round. The anchors' searches
+(every family's lift search in lockstep over the anchors still searching) and
+each transition planned from its anchor's choice are solved, checked for
+clearance and timed here for the whole round at once: IK on all eight
+branches, the incremental IK of straight tool moves (UR5eModel.ik_paths_batch),
+the sampled clearance, joint-segment timing and the torque screen. Left to the
+Planner one by one: timing the cartesian family's straight tool move, moves the
+torque screen slows, tool paths the batch cannot follow, and errors. A plan
+depends only on its transition (see `Planner.transition`), so planning in
+batches gives the plans of planning one by one (tests/core/test_batch_planning.py).
 """
 
 from __future__ import annotations
