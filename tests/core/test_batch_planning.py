@@ -104,3 +104,23 @@ def test_batched_clearance_and_timing_equal_the_planners(rig):
                 assert batch.min_time_s == pytest.approx(one.min_time_s, rel=1e-12)
                 assert bp._torque_ok(pl, qa[None], [batch])[0] == (pl._torque_ratio(qa, one) <= 0.95)
                 qa = q_to
+
+
+def test_tool_moves_together_equal_one_by_one(rig):
+    """Rest lifts (straight up off the string) planned in one batch, as the lowering does."""
+    pl = Planner(rig, "default")
+    q, poses = [], []
+    for k, s in enumerate(String):
+        for u in (0.0, 0.35, 0.7, 1.0):
+            q.append(pl.q_at(pl.pose_on(s, u), pl.q_ref(s), "seated"))
+            up = pl.pose_on(s, u).copy()
+            up[:3] += rig.crossing.lift_direction * rig.rests.lift_clearance_m * (1 + k)
+            poses.append(up)
+    labels = [f"lift {i}" for i in range(len(q))]
+    batch = pl.tool_moves(np.array(q), np.array(poses), labels, rig.rests.lift_time_s)
+    for qa, pose, label, sg in zip(q, poses, labels, batch):
+        one = pl.tool_move(qa, pose, label, rig.rests.lift_time_s)
+        assert (sg.kind, sg.duration_s, sg.ramp_fraction, sg.label) == (one.kind, one.duration_s, one.ramp_fraction,
+                                                                           one.label)
+        assert np.allclose(sg.q_target_rad, one.q_target_rad, rtol=0.0, atol=1e-9)
+        assert np.array_equal(sg.pose_target, one.pose_target)
