@@ -173,12 +173,15 @@ def _size_and_time(bowed: Performance, bow_time, timer, rig: Rig, opts: CompileO
 
 
 def _plan(score_path, opts: CompileOptions, rig: Rig, bowings, planner: Planner, diags: list[Diagnostic],
-          after: Callable[[str, object, float], None], exact: bool = True) -> tuple[Score, Performance]:
+          after: Callable[[str, object, float], None], exact: bool = True,
+          sized: dict | None = None) -> tuple[Score, Performance]:
     """Frontend and performance passes up to timing, verified after each pass (the estimated
     sizing rounds' IR only yields bow times, and is not).
 
     exact=False returns the last estimated round, unverified, for the tempo search's
-    lateness (which it confirms with an exact, verified plan)."""
+    lateness (which it confirms with an exact, verified plan). sized: the tempo search's
+    {tempo scale: bow times the sizing rounds ended with}, filled here and read by an exact
+    plan at a scale already tried (the rounds are deterministic, so it is their result)."""
     t0 = time.perf_counter()
     score, fe_diags = read_midi(score_path, track=opts.track, chords=opts.chords, tempo_scale=opts.tempo_scale)
     diags += fe_diags
@@ -198,7 +201,8 @@ def _plan(score_path, opts: CompileOptions, rig: Rig, bowings, planner: Planner,
     bow_time: tuple[float, ...] | None = None
     round_diags: list[Diagnostic] = []
     estimate = EstimatingTimer(planner)
-    for k in range(MAX_SIZING_ROUNDS):
+    known = sized is not None and exact and opts.tempo_scale in sized
+    for k in range(0 if known else MAX_SIZING_ROUNDS):
         final = k == MAX_SIZING_ROUNDS - 1
         # estimated rounds only find bow times (and the tempo search's lateness, confirmed exactly later)
         perf = _size_and_time(bowed, bow_time, estimate, rig, opts, after, [], verify=False)
@@ -207,6 +211,10 @@ def _plan(score_path, opts: CompileOptions, rig: Rig, bowings, planner: Planner,
         if final or converged:
             break
         bow_time = new
+    if known:
+        bow_time = sized[opts.tempo_scale]
+    elif sized is not None:
+        sized[opts.tempo_scale] = bow_time
     if exact:
         perf = _size_and_time(bowed, bow_time, planner, rig, opts, after, round_diags)
     diags += round_diags
@@ -223,13 +231,14 @@ def suggest_tempo_scale(score_path, opts: CompileOptions, rig: Rig, bowings, pla
     bisected to the hundredth on estimated transition times, and the answer is
     confirmed with exact ones (at most MAX_TEMPO_TRIALS plans in all)."""
     trials = 0
+    sized: dict[float, tuple[float, ...] | None] = {}
 
     def on_time(scale: float, exact: bool = False) -> tuple[bool, float]:
         nonlocal trials
         trials += 1
         trial = replace(opts, tempo_scale=scale, dump_ir_after=None)
         try:
-            _, perf = _plan(score_path, trial, rig, bowings, planner, [], lambda *a: None, exact=exact)
+            _, perf = _plan(score_path, trial, rig, bowings, planner, [], lambda *a: None, exact=exact, sized=sized)
         except CelloccError:  # the slower tempo fails in another way: not an answer
             return False, scale * 0.9
         s = summarise(perf, rig)
