@@ -48,7 +48,7 @@ def plan_batch(pl: Planner, transitions: Iterable[Transition]) -> None:
     for tr in transitions:
         key = pl._key(tr)
         if key not in pl._cache and key not in todo:
-            todo[key] = tr
+            todo[key] = pl.canonical(tr)
     if not todo:
         return
     anchors: dict[tuple, Transition] = {}
@@ -75,17 +75,15 @@ def _search_anchors(pl: Planner, anchors: list[Transition]) -> None:
                               np.array([pl.q_ref(a.from_string) for a in anchors]))
     idx = [i for i in range(len(anchors)) if reached[i]]
     base = pl.rig.crossing.clearance_m
-    found: dict[str, dict] = {}
-    timed: dict[str, dict] = {}
     best: dict[int, tuple | None] = dict.fromkeys(idx)
     searching = idx
     for family in FAMILIES:  # each family where the ones before have not cleared at the rig's lift
-        found[family] = _lift_search(pl, anchors, q_from, searching, family)
-        screened = {i: cand for i, cand in found[family].items()
+        found = _lift_search(pl, anchors, q_from, searching, family)
+        screened = {i: cand for i, cand in found.items()
                     if best[i] is None or pl._analytic_time([q_from[i]] + [m[1] for m in cand[1]]) < best[i][0]}
-        timed[family] = _timed(pl, anchors, q_from, screened, family)
+        timed = _timed(pl, anchors, q_from, screened, family)
         for i in searching:
-            t = timed[family].get(i)
+            t = timed.get(i)
             if t is not None and (best[i] is None or t[0] < best[i][0]):
                 best[i] = t
             elif i in screened and t is None:  # timing failed: as one by one, no choice here
@@ -325,12 +323,15 @@ def _joint_segments(pl: Planner, qa: np.ndarray, qb: np.ndarray, label: str) -> 
     dq = np.abs(delta)
     lead = dq.max(axis=1)
     moving = dq > 1e-12
-    safe_dq = np.where(moving, dq, 1.0)
+    moving[~moving.any(axis=1)] = True  # a row that stands still
+    safe_dq = np.where(moving, np.maximum(dq, 1e-12), 1.0)
     v_per = np.where(moving, lim.joint_speed_max_rad_s / safe_dq, np.inf).min(axis=1)  # of the path parameter
     a_per = np.where(moving, lim.joint_accel_max_rad_s2 / safe_dq, np.inf).min(axis=1)
-    v_joint, a_joint = lead * v_per, lead * a_per
+    still = lead < MIN_DISTANCE  # a wait: its numbers below are finite and unused
+    lead_s = np.where(still, 1.0, lead)
+    v_joint, a_joint = lead_s * v_per, lead_s * a_per
     s = np.linspace(0.0, 1.0, TCP_GAIN_SAMPLES)
-    direction = delta / np.where(lead < MIN_DISTANCE, 1.0, lead)[:, None]
+    direction = delta / lead_s[:, None]
     Q = qa[:, None, :] + s[None, :, None] * delta[:, None, :]
     gain = np.linalg.norm(pl.model.tcp_velocity_batch(Q.reshape(-1, 6), np.repeat(direction, len(s), axis=0)),
                           axis=1).reshape(len(qa), len(s))
@@ -338,8 +339,6 @@ def _joint_segments(pl: Planner, qa: np.ndarray, qb: np.ndarray, label: str) -> 
     v_tcp_min = v_tcp.min(axis=1)
     v = np.minimum(v_joint, v_tcp_min) * PLAN_MARGIN
     a = a_joint * PLAN_MARGIN
-    still = lead < MIN_DISTANCE
-    lead_s = np.where(still, 1.0, lead)
     t_min = trapezoid_time(lead_s, v, a)
     t_ramp = np.where(lead_s >= v * v / a, v / a, t_min / 2)
     capped = v_tcp_min < v_joint

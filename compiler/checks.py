@@ -187,7 +187,7 @@ def _tool_move_peaks(prog: MotionProgram, pl: Planner, period_s: float, starts: 
                      strokes: dict) -> dict[int, tuple[np.ndarray, np.ndarray, float, np.ndarray, int]]:
     """{instruction index: (peak |qd| (6,), peak |qdd| (6,), TCP speed, peak |tau| (6,), branch flips)}
     of the straight tool moves that are not strokes, sampled in one batch as `_sample_move` (those
-    the batched IK path cannot follow are sampled one by one)."""
+    the batched IK path cannot follow are sampled one by one; where that raises, the error)."""
     idx = [i for i in starts if prog.instrs[i].kind is MoveKind.MOVEL and i not in strokes]
     if not idx:
         return {}
@@ -199,8 +199,12 @@ def _tool_move_peaks(prog: MotionProgram, pl: Planner, period_s: float, starts: 
     T = interpolate_frames(pose_to_matrix(pose0), pose_to_matrix(target), u)
     q, flips, done = pl.model.ik_paths_batch(T, np.array([starts[i][0] for i in idx]))
     out = {}
-    for k in np.flatnonzero(~done):  # one by one, as ik_path decides (or raises) there
-        sm = _sample_move(moves[k], *starts[idx[k]], pl)
+    for k in np.flatnonzero(~done):  # one by one, as ik_path decides there
+        try:
+            sm = _sample_move(moves[k], *starts[idx[k]], pl)
+        except KinematicsError as exc:  # raised by check_motion at this move, with its place
+            out[idx[k]] = exc
+            continue
         tau = np.abs(pl.model.rnea_batch(sm.q, sm.qd, sm.qdd)).max(0)
         out[idx[k]] = (np.abs(sm.qd).max(0), np.abs(sm.qdd).max(0), sm.tcp_speed_m_s, tau, sm.branch_flips)
     rows = np.flatnonzero(done)
@@ -260,6 +264,8 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig) 
             if i in joint_moves:
                 qd_m, qdd_m, tcp, tau = joint_moves[i]
             else:
+                if isinstance(tool_moves[i], KinematicsError):
+                    raise KinematicsError(f"{ins.label}: {tool_moves[i].message}", where=_where(perf, note))
                 qd_m, qdd_m, tcp, tau, flips = tool_moves[i]
                 if flips:
                     raise KinematicsError(f"{ins.label}: the IK branch flips along this straight move",

@@ -115,10 +115,8 @@ def _compile(score_path: str | Path, opts: CompileOptions,
     score, perf = _plan(score_path, opts, rig, bowings, planner, diags, after)
     summary = summarise(perf, rig)
     held_scale: float | None = opts.tempo_scale
-    n_planner_diags = len(planner.diags)
     if summary.late_notes:
         scale = held_scale = suggest_tempo_scale(score_path, opts, rig, bowings, planner, summary)
-        del planner.diags[n_planner_diags:]  # the trial plans' places are not the program's
         late = summary.late
         hint = (f"every onset holds at --tempo-scale {_fmt_scale(scale)}" if scale is not None
                 else f"no tempo scale down to {MIN_TEMPO_SCALE:g} holds every onset")
@@ -138,7 +136,7 @@ def _compile(score_path: str | Path, opts: CompileOptions,
     prog = replace(prog, name=urscript.program_name(Path(score_path).stem))
     prog.verify()
     after("lowering", prog, t0)
-    diags += planner.diags
+    diags += planner.lift_diagnostics(perf.transitions)  # only where the program lifts
 
     if opts.dump_ir_after is not None:
         text = dump(latest[opts.dump_ir_after])

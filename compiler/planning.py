@@ -119,7 +119,6 @@ class Planner:
     checks: bool = True  # False only for benchmarks: no clearance or torque verification
     model: UR5eModel = field(init=False)
     geometry: CelloGeometry | None = field(init=False)
-    diags: list[Diagnostic] = field(default_factory=list)
     _q_frog: dict[String, np.ndarray] = field(default_factory=dict)
     _checked_lines: set = field(default_factory=set)
     _cache: dict = field(default_factory=dict)
@@ -209,12 +208,24 @@ class Planner:
                 mid = 0.5 * (lo + hi)
                 lo, hi = (mid, hi) if ok(mid) else (lo, mid)
             vec = direction * lo
-            self.diags.append(Diagnostic(
+            self._cache[("lift-clipped", s, round(u, 6))] = Diagnostic(
                 Level.WARNING, "paper-lift-clipped",
                 f"the paper's {length:.2f} m lift is out of reach from {s.value} at u={u:.2f}: lifted "
-                f"{lo:.3f} m along it ({margin * 1000:.0f} mm reach margin)"))
+                f"{lo:.3f} m along it ({margin * 1000:.0f} mm reach margin)")
         self._cache[key] = vec
         return vec
+
+    def lift_diagnostics(self, transitions) -> list[Diagnostic]:
+        """The clipped lifts (profile paper) at the places these transitions leave and land, once
+        each: the sizing rounds and trial plans lift at places the program never visits."""
+        out, seen = [], set()
+        for tr in transitions:
+            for place in ((tr.from_string, round(tr.u_from, 6)), (tr.to_string, round(tr.u_to, 6))):
+                d = self._cache.get(("lift-clipped",) + place)
+                if d is not None and place not in seen:
+                    seen.add(place)
+                    out.append(d)
+        return out
 
     def lifted(self, s: String, u: float, clearance_m: float | None = None) -> np.ndarray:
         p = self.pose_on(s, u).copy()
@@ -238,15 +249,28 @@ class Planner:
         round's transitions at once by the same rules.
         """
         key = self._key(tr)
-        if key not in self._cache:
-            choice = self.anchor_choice(tr)
+        if key in self._cache:
+            return self._cache[key]
+        tr = self.canonical(tr)
+        if self.profile != "default":  # one path family, whatever the lift: nothing to choose
+            return self._finish(tr, self._search(tr, self.q_from(tr)))
+        choice = self.anchor_choice(tr)
         if key in self._cache:  # the anchor itself: planned by its search
             return self._cache[key]
+        if self._key(self.anchor(tr)) == key:  # the anchor, whose full search found nothing
+            return self._finish(tr, None)
         q_from = self.q_from(tr)
         best = None if choice is None else self._from_choice(tr, q_from, choice)
         if best is None:
             best = self._search(tr, q_from)
         return self._finish(tr, best)
+
+    @staticmethod
+    def canonical(tr: Transition) -> Transition:
+        """tr with its bow places rounded as the memo's key rounds them: transitions that share a
+        plan are planned (and bucketed) at the same places, whichever comes first."""
+        u_from, u_to = round(tr.u_from, 9), round(tr.u_to, 9)
+        return tr if (u_from, u_to) == (tr.u_from, tr.u_to) else tr.at(u_from, u_to)
 
     def prepare(self, transitions) -> None:
         """Plan every transition of a round not planned yet, the common cases as numpy batches."""
@@ -259,12 +283,12 @@ class Planner:
     def bucket(self, tr: Transition) -> tuple:
         """The REUSE_RADIUS-wide cells of the bow both ends of tr fall in, with its strings."""
         return ("choice", self.profile, tr.from_string, tr.to_string,
-                round(tr.u_from / REUSE_RADIUS), round(tr.u_to / REUSE_RADIUS))
+                round(round(tr.u_from, 9) / REUSE_RADIUS), round(round(tr.u_to, 9) / REUSE_RADIUS))
 
     def anchor(self, tr: Transition) -> Transition:
         """The transition between the same strings at the centres of tr's bucket."""
-        return tr.at(min(1.0, round(tr.u_from / REUSE_RADIUS) * REUSE_RADIUS),
-                     min(1.0, round(tr.u_to / REUSE_RADIUS) * REUSE_RADIUS))
+        _, _, _, _, i_from, i_to = self.bucket(tr)
+        return tr.at(min(1.0, i_from * REUSE_RADIUS), min(1.0, i_to * REUSE_RADIUS))
 
     def anchor_choice(self, tr: Transition) -> tuple[str, float] | None:
         """(family, lift) of the full search at tr's anchor (memoised per bucket, the anchor's plan

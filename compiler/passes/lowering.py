@@ -211,8 +211,8 @@ class Lower:
             else:
                 try:
                     q = pl.model.ik_near_raw(raw, valid, b.q)
-                except KinematicsError as exc:
-                    raise KinematicsError(f"note {n.index}: {exc.message}", where=n.where) from None
+                except KinematicsError:  # out of reach: ik_near says where and how far
+                    q = pl.q_at(pose, b.q, f"note {n.index}", n.where)
             b.move(MoveKind.MOVEL, q, pose, at(end_s), f"note {n.index} stroke {i}",
                    STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S)
             t = end_s

@@ -124,3 +124,18 @@ def test_tool_moves_together_equal_one_by_one(rig):
                                                                            one.label)
         assert np.allclose(sg.q_target_rad, one.q_target_rad, rtol=0.0, atol=1e-9)
         assert np.array_equal(sg.pose_target, one.pose_target)
+
+
+def test_places_within_the_memos_rounding_share_one_plan_in_either_order(rig):
+    """u = 0.025 and 0.025 + 1e-10 share a memo key; they must share the bucket and anchor too,
+    or whichever is planned first decides the other's plan."""
+    a = Transition(TransitionKind.CROSSING, String.G, String.C, 0.025, 0.025, 1)
+    b = Transition(TransitionKind.CROSSING, String.G, String.C, 0.025 + 1e-10, 0.025 + 1e-10, 2)
+    first, second = Planner(rig, "default"), Planner(rig, "default")
+    first.prepare([a, b])
+    second.prepare([b, a])
+    assert first.bucket(a) == first.bucket(b)
+    for tr in (a, b):
+        assert _same(first.transition(tr), second.transition(tr))
+    alone = Planner(rig, "default")
+    assert _same(alone.transition(b), first.transition(a), atol=1e-9)  # one by one: vectorised ulps aside

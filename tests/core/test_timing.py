@@ -100,6 +100,11 @@ def test_paper_profile_lifts_by_delta_out_where_the_arm_reaches():
     default = compile_score(ROOT / "scores" / "twinkle.mid", CompileOptions())
     clipped = [d for d in paper.diagnostics if d.code == "paper-lift-clipped"]
     assert clipped and "0.51 m lift is out of reach" in clipped[0].message
+    # only where the program leaves or lands on a string (not where the sizing rounds looked)
+    places = {f"from {s.value} at u={u:.2f}:" for t in paper.performance.transitions
+              for s, u in ((t.from_string, t.u_from), (t.to_string, t.u_to))}
+    assert all(any(p in d.message for p in places) for d in clipped)
+    assert len({d.message for d in clipped}) == len(clipped)
     assert paper.report["crossing_time_s"]["median"] > 2 * default.report["crossing_time_s"]["median"]
     assert paper.report["late_notes"] > 0 and paper.report["max_tempo_scale"] < 1
     assert paper.report["profile"] == "paper" and "# profile: paper" in paper.script
