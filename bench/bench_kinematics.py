@@ -50,6 +50,10 @@ def main() -> None:
     print(f"ik_near_batch(2000) {median_s(lambda: model.ik_near_batch(T, Q), 20) / len(Q) * 1e6:8.2f} us/pose")
     print(f"jacobian single     {median_s(lambda: model.jacobian(Q[0]), 2000) * 1e6:8.1f} us")
     print(f"rnea single         {median_s(lambda: model.rnea(Q[0], Q[1], Q[2]), 2000) * 1e6:8.1f} us")
+    print(f"rnea_batch (2000)   {median_s(lambda: model.rnea_batch(Q, Q, Q), 20) / len(Q) * 1e6:8.2f} us/sample")
+    print(f"tcp_velocity (2000) {median_s(lambda: model.tcp_velocity_batch(Q, Q), 20) / len(Q) * 1e6:8.2f} us/sample")
+    print(f"points_batch (2000) {median_s(lambda: model.points_batch(Q, np.zeros((2, 3))), 20) / len(Q) * 1e6:8.2f} "
+          "us/pose (2 points)")
 
     stroke = interpolate_pose(a["frog"], a["tip"], np.linspace(0.0, 1.0, 200))
     q_frog = model.ik_near(a["frog"], safe)
