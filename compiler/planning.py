@@ -45,10 +45,10 @@ SEATED_TOLERANCE_M = 0.0005
 LIFT_STEP_M = 0.004
 MAX_LIFT_M = 0.12
 CLEARANCE_SAMPLES = 97
-# A transition takes the path family and lift of a searched one this close (fraction of the
-# bow, at both ends) between the same strings; the sizing rounds' estimates plan one
-# transition per bucket of this width.
-REUSE_RADIUS = 0.05
+# Width of the bow's cells (a fraction of the bow, at both ends of a transition): every transition
+# in a cell takes the path family and lift of a full search at the cell's centre (its anchor),
+# and the sizing rounds time it as the anchor's plan.
+ANCHOR_CELL = 0.05
 TOOL_PATH_SAMPLES = 61
 # Planned motions use this fraction of the rig's speed and acceleration limits.
 PLAN_MARGIN = 0.95
@@ -281,14 +281,14 @@ class Planner:
         return ("tr", self.profile, tr.from_string, tr.to_string, round(tr.u_from, 9), round(tr.u_to, 9))
 
     def bucket(self, tr: Transition) -> tuple:
-        """The REUSE_RADIUS-wide cells of the bow both ends of tr fall in, with its strings."""
+        """The ANCHOR_CELL-wide cells of the bow both ends of tr fall in, with its strings."""
         return ("choice", self.profile, tr.from_string, tr.to_string,
-                round(round(tr.u_from, 9) / REUSE_RADIUS), round(round(tr.u_to, 9) / REUSE_RADIUS))
+                round(round(tr.u_from, 9) / ANCHOR_CELL), round(round(tr.u_to, 9) / ANCHOR_CELL))
 
     def anchor(self, tr: Transition) -> Transition:
         """The transition between the same strings at the centres of tr's bucket."""
         _, _, _, _, i_from, i_to = self.bucket(tr)
-        return tr.at(min(1.0, i_from * REUSE_RADIUS), min(1.0, i_to * REUSE_RADIUS))
+        return tr.at(min(1.0, i_from * ANCHOR_CELL), min(1.0, i_to * ANCHOR_CELL))
 
     def anchor_choice(self, tr: Transition) -> tuple[str, float] | None:
         """(family, lift) of the full search at tr's anchor (memoised per bucket, the anchor's plan
@@ -674,7 +674,7 @@ class Planner:
 @dataclass(frozen=True)
 class EstimatingTimer:
     """A TransitionTimer for the sizing rounds and the tempo search: a transition takes the time
-    planned for its anchor (the same strings at the centres of its REUSE_RADIUS bucket of the
+    planned for its anchor (the same strings at the centres of its ANCHOR_CELL bucket of the
     bow; its own, where the anchor has no path). The final round of every compile is timed by
     the Planner itself, exactly."""
 

@@ -112,16 +112,16 @@ def test_paper_profile_lifts_by_delta_out_where_the_arm_reaches():
 
 def test_an_anchors_path_choice_is_close_to_a_fresh_search():
     """Transitions in one bucket of the bow take the path family and lift searched at its centre
-    (REUSE_RADIUS): each is planned and checked exactly, and is within a few ms of what its own
+    (ANCHOR_CELL): each is planned and checked exactly, and is within a few ms of what its own
     full search finds."""
     from compiler.ir.common import String
     from compiler.ir.performance import Transition
-    from compiler.planning import MIN_CLEARANCE_M, REUSE_RADIUS
+    from compiler.planning import ANCHOR_CELL, MIN_CLEARANCE_M
 
     rig = load_rig(default_target())
     pl = Planner(rig, "default")
     for a, b in ((String.A, String.D), (String.D, String.G), (String.G, String.C), (String.C, String.A)):
-        for u in (0.30 - 0.49 * REUSE_RADIUS, 0.29, 0.30, 0.31, 0.30 + 0.49 * REUSE_RADIUS):
+        for u in (0.30 - 0.49 * ANCHOR_CELL, 0.29, 0.30, 0.31, 0.30 + 0.49 * ANCHOR_CELL):
             tr = Transition(TransitionKind.CROSSING, a, b, u, u, 1)
             assert pl.bucket(tr) == pl.bucket(pl.anchor(tr)) and pl.anchor(tr).u_from == pytest.approx(0.30)
             planned = pl.transition(tr)
