@@ -29,6 +29,16 @@ MOVE_SAMPLES = 41
 LINE_SAMPLES = 401
 
 
+def _instants(duration_s, t_accel_s) -> np.ndarray:
+    """Sample times [s] of moves of duration_s and ramps t_accel_s (scalars or (k,)): MOVE_SAMPLES
+    evenly spaced, then the end of the speed-up and the start of the slow-down, where the path
+    acceleration jumps at full speed and |qdd| peaks (an even grid may land on either side of
+    the jump): shape (..., MOVE_SAMPLES + 2), not in order."""
+    T, ta = np.asarray(duration_s, dtype=float), np.asarray(t_accel_s, dtype=float)
+    even = np.linspace(0.0, T, MOVE_SAMPLES, axis=-1)
+    return np.concatenate([even, np.stack([ta * (1.0 - 1e-9), T - ta], axis=-1)], axis=-1)
+
+
 @dataclass(frozen=True, slots=True)
 class MotionCheck:
     max_joint_speed_rad_s: float
@@ -53,7 +63,7 @@ class _LineDerivs:
 
         qd = dq/ds * sd and qdd = dq/ds * sdd + d2q/ds2 * sd^2, sampled in time on the
         controller's profile (the signs of dq/ds are kept, so terms may cancel)."""
-        t = np.linspace(0.0, 1.0, MOVE_SAMPLES)[None, :] * prof.duration_s  # (n, MOVE_SAMPLES)
+        t = _instants(prof.duration_s[:, 0], prof.t_accel_s[:, 0])  # (n, MOVE_SAMPLES + 2)
         sign = np.where(u1 >= u0, 1.0, -1.0)[:, None]
         u = (u0[:, None] + sign * prof.s(t) / self.length_m).ravel()
         grid = np.linspace(0.0, 1.0, LINE_SAMPLES)
@@ -87,7 +97,7 @@ def _bow_places(pl: Planner, s: String, positions_m: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, slots=True)
 class _Sampled:
-    """One straight tool move sampled at MOVE_SAMPLES times through the controller's profile: (n, 6) arrays."""
+    """One straight tool move sampled at `_instants` through the controller's profile: (n, 6) arrays."""
 
     q: np.ndarray
     qd: np.ndarray
@@ -99,9 +109,9 @@ class _Sampled:
 def _sample_move(move: Move, q0: np.ndarray, pose0: np.ndarray, pl: Planner) -> _Sampled:
     """A straight tool move that is not a stroke: the IK path along its line, then the profile along it."""
     T = move.duration_ticks * pl.rig.limits.control_period_s
-    t = np.linspace(0.0, T, MOVE_SAMPLES)
     dist, _ = movel_distance(pose0, move.pose_target)
     prof = move_profile(dist, move.accel, move.speed, T)
+    t = _instants(T, prof.t_accel_s)
     u = np.linspace(0.0, 1.0, MOVE_SAMPLES)
     res = pl.model.ik_path(interpolate_pose(pose0, move.pose_target, u), q0)
     s_grid = u * dist
@@ -214,7 +224,7 @@ def _tool_move_peaks(prog: MotionProgram, pl: Planner, period_s: float, starts: 
     profs = [move_profile(float(d), moves[k].accel, moves[k].speed, moves[k].duration_ticks * period_s)
              for k, d in zip(rows, dist)]
     prof = stack_profiles(profs)
-    t = np.linspace(0.0, prof.duration_s[:, 0], MOVE_SAMPLES, axis=1)  # (k, MOVE_SAMPLES), as one by one
+    t = _instants(prof.duration_s[:, 0], prof.t_accel_s[:, 0])  # as one by one
     per_m = np.where(dist > 0, (MOVE_SAMPLES - 1) / np.where(dist > 0, dist, 1.0), 0.0)[:, None, None]
     d1 = np.gradient(q, axis=1) * per_m  # dq/ds along the uniform path samples
     d2 = np.gradient(d1, axis=1) * per_m
@@ -231,7 +241,7 @@ def _tool_move_peaks(prog: MotionProgram, pl: Planner, period_s: float, starts: 
     q1 = at(d1)
     qt, qd, qdd = at(q), q1 * sd, at(d2) * sd ** 2 + q1 * sdd
     tau = np.abs(pl.model.rnea_batch(qt.reshape(-1, 6), qd.reshape(-1, 6), qdd.reshape(-1, 6)))
-    tau = tau.reshape(len(rows), MOVE_SAMPLES, 6).max(axis=1)
+    tau = tau.reshape(len(rows), t.shape[1], 6).max(axis=1)
     qd_m, qdd_m = np.abs(qd).max(axis=1), np.abs(qdd).max(axis=1)
     for j, k in enumerate(rows):
         out[idx[k]] = (qd_m[j], qdd_m[j], profs[j].cruise_speed, tau[j], int(flips[j].sum()))

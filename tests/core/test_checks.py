@@ -10,7 +10,7 @@ from compiler import checks
 from compiler.driver import CompileOptions, compile_score
 from compiler.ir.motion import Move, MoveKind
 from compiler.motion_model import move_profile, movej_distance, movej_joint_peaks
-from compiler.planning import Planner
+from compiler.planning import Planner, trapezoid_av
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -59,3 +59,20 @@ def test_joint_moves_peak_at_the_profiles_rates(compiled):
         dq = (ins.q_target_rad - q0) / prof.distance
         tcp_one = max(np.linalg.norm(pl.model.jacobian(q0 + prof.s(ti) * dq)[:3] @ (prof.sd(ti) * dq)) for ti in t)
         assert tcp == pytest.approx(tcp_one, rel=1e-9)
+
+
+def test_samples_include_full_speed_with_the_acceleration_still_on():
+    """A stroke's ramps are a quarter of its time: an even 41-sample grid puts a sample exactly on
+    the end of the speed-up, where the acceleration has already switched off, and so never sees
+    the acceleration at full speed, where |qdd| = |dq/ds a + d2q/ds2 v^2| peaks. The check's
+    instants include it (and the start of the slow-down)."""
+    a, v = trapezoid_av(0.3, 1.2, 0.3)  # as the lowering times a stroke: ramps of a quarter
+    prof = move_profile(0.3, a, v, 1.2)
+    assert prof.t_accel_s == pytest.approx(0.3)
+    even = np.linspace(0.0, prof.duration_s, checks.MOVE_SAMPLES)
+    full_and_pushing = (prof.sd(even) >= 0.999 * prof.cruise_speed) & (np.abs(prof.sdd(even)) > 0)
+    t = checks._instants(prof.duration_s, prof.t_accel_s)
+    assert t.shape == (checks.MOVE_SAMPLES + 2,)
+    seen = (prof.sd(t) >= 0.999 * prof.cruise_speed) & np.isclose(prof.sdd(t), prof.accel)
+    assert seen.any() and not (full_and_pushing & (prof.sdd(even) > 0)).any()
+    assert ((prof.sd(t) >= 0.999 * prof.cruise_speed) & (prof.sdd(t) < 0)).any()  # and slowing at full speed
