@@ -16,13 +16,6 @@ from compiler.ir.common import String
 from compiler.ir.motion import MoveKind
 from compiler.ir.performance import Transition, TransitionKind
 from compiler.planning import LIFT_STEP_M, MIN_CLEARANCE_M, Planner
-from compiler.resources import default_target
-from compiler.rig import load_rig
-
-
-@pytest.fixture(scope="module")
-def rig():
-    return load_rig(default_target())
 
 
 def _transitions(n: int, seed: int) -> list[Transition]:

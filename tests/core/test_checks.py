@@ -16,13 +16,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
-def compiled():
+def compiled(rig):
     """etude_tempo: crossings, retakes, rests lifted off the string (straight tool moves)."""
-    result = compile_score(ROOT / "scores" / "etude_tempo.mid", CompileOptions())
-    from compiler.rig import load_rig
-    from compiler.resources import default_target
-
-    return result.motion, Planner(load_rig(default_target()), "default")
+    return compile_score(ROOT / "scores" / "etude_tempo.mid", CompileOptions()).motion, Planner(rig, "default")
 
 
 def test_tool_moves_sampled_together_equal_one_by_one(compiled):
