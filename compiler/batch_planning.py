@@ -30,7 +30,7 @@ from compiler.timing.bounds import capped_line_time, trapezoid_time
 
 
 # Families whose moves are all joint moves, timed here; "cartesian" (a straight tool move
-# across) is found here but timed one by one, with TOPP-RA.
+# across) is found here but timed one by one (Planner.timed).
 BATCHED = ("direct", "lift_first")
 FAMILIES = BATCHED + ("cartesian",)
 LABELS = {"direct": ("across", "reseat"), "lift_first": ("lift", "across", "reseat"),
@@ -81,7 +81,7 @@ def _search_anchors(pl: Planner, anchors: list[Transition]) -> None:
         found = _lift_search(pl, anchors, q_from, searching, family)
         screened = {i: cand for i, cand in found.items()
                     if best[i] is None or pl._analytic_time([q_from[i]] + [m[1] for m in cand[1]]) < best[i][0]}
-        timed = _timed(pl, anchors, q_from, screened, family)
+        timed = _timed(pl, q_from, screened, family)
         for i in searching:
             t = timed.get(i)
             if t is not None and (best[i] is None or t[0] < best[i][0]):
@@ -110,7 +110,7 @@ def _from_choices(pl: Planner, items: list[Transition], q_from: np.ndarray, choi
                            family))
         # not clear at the anchor's lift here: the smallest clear lift of that family
         at.update(_lift_search(pl, items, q_from, [i for i in idx if i not in at], family))
-        for i, best in _timed(pl, items, q_from, at, family).items():
+        for i, best in _timed(pl, q_from, at, family).items():
             _one_by_one(pl, lambda tr=items[i], best=best: pl._finish(tr, best))
 
 
@@ -271,17 +271,17 @@ def _clearance_rows(pl: Planner, trs: list[Transition], ways: list[np.ndarray], 
     return np.where(clear_of_from.any(axis=1), out, d[rows, :, i_from].max(axis=1))
 
 
-def _timed(pl: Planner, items: list[Transition], q_from: np.ndarray, found: dict, family: str) -> dict:
+def _timed(pl: Planner, q_from: np.ndarray, found: dict, family: str) -> dict:
     """{i: (total, segments, bound, clearance, lift, family)} of found joint-move paths, as
     `Planner._time`: vectorised where the torque screen passes, else one by one (where that
     fails, the item is left out)."""
     if not found:
         return {}
-    if family == "cartesian":  # its straight tool move is timed with TOPP-RA, one by one
+    if family == "cartesian":  # its straight tool move is timed one by one
         out = {}
         for i, cand in found.items():
             try:
-                out[i] = _time_one(pl, items[i], q_from[i], cand, family)
+                out[i] = pl.timed(q_from[i], cand, family)
             except CelloccError:
                 pass
         return out
@@ -297,7 +297,7 @@ def _timed(pl: Planner, items: list[Transition], q_from: np.ndarray, found: dict
         lift, _, clearance = found[i]
         if not safe[k]:  # slowed for torque, and bounded by TOPP-RA
             try:
-                out[i] = _time_one(pl, items[i], q_from[i], found[i], family)
+                out[i] = pl.timed(q_from[i], found[i], family)
             except CelloccError:
                 pass
             continue
@@ -307,12 +307,6 @@ def _timed(pl: Planner, items: list[Transition], q_from: np.ndarray, found: dict
             bound += sg.min_time_s
         out[i] = (sum(sg.duration_s for sg in row), row, bound, clearance, lift, family)
     return out
-
-
-def _time_one(pl: Planner, tr: Transition, q_from: np.ndarray, cand, family: str):
-    lift, moves, clearance = cand
-    segs, bound = pl._time(tr, moves, [q_from] + [m[1] for m in moves])
-    return (sum(sg.duration_s for sg in segs), segs, bound, clearance, lift, family)
 
 
 def _joint_segments(pl: Planner, qa: np.ndarray, qb: np.ndarray, label: str) -> list[Segment]:

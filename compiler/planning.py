@@ -325,14 +325,11 @@ class Planner:
             found = self._clear_lift(tr, q_from, family)
             if found is None:
                 continue
-            lift, moves, clearance = found
-            waypoints = [q_from] + [m[1] for m in moves]
             # the closed-form bound screens out candidates that cannot beat the best one
-            if best is None or self._analytic_time(waypoints) < best[0]:
-                segs, bound = self._time(tr, moves, waypoints)
-                total = sum(sg.duration_s for sg in segs)
-                if best is None or total < best[0]:
-                    best = (total, segs, bound, clearance, lift, family)
+            if best is None or self._analytic_time([q_from] + [m[1] for m in found[1]]) < best[0]:
+                timed = self.timed(q_from, found, family)
+                if best is None or timed[0] < best[0]:
+                    best = timed
             if best is not None and best[4] <= self.rig.crossing.clearance_m + 1e-9:
                 break  # cleared at the rig's own lift: a path with more stops is not faster
         return best
@@ -364,11 +361,12 @@ class Planner:
         lower = (self._attempt(tr, q_from, max(self.rig.crossing.clearance_m, lift - LIFT_STEP_M), family)
                  if found is not None and lift > self.rig.crossing.clearance_m + 1e-9 else None)
         found = lower or found or self._clear_lift(tr, q_from, family)
-        if found is None:
-            return None
+        return None if found is None else self.timed(q_from, found, family)
+
+    def timed(self, q_from: np.ndarray, found, family: str):
+        """A found (lift, moves, clearance) timed: (total, segments, bound, clearance, lift, family)."""
         lift, moves, clearance = found
-        waypoints = [q_from] + [m[1] for m in moves]
-        segs, bound = self._time(tr, moves, waypoints)
+        segs, bound = self._time(moves, [q_from] + [m[1] for m in moves])
         return (sum(sg.duration_s for sg in segs), segs, bound, clearance, lift, family)
 
     def _attempt(self, tr: Transition, q_from: np.ndarray, lift: float, family: str):
@@ -455,14 +453,14 @@ class Planner:
         return sum(bang_bang_time(qb - qa, lim.joint_speed_max_rad_s, lim.joint_accel_max_rad_s2)
                    for qa, qb in zip(waypoints, waypoints[1:]))
 
-    def _time(self, tr: Transition, moves, waypoints: list[np.ndarray]) -> tuple[list[Segment], float]:
+    def _time(self, moves, waypoints: list[np.ndarray]) -> tuple[list[Segment], float]:
         segs = []
         for (kind, q_to, pose_to, label), q_a in zip(moves, waypoints):
             if kind is MoveKind.MOVEJ:
                 segs.append(self._joint_segment(q_a, q_to, label))
             else:
                 segs.append(self._tool_segment(q_a, q_to, pose_to, label))
-        return self._lower_bound(tr, segs, np.array(waypoints))
+        return self._lower_bound(segs, np.array(waypoints))
 
     def _clearance(self, tr: Transition, q_from: np.ndarray, moves) -> float | None:
         """Smallest hair-string distance [m] while the bow is off the strings: from the moment the
@@ -628,7 +626,7 @@ class Planner:
         raise KinematicsError(f"{seg.label}: the joint torques stay above the limits however slowly it moves "
                               f"({ratio:.2f} of the limit): gravity alone is too much here")
 
-    def _lower_bound(self, tr: Transition, segs: list[Segment], waypoints: np.ndarray) -> tuple[list[Segment], float]:
+    def _lower_bound(self, segs: list[Segment], waypoints: np.ndarray) -> tuple[list[Segment], float]:
         """(segments made torque-safe, minimum time [s] of the transition's path as far as known
         here: straight tool moves add theirs in TransitionPlan.lower_bound_s).
 
@@ -639,7 +637,7 @@ class Planner:
         lim = self._limits
         bound = 0.0
         out = []
-        for i, (seg, qa, qb) in enumerate(zip(segs, waypoints, waypoints[1:])):
+        for seg, qa, qb in zip(segs, waypoints, waypoints[1:]):
             analytic = seg.min_time_s
             if seg.kind is MoveKind.MOVEJ and self.checks:
                 seg, slowed = self._torque_safe(qa, seg)
