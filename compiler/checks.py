@@ -18,7 +18,7 @@ from compiler.errors import KinematicsError, TimingError, Where
 from compiler.ir.common import String
 from compiler.ir.motion import Mark, MotionProgram, Move, MoveKind
 from compiler.ir.performance import Performance
-from compiler.kinematics.pose import interpolate_frames, interpolate_pose, pose_to_matrix
+from compiler.kinematics.pose import interpolate_frames, pose_to_matrix
 from compiler.motion_model import MoveProfile, move_profile, movel_distance, stack_profiles
 from compiler.planning import Planner
 from compiler.rig import Rig
@@ -95,38 +95,6 @@ def _bow_places(pl: Planner, s: String, positions_m: np.ndarray) -> np.ndarray:
     return np.where(on, along / line.length_m, np.nan)
 
 
-@dataclass(frozen=True, slots=True)
-class _Sampled:
-    """One straight tool move sampled at `_instants` through the controller's profile: (n, 6) arrays."""
-
-    q: np.ndarray
-    qd: np.ndarray
-    qdd: np.ndarray
-    tcp_speed_m_s: float
-    branch_flips: int
-
-
-def _sample_move(move: Move, q0: np.ndarray, pose0: np.ndarray, pl: Planner) -> _Sampled:
-    """A straight tool move that is not a stroke: the IK path along its line, then the profile along it."""
-    T = move.duration_ticks * pl.rig.limits.control_period_s
-    dist, _ = movel_distance(pose0, move.pose_target)
-    prof = move_profile(dist, move.accel, move.speed, T)
-    t = _instants(T, prof.t_accel_s)
-    u = np.linspace(0.0, 1.0, MOVE_SAMPLES)
-    res = pl.model.ik_path(interpolate_pose(pose0, move.pose_target, u), q0)
-    s_grid = u * dist
-    d1 = np.gradient(res.q, s_grid, axis=0) if dist > 0 else np.zeros_like(res.q)
-    d2 = np.gradient(d1, s_grid, axis=0) if dist > 0 else np.zeros_like(res.q)
-    s_t = prof.s(t)
-
-    def at(a: np.ndarray) -> np.ndarray:
-        return np.stack([np.interp(s_t, s_grid, a[:, j]) for j in range(6)], axis=1)
-
-    sd, sdd = prof.sd(t)[:, None], prof.sdd(t)[:, None]
-    q1 = at(d1)
-    return _Sampled(at(res.q), q1 * sd, at(d2) * sd ** 2 + q1 * sdd, prof.cruise_speed, len(res.branch_flips))
-
-
 def _starts(prog: MotionProgram, pl: Planner) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """{instruction index: (joints (6,), TCP pose (6,))} where each move starts."""
     q, pose = prog.q_start_rad, pl.model.fk(prog.q_start_rad)
@@ -196,8 +164,9 @@ def _joint_move_peaks(prog: MotionProgram, pl: Planner, period_s: float,
 def _tool_move_peaks(prog: MotionProgram, pl: Planner, period_s: float, starts: dict,
                      strokes: dict) -> dict[int, tuple[np.ndarray, np.ndarray, float, np.ndarray, int]]:
     """{instruction index: (peak |qd| (6,), peak |qdd| (6,), TCP speed, peak |tau| (6,), branch flips)}
-    of the straight tool moves that are not strokes, sampled in one batch as `_sample_move` (those
-    the batched IK path cannot follow are sampled one by one; where that raises, the error)."""
+    of the straight tool moves that are not strokes, all sampled in one batch: the IK path along
+    each straight line (ik_path where the batch cannot follow it; where that raises, the error),
+    then the controller's profile along it at `_instants`."""
     idx = [i for i in starts if prog.instrs[i].kind is MoveKind.MOVEL and i not in strokes]
     if not idx:
         return {}
@@ -209,22 +178,22 @@ def _tool_move_peaks(prog: MotionProgram, pl: Planner, period_s: float, starts: 
     T = interpolate_frames(pose_to_matrix(pose0), pose_to_matrix(target), u)
     q, flips, done = pl.model.ik_paths_batch(T, np.array([starts[i][0] for i in idx]))
     out = {}
+    n_flips = flips.sum(axis=1)
     for k in np.flatnonzero(~done):  # one by one, as ik_path decides there
         try:
-            sm = _sample_move(moves[k], *starts[idx[k]], pl)
+            res = pl.model.ik_path(T[k], starts[idx[k]][0])
         except KinematicsError as exc:  # raised by check_motion at this move, with its place
             out[idx[k]] = exc
             continue
-        tau = np.abs(pl.model.rnea_batch(sm.q, sm.qd, sm.qdd)).max(0)
-        out[idx[k]] = (np.abs(sm.qd).max(0), np.abs(sm.qdd).max(0), sm.tcp_speed_m_s, tau, sm.branch_flips)
+        q[k], n_flips[k], done[k] = res.q, len(res.branch_flips), True
     rows = np.flatnonzero(done)
     if not rows.size:
         return out
-    q, flips, dist = q[rows], flips[rows], dist[rows]
+    q, n_flips, dist = q[rows], n_flips[rows], dist[rows]
     profs = [move_profile(float(d), moves[k].accel, moves[k].speed, moves[k].duration_ticks * period_s)
              for k, d in zip(rows, dist)]
     prof = stack_profiles(profs)
-    t = _instants(prof.duration_s[:, 0], prof.t_accel_s[:, 0])  # as one by one
+    t = _instants(prof.duration_s[:, 0], prof.t_accel_s[:, 0])
     per_m = np.where(dist > 0, (MOVE_SAMPLES - 1) / np.where(dist > 0, dist, 1.0), 0.0)[:, None, None]
     d1 = np.gradient(q, axis=1) * per_m  # dq/ds along the uniform path samples
     d2 = np.gradient(d1, axis=1) * per_m
@@ -244,7 +213,7 @@ def _tool_move_peaks(prog: MotionProgram, pl: Planner, period_s: float, starts: 
     tau = tau.reshape(len(rows), t.shape[1], 6).max(axis=1)
     qd_m, qdd_m = np.abs(qd).max(axis=1), np.abs(qdd).max(axis=1)
     for j, k in enumerate(rows):
-        out[idx[k]] = (qd_m[j], qdd_m[j], profs[j].cruise_speed, tau[j], int(flips[j].sum()))
+        out[idx[k]] = (qd_m[j], qdd_m[j], profs[j].cruise_speed, tau[j], int(n_flips[j]))
     return out
 
 

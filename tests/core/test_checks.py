@@ -9,7 +9,8 @@ import pytest
 from compiler import checks
 from compiler.driver import CompileOptions, compile_score
 from compiler.ir.motion import Move, MoveKind
-from compiler.motion_model import move_profile, movej_distance, movej_joint_peaks
+from compiler.kinematics.pose import interpolate_pose
+from compiler.motion_model import move_profile, movej_distance, movej_joint_peaks, movel_distance
 from compiler.planning import Planner, trapezoid_av
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -21,6 +22,27 @@ def compiled(rig):
     return compile_score(ROOT / "scores" / "etude_tempo.mid", CompileOptions()).motion, Planner(rig, "default")
 
 
+def _one_move(move, q0, pose0, pl):
+    """One straight tool move sampled on its own: the controller's incremental IK along the line,
+    dq/ds and d2q/ds2 by finite differences, the profile's s(t), sd, sdd at the check's instants."""
+    T = move.duration_ticks * pl.rig.limits.control_period_s
+    dist, _ = movel_distance(pose0, move.pose_target)
+    prof = move_profile(dist, move.accel, move.speed, T)
+    t = checks._instants(T, prof.t_accel_s)
+    u = np.linspace(0.0, 1.0, checks.MOVE_SAMPLES)
+    res = pl.model.ik_path(interpolate_pose(pose0, move.pose_target, u), q0)
+    s_grid = u * dist
+    d1 = np.gradient(res.q, s_grid, axis=0)
+    d2 = np.gradient(d1, s_grid, axis=0)
+
+    def at(a):
+        return np.stack([np.interp(prof.s(t), s_grid, a[:, j]) for j in range(6)], axis=1)
+
+    sd, sdd = prof.sd(t)[:, None], prof.sdd(t)[:, None]
+    q, qd, qdd = at(res.q), at(d1) * sd, at(d2) * sd ** 2 + at(d1) * sdd
+    return qd, qdd, prof.cruise_speed, np.abs(pl.model.rnea_batch(q, qd, qdd)).max(0), len(res.branch_flips)
+
+
 def test_tool_moves_sampled_together_equal_one_by_one(compiled):
     prog, pl = compiled
     period = pl.rig.limits.control_period_s
@@ -29,11 +51,11 @@ def test_tool_moves_sampled_together_equal_one_by_one(compiled):
     batch = checks._tool_move_peaks(prog, pl, period, starts, strokes)
     assert len(batch) >= 10 and not set(batch) & set(strokes)
     for i, (qd, qdd, tcp, tau, flips) in batch.items():
-        one = checks._sample_move(prog.instrs[i], *starts[i], pl)
-        assert np.allclose(qd, np.abs(one.qd).max(0), rtol=1e-8, atol=1e-9)
-        assert np.allclose(qdd, np.abs(one.qdd).max(0), rtol=1e-8, atol=1e-9)
-        assert tcp == pytest.approx(one.tcp_speed_m_s) and flips == one.branch_flips == 0
-        assert np.allclose(tau, np.abs(pl.model.rnea_batch(one.q, one.qd, one.qdd)).max(0), rtol=1e-8)
+        qd_one, qdd_one, tcp_one, tau_one, flips_one = _one_move(prog.instrs[i], *starts[i], pl)
+        assert np.allclose(qd, np.abs(qd_one).max(0), rtol=1e-8, atol=1e-9)
+        assert np.allclose(qdd, np.abs(qdd_one).max(0), rtol=1e-8, atol=1e-9)
+        assert tcp == pytest.approx(tcp_one) and flips == flips_one == 0
+        assert np.allclose(tau, tau_one, rtol=1e-8)
 
 
 def test_joint_moves_peak_at_the_profiles_rates(compiled):

@@ -459,3 +459,32 @@ def test_ik_path_checks_all_branches_where_the_followed_one_nears_another(model,
     res = model.ik_path(model.fk_batch(Q), q0)
     assert calls[0] == 1 and 1 < max(calls[1:]) < len(Q)  # sample 0, then a few samples around the elbow
     assert res.branch_flips == [11]
+
+
+def test_ik_paths_batch_equals_ik_path(model, rig, safe_q):
+    """Many straight tool paths at once: where the batch follows a path, its joints and flips are
+    ik_path's; where it does not (a lost branch, out of reach or limits), ik_path decides."""
+    rng = np.random.default_rng(SEED)
+    fk_q = model.ik_near(pose_to_matrix(rig["strings"]["A"]["frog"]), safe_q)
+    starts, T = [], []
+    for k in range(120):
+        q0 = fk_q + rng.normal(scale=0.3, size=6)
+        q1 = q0 + rng.normal(scale=1.2 if k % 3 == 0 else 0.2, size=6)  # some through singularities
+        starts.append(q0)
+        T.append(pose_to_matrix(interpolate_pose(model.fk(q0), model.fk(q1), np.linspace(0.0, 1.0, 41))))
+    q, flips, done = model.ik_paths_batch(np.array(T), np.array(starts))
+    assert done.sum() >= 60
+    flipped = 0
+    for k in range(len(T)):
+        try:
+            res = model.ik_path(T[k], starts[k])
+        except KinematicsError:
+            assert not done[k]
+            continue
+        if done[k]:
+            assert np.allclose(q[k], res.q, rtol=0.0, atol=1e-12)
+            assert [int(i) + 1 for i in np.flatnonzero(flips[k])] == res.branch_flips
+            flipped += bool(res.branch_flips)
+        else:
+            assert np.isnan(q[k]).all()
+    assert flipped > 0  # the flips are found, not only the smooth paths
