@@ -56,9 +56,9 @@ class Stroke:
     case: SizingCase
 
     def __post_init__(self) -> None:
-        if not (-_EPS <= self.u_start <= 1 + _EPS and -_EPS <= self.u_end <= 1 + _EPS):
-            name, u = ("u_start", self.u_start) if not -_EPS <= self.u_start <= 1 + _EPS else ("u_end", self.u_end)
-            raise IRVerificationError(f"stroke {name} = {u} leaves the bow [0, 1]")
+        for name, u in (("u_start", self.u_start), ("u_end", self.u_end)):
+            if not -_EPS <= u <= 1 + _EPS:
+                raise IRVerificationError(f"stroke {name} = {u} leaves the bow [0, 1]")
         if (self.u_end - self.u_start) * (1 if self.bow is Bow.DOWN else -1) < -_EPS:
             raise IRVerificationError(f"{self.bow.value}-bow stroke runs backwards: {self.u_start} -> {self.u_end}")
         if not 0 < self.share <= 1 + _EPS:

@@ -70,30 +70,26 @@ class SizeStrokes:
         u = 0.0  # the program starts at the frog of the first note's string
         last_bow: Bow | None = None
         bow_len = {s: rig.line(s).length_m for s in {pn.string for pn in perf.notes}}
-        b = rig.bowing
-        limits = (b.finish_tolerance_m, b.min_bow_speed_m_s, b.max_bow_accel_m_s2)
         items = []
         for item in perf.items:
             if not isinstance(item, PerfNote):
                 items.append(item)
                 continue
-            strokes, u, last_bow = self._size_note(item, u, last_bow, limits, bow_len[item.string], perf.profile,
-                                                   diags)
+            strokes, u, last_bow = self._size_note(item, u, last_bow, rig, bow_len[item.string], perf.profile, diags)
             items.append(item.with_strokes(strokes))
         return replace(perf, items=tuple(items))
 
-    def _size_note(self, pn: PerfNote, u: float, last_bow: Bow | None, limits: tuple[float, float, float],
-                   bow_len: float, profile: str, diags: list[Diagnostic]) -> tuple[tuple[Stroke, ...], float, Bow]:
-        finish_tolerance_m, min_bow_speed_m_s, max_bow_accel_m_s2 = limits
-        tol = finish_tolerance_m / bow_len
+    def _size_note(self, pn: PerfNote, u: float, last_bow: Bow | None, rig: Rig, bow_len: float, profile: str,
+                   diags: list[Diagnostic]) -> tuple[tuple[Stroke, ...], float, Bow]:
+        tol = rig.bowing.finish_tolerance_m / bow_len
         written = pn.note.duration_s
         d = written if self.bow_time_s is None else self.bow_time_s[pn.note.index]
         n_bows = max(1, math.ceil(written / DURATION_CAP_S - 1e-9))
-        frac = stroke_fraction(written / n_bows, d / n_bows, bow_len, profile, min_bow_speed_m_s, max_bow_accel_m_s2)
-        mark = pn.bow_mark
-        if mark is BowMark.DOWN:
+        frac = stroke_fraction(written / n_bows, d / n_bows, bow_len, profile, rig.bowing.min_bow_speed_m_s,
+                               rig.bowing.max_bow_accel_m_s2)
+        if pn.bow_mark is BowMark.DOWN:
             bow = Bow.DOWN
-        elif mark is BowMark.UP:
+        elif pn.bow_mark is BowMark.UP:
             bow = Bow.UP
         else:
             bow = Bow.DOWN if last_bow is None else last_bow.flipped()
