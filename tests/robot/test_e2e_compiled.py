@@ -32,10 +32,13 @@ def test_twinkle_on_the_emulator(emulator_process, tmp_path, capsys):
         rows = [dict(zip(columns, r)) for r in reader]
     assert tuple(columns[: len(PAPER_COLUMNS)]) == PAPER_COLUMNS and tuple(columns) == COLUMNS
 
-    # Rows: one per RTDE period over the whole program (plus a few before and after it).
+    # Rows: one per RTDE period on the robot's clock, over the whole program (plus what the
+    # upload waits before and after it, which depends on how busy this machine is).
     program_s = float(header.fields["program-duration-s"])
-    expected = program_s * header.rtde_frequency_hz
-    assert abs(len(rows) - expected) <= 0.02 * expected, (len(rows), expected)
+    stamps = [float(r["timestamp_robot"]) for r in rows]
+    span_s = stamps[-1] - stamps[0]
+    assert abs(len(rows) - (span_s * header.rtde_frequency_hz + 1)) <= 2, (len(rows), span_s)
+    assert program_s <= span_s <= program_s + 3.0, (span_s, program_s)
 
     # Every note's label appears, in order, with its note.
     starts = []
