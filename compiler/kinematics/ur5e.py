@@ -304,11 +304,19 @@ class UR5eModel:
         (there ik_near takes q_near's wrist 3)."""
         q_near = _as_q(q_near, "q_near")
         q = self._wrap_into_limits(raw, q_near)
-        ok = valid & ~np.isnan(q).any(-1)
-        if not ok.any():
+        best = self._nearest(q, valid & ~np.isnan(q).any(-1), q_near, None)
+        if best is None:
             raise KinematicsError("pose out of reach within the joint limits")
-        dist = (q - q_near) ** 2 @ _UNIT_WEIGHTS
-        dist[~ok] = np.inf
+        return best
+
+    @staticmethod
+    def _nearest(q: NDArray[np.float64], valid: NDArray[np.bool_], q_near: NDArray[np.float64],
+                 weights: ArrayLike | None) -> NDArray[np.float64] | None:
+        """The valid row of q (8, 6) nearest q_near in weighted squared joint distance, or None."""
+        if not valid.any():
+            return None
+        dist = (q - q_near) ** 2 @ (_UNIT_WEIGHTS if weights is None else np.asarray(weights, dtype=float))
+        dist[~valid] = np.inf
         return q[int(np.argmin(dist))]
 
     def ik_near(self, T_base_tcp: ArrayLike, q_near: ArrayLike, weights: ArrayLike | None = None) -> NDArray[np.float64]:
@@ -318,12 +326,10 @@ class UR5eModel:
         if T.shape != (4, 4):
             raise KinematicsError(f"ik_near takes one pose; use ik_near_batch for shape {T.shape}")
         q_near = _as_q(q_near, "q_near")
-        q, valid = self._solve_one(T, q_near)
-        if not valid.any():
+        best = self._nearest(*self._solve_one(T, q_near), q_near, weights)
+        if best is None:
             raise KinematicsError(f"pose {np.round(matrix_to_pose(T), 4).tolist()} is out of reach ({self._reach_note(T)})")
-        dist = (q - q_near) ** 2 @ (_UNIT_WEIGHTS if weights is None else np.asarray(weights, dtype=float))
-        dist[~valid] = np.inf
-        return q[int(np.argmin(dist))]
+        return best
 
     def _reach_note(self, T: NDArray[np.float64]) -> str:
         p05 = (T @ self._T_tcp_flange)[:3, 3] - ur_ik.UR5E_DH.d_m[5] * (T @ self._T_tcp_flange)[:3, 2]
