@@ -115,7 +115,7 @@ class BowPlan:
             return a[k, 0] + b * (a[k, 1] - a[k, 0])
 
         u, sp = lerp(self.hair_place_m), lerp(self.sounding_point_m)
-        return BowCoordinates(u, sp, self._penetration(k, u, sp), lerp(self.skew_deg), lerp(self.tilt_deg),
+        return BowCoordinates(u, sp, self.penetration_at(k, u, sp), lerp(self.skew_deg), lerp(self.tilt_deg),
                               lerp(self.inclination_deg))
 
     def planned_penetration_m(self, s: String, hair_place_m: ArrayLike) -> NDArray[np.float64]:
@@ -125,12 +125,15 @@ class BowPlan:
         u = np.asarray(hair_place_m, dtype=float)
         b = (u - self.hair_place_m[k, 0]) / (self.hair_place_m[k, 1] - self.hair_place_m[k, 0])
         sp = self.sounding_point_m[k, 0] + b * (self.sounding_point_m[k, 1] - self.sounding_point_m[k, 0])
-        return self._penetration(k, u, sp)
+        return self.penetration_at(k, u, sp)
 
-    def _penetration(self, k: int, u: NDArray[np.float64], sp: NDArray[np.float64]) -> NDArray[np.float64]:
+    def penetration_at(self, k: int, u: NDArray[np.float64], sp: NDArray[np.float64],
+                     force_n: ArrayLike | None = None) -> NDArray[np.float64]:
+        """What presses with force_n [N] (None: the plan's force) at places u on string k, sounding points sp."""
         sp4 = np.zeros(u.shape + (4,))
         sp4[..., k] = sp
-        return self.contact.penetration_m(self.force_n, u[..., None], self.bow.hair_length_m, sp4)[..., k]
+        f = self.force_n if force_n is None else np.asarray(force_n, float)[..., None]
+        return self.contact.penetration_m(f, u[..., None], self.bow.hair_length_m, sp4)[..., k]
 
     def transforms(self, s: String, b: ArrayLike) -> NDArray[np.float64]:
         """T_base_tcp (n, 4, 4) at bow fractions b (n,) on s."""
