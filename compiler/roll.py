@@ -39,12 +39,13 @@ from compiler.bow_plan import BowCoordinates, BowPlan
 from compiler.bow_state import BowState
 from compiler.ir.common import String
 
-# Newton steps (on maps of slope near constant) for the double stop's roll, stopped when T's
-# penetration is this close [m], and for inverting crossing_place (phase > 0 needs the double
-# stop that lands on b of T), stopped when the landing is this close [bow fraction] (~1e-10 m).
+# Newton steps (a slope measured once) for the double stop's roll and for inverting crossing_place
+# (phase > 0 needs the double stop that lands on b of T): a fixed count, so that a sample's result
+# does not depend on its batch; 4 reach 1e-16 m and 1e-15 on the shipped rig (2: 1e-10 m, 1e-9),
+# and each result is checked against these: T's penetration [m], the landing [bow fraction].
 _PENETRATION_TOLERANCE_M = 1e-10
 _SLOPE_STEP_DEG = 1e-3
-_SOLVE_STEPS = 12
+_SOLVE_STEPS = 4
 _INVERSE_TOLERANCE = 1e-12
 # Bisection steps for the band's edges: 2^-40 of a phase.
 _BAND_STEPS = 40
@@ -106,13 +107,13 @@ def _double_stop(plan: BowPlan, from_s: String, to_s: String, b_from: NDArray[np
 
     first, _ = excess(theta)
     slope = (excess(theta + _SLOPE_STEP_DEG)[0] - first) / _SLOPE_STEP_DEG
-    r, st = first, None
-    for _ in range(_SOLVE_STEPS):
+    r = first
+    for _ in range(_SOLVE_STEPS):  # a fixed count: each sample's result is independent of its batch
         theta = theta - r / slope
         r, st = excess(theta)
-        if np.all(np.abs(r) <= _PENETRATION_TOLERANCE_M):
-            return _DoubleStop(c, theta, (st.hair_place_m[:, j] - u0) / (u1 - u0), st)
-    raise ValueError(f"no double stop {from_s.value}-{to_s.value} presses both strings as planned here")
+    if not np.all(np.abs(r) <= _PENETRATION_TOLERANCE_M):
+        raise ValueError(f"no double stop {from_s.value}-{to_s.value} presses both strings as planned here")
+    return _DoubleStop(c, theta, (st.hair_place_m[:, j] - u0) / (u1 - u0), st)
 
 
 def crossing_place(plan: BowPlan, from_s: String, to_s: String, b_from: ArrayLike, *,
@@ -160,9 +161,9 @@ def _landing_on(plan: BowPlan, from_s: String, to_s: String, b_to: NDArray[np.fl
     for _ in range(_SOLVE_STEPS):
         x = x - (ds.b_to - b_to) / slope
         ds = _double_stop(plan, from_s, to_s, x, force_n, sp)
-        if np.all(np.abs(ds.b_to - b_to) <= _INVERSE_TOLERANCE):
-            return ds
-    raise ValueError(f"no double stop from {from_s.value} lands on these places of {to_s.value}")
+    if not np.all(np.abs(ds.b_to - b_to) <= _INVERSE_TOLERANCE):
+        raise ValueError(f"no double stop from {from_s.value} lands on these places of {to_s.value}")
+    return ds
 
 
 def _part(a: NDArray[np.float64] | None, m: NDArray[np.bool_]) -> NDArray[np.float64] | None:
