@@ -7,18 +7,24 @@ in one parameter, phase in [-1, 1]:
 
 - phase -1 .. 0: on F at bow fraction b of F, every coordinate F's planned one (so the rigid
   hair keeps F's planned penetration) but the inclination, which goes linearly from F's planned
-  one (-1) to the double-stop angle toward T (0, `BowModel.double_stop_deg`): the pose at 0 is
-  `BowModel.double_stop_pose` from F's coordinates.
+  one (-1) to the double stop's (0): the roll toward T at which the rigid hair presses T by what
+  the force needs where it meets T (within 1.1 deg of `BowModel.double_stop_deg`, the angle of
+  equal penetrations, which near the frog and the tip would press T 0.3-0.6 mm off its need).
 - phase 0 .. 1: on T at bow fraction b of T. The double stop, seen from T, has its own bow
   coordinates (hair place on T, penetration, sounding point, inclination, skew, tilt of T in
   that pose); each goes linearly from those (0+) to T's planned ones at b (+1), the hair place
   held at b's. So the path is continuous at 0 when b on T is `crossing_place` of b on F.
 
+The hair pivots on F, then on T: the two sides meet at the double stop at an angle. Within
+CORNER_PHASE of 0 the pose blends (quintic, C2) from F's side extended past 0 (pressing T deeper)
+to T's extended before 0 (pressing F deeper), so that a trajectory through it need not stop there.
+
 The double stop does not meet T at the same bow fraction: the hair crosses T where it crosses
 it, while b is each string's own calibration (on the shipped rig D->A at b = 0.5 lands at
-0.559 of A, at b = 1 at 1.09, off the bow). Where T's planned penetration at that place differs
-from F's (which the rigid double stop presses into both) the difference is taken up over phase
-0 .. 1 (within 0.1 mm on the shipped rig).
+0.559 of A, at b = 1 at 1.09, off the bow). Nor does it meet T where T's plan bows it: on the
+shipped rig (whose strings' taught waypoints differ) the sounding point on T is 2-29 mm and the
+skew up to 8 deg off T's planned ones; phase 0 .. 1 takes that up, the hair pressing T by what
+the force needs at the sounding point it passes.
 
 Both strings are pressed only in `double_stop_band`, judged with the hair's deflection shared
 between the strings (`ContactModel.contact`, as `compiler.sounding` does): rigid, the hair
@@ -38,6 +44,7 @@ from numpy.typing import ArrayLike, NDArray
 from compiler.bow_plan import BowCoordinates, BowPlan
 from compiler.bow_state import BowState
 from compiler.ir.common import String
+from compiler.kinematics.pose import matrix_to_rotvec, rotvec_to_matrix
 
 # Newton steps (a slope measured once) for the double stop's roll and for inverting crossing_place
 # (phase > 0 needs the double stop that lands on b of T): a fixed count, so that a sample's result
@@ -47,6 +54,13 @@ _PENETRATION_TOLERANCE_M = 1e-10
 _SLOPE_STEP_DEG = 1e-3
 _SOLVE_STEPS = 4
 _INVERSE_TOLERANCE = 1e-12
+# The two sides meet at the double stop at an angle (the hair pivots on from_s, then on to_s):
+# within this phase of it the pose goes from one side's (extended past 0) to the other's on a
+# quintic blend, C2. Extended, each side keeps its own string's penetration and presses the other
+# deeper; blended, the string the hair is on stays within 0.061 mm of its penetration on the
+# shipped rig (0.05: 0.015 mm, 0.1: 0.030 mm; the wider, the faster the roll at the arm's limits:
+# D->G at mid-bow rest to rest 0.405, 0.395, 0.381 s for 0.05, 0.1, 0.2).
+CORNER_PHASE = 0.2
 # Bisection steps for the band's edges: 2^-40 of a phase.
 _BAND_STEPS = 40
 
@@ -176,6 +190,31 @@ def _subset(ds: _DoubleStop, m: NDArray[np.bool_]) -> _DoubleStop:
     return _DoubleStop(c, ds.inclination_deg[m], ds.b_to[m], st)
 
 
+def _blend_frames(T_a: NDArray[np.float64], T_b: NDArray[np.float64], w: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Frames a fraction w (n,) of the way from T_a to T_b (n, 4, 4): position linear, rotation on the shortest arc."""
+    R_a = T_a[:, :3, :3]
+    delta = matrix_to_rotvec(np.swapaxes(R_a, 1, 2) @ T_b[:, :3, :3])
+    out = T_a.copy()
+    out[:, :3, :3] = R_a @ rotvec_to_matrix(w[:, None] * delta)
+    out[:, :3, 3] += w[:, None] * (T_b[:, :3, 3] - T_a[:, :3, 3])
+    return out
+
+
+def _poses(plan: BowPlan, from_s: String, to_s: String, ds: _DoubleStop, b_to: NDArray[np.float64],
+           phase: NDArray[np.float64], force_n: NDArray[np.float64] | None,
+           sp: NDArray[np.float64] | None) -> NDArray[np.float64]:
+    """The roll's poses at phases (n,) through the double stops ds landing on b_to (n,) of to_s."""
+    T = np.empty((len(phase), 4, 4))
+    on_from, on_to = phase < CORNER_PHASE, phase > -CORNER_PHASE
+    T_from = _from_side(plan, from_s, _subset(ds, on_from), phase[on_from])
+    T_to = _to_side(plan, to_s, b_to[on_to], phase[on_to], _subset(ds, on_to), _part(force_n, on_to), _part(sp, on_to))
+    both = on_from & on_to
+    T[on_from], T[on_to] = T_from, T_to
+    x = (phase[both] + CORNER_PHASE) / (2.0 * CORNER_PHASE)
+    T[both] = _blend_frames(T_from[both[on_from]], T_to[both[on_to]], x * x * x * (10.0 - 15.0 * x + 6.0 * x * x))
+    return T
+
+
 def roll_transforms(plan: BowPlan, from_s: String, to_s: String, b: ArrayLike, phase: ArrayLike,
                     force_n: ArrayLike | None = None, sounding_point_m: ArrayLike | None = None) -> NDArray[np.float64]:
     """T_base_tcp (n, 4, 4) of a roll from from_s to its neighbour to_s at phases (n,) in [-1, 1]:
@@ -186,13 +225,11 @@ def roll_transforms(plan: BowPlan, from_s: String, to_s: String, b: ArrayLike, p
     if np.any(~(np.abs(ph) <= 1.0)):
         raise ValueError("a roll's phase lies in [-1, 1]")
     T = np.empty((len(b), 4, 4))
-    neg, pos = ph <= 0.0, ph > 0.0
-    if neg.any():
-        ds = _double_stop(plan, from_s, to_s, b[neg], _part(f, neg), _part(sp, neg))
-        T[neg] = _from_side(plan, from_s, ds, ph[neg])
-    if pos.any():
-        ds = _landing_on(plan, from_s, to_s, b[pos], _part(f, pos), _part(sp, pos))
-        T[pos] = _to_side(plan, to_s, b[pos], ph[pos], ds, _part(f, pos), _part(sp, pos))
+    for m, landed in ((ph <= 0.0, False), (ph > 0.0, True)):
+        if m.any():
+            bm, fm, spm = b[m], _part(f, m), _part(sp, m)
+            ds = _landing_on(plan, from_s, to_s, bm, fm, spm) if landed else _double_stop(plan, from_s, to_s, bm, fm, spm)
+            T[m] = _poses(plan, from_s, to_s, ds, bm if landed else ds.b_to, ph[m], fm, spm)
     return T
 
 
@@ -207,12 +244,7 @@ def double_stop_band(plan: BowPlan, from_s: String, to_s: String, b: ArrayLike, 
     ds = _double_stop(plan, from_s, to_s, b, f, sp)
 
     def both_pressed(phase: NDArray[np.float64]) -> NDArray[np.bool_]:
-        T = np.empty((len(b), 4, 4))
-        neg, pos = phase <= 0.0, phase > 0.0
-        if neg.any():
-            T[neg] = _from_side(plan, from_s, _subset(ds, neg), phase[neg])
-        if pos.any():
-            T[pos] = _to_side(plan, to_s, ds.b_to[pos], phase[pos], _subset(ds, pos), _part(f, pos), _part(sp, pos))
+        T = _poses(plan, from_s, to_s, ds, ds.b_to, phase, f, sp)
         force = plan.contact.contact(plan.bow.state(T), plan.bow.hair_length_m).force_n
         return (force[:, k] > 0.0) & (force[:, j] > 0.0)
 
