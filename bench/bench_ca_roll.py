@@ -14,6 +14,11 @@ For C->A and A->C with the bow at the frog, the middle and the tip, prints
 - where a roll lands off the bow (its crossing place outside 0..1) the row says so and, for the
   frog or the tip, the place nearest it from which the whole roll stays on the bow is used.
 
+"pick": legato rolls slide the bow, so a string between would sound as long as it is pressed
+alone: lift where that passes SOUND_BETWEEN_MAX_S (the issue's rule); "faster": which of the two
+times is shorter. The lift is today's rest-to-rest moves (stops between them, 95 % of the
+limits); the roll is one TOPP-RA motion, what the continuous backend runs, not `--motion moves`.
+
 Then the adjacent rolls (rest to rest) against their lifts, for comparison. The motion times are
 computed, not measured; the wall time and a calibration loop are printed beside them.
 """
@@ -141,7 +146,7 @@ def main() -> None:
             pick = "lift" if legato_sounds > SOUND_BETWEEN_MAX_S else "roll"
             moved = "" if b_start == b0 else f" (roll from {b_start:.3f}: from {b0:g} it lands off the bow)"
             print(f"| {a.value}->{z.value} | {name}{moved} | {b_start:.3f} -> {places[-1]:.3f} | {lifted:.3f} | "
-                  f"{rolled:.3f} ({margin:g}) | {cells} | {air_s * 1000:.0f} | legato: {pick}; moves: "
+                  f"{rolled:.3f} ({margin:g}) | {cells} | {air_s * 1000:.0f} | legato: {pick}; faster: "
                   f"{'roll' if rolled < lifted else 'lift'} |")
 
     print("\n## Adjacent crossings: lifted against rolled (rest to rest), and the double-stop band\n")
