@@ -119,7 +119,13 @@ def timed_roll(planner: Planner, limits: JointLimits, strings: list[String], pla
     snd = sounding_samples(plan.bow, plan.contact, planner.model.fk_batch(q), dt)
     alone = snd.pressed & (snd.pressed.sum(axis=1, keepdims=True) == 1)
     air = ~snd.pressed.any(axis=1)
-    return res.duration_s, alone.sum(axis=0) * dt, snd.sounding.sum(axis=0) * dt, air.sum() * dt, margin
+    # How far the timed spline strays from the penetration the force needs, where one string is pressed.
+    rows, k = np.nonzero(alone)
+    st = snd.state
+    need = np.array([plan.penetration_at(int(s), st.hair_place_m[r:r + 1, s], st.sounding_point_m[r:r + 1, s])[0]
+                     for r, s in zip(rows, k)])
+    stray_m = float(np.abs(st.penetration_m[rows, k] - need).max())
+    return res.duration_s, alone.sum(axis=0) * dt, snd.sounding.sum(axis=0) * dt, air.sum() * dt, margin, stray_m
 
 
 def main() -> None:
@@ -128,6 +134,7 @@ def main() -> None:
     plan = planner.bow_plan
     limits = JointLimits.from_rig_dict(rig.raw)
     c0, t0 = calibration_s(), time.perf_counter()
+    strays = []  # each timed roll's largest |penetration - need| where one string is pressed [m]
 
     print("## C<->A: lifted against rolled across the strings between (rest to rest)\n")
     print("| crossing | place | from b -> lands b | lifted s | rolled s (margin) | strings between: pressed alone / sounding ms "
@@ -139,7 +146,8 @@ def main() -> None:
             b_start = start_on_bow(plan, strings, b0)
             places = landings(plan, strings, b_start)
             lifted = planner.transition(Transition(TransitionKind.CROSSING, a, z, b_start, places[-1], 1)).duration_s
-            rolled, alone_s, sound_s, air_s, margin = timed_roll(planner, limits, strings, places)
+            rolled, alone_s, sound_s, air_s, margin, stray_m = timed_roll(planner, limits, strings, places)
+            strays.append(stray_m)
             between = [s for s in strings[1:-1]]
             cells = ", ".join(f"{s.value} {alone_s[s.order] * 1000:.0f} / {sound_s[s.order] * 1000:.0f}" for s in between)
             legato_sounds = max(alone_s[s.order] for s in between)
@@ -158,11 +166,14 @@ def main() -> None:
             b_start = start_on_bow(plan, [a, z], b0)
             places = landings(plan, [a, z], b_start)
             lifted = planner.transition(Transition(TransitionKind.CROSSING, a, z, b_start, places[-1], 1)).duration_s
-            rolled, *_, margin = timed_roll(planner, limits, [a, z], places)
+            rolled, *_, margin, stray_m = timed_roll(planner, limits, [a, z], places)
+            strays.append(stray_m)
             lo, hi = (x[0] for x in double_stop_band(plan, a, z, b_start))
             deg = band_degrees(plan, a, z, b_start, places[-1], lo, hi)
             print(f"| {a.value}->{z.value} | {name} | {b_start:.3f} -> {places[-1]:.3f} | {lifted:.3f} | {rolled:.3f} ({margin:g}) | "
                   f"{lo:.3f}..{hi:.3f} | {deg[0]:.2f} + {deg[1]:.2f} = {deg[0] + deg[1]:.2f} |")
+    print(f"\nthe timed splines stray at most {max(strays) * 1000:.3f} mm from the penetration the force needs "
+          f"(rig tolerance {plan.contact.penetration_tolerance_m * 1000:.1f} mm)")
     print(f"\nwall {time.perf_counter() - t0:.1f} s (calibration loop {c0:.2f} s before, {calibration_s():.2f} s after)")
 
 
