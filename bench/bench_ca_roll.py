@@ -19,7 +19,10 @@ alone: lift where that passes SOUND_BETWEEN_MAX_S (the issue's rule); "faster": 
 times is shorter. The lift is today's rest-to-rest moves (stops between them, 95 % of the
 limits); the roll is one TOPP-RA motion, what the continuous backend runs, not `--motion moves`.
 
-Then the adjacent rolls (rest to rest) against their lifts, for comparison. The motion times are
+Then the adjacent rolls (rest to rest) against their lifts, for comparison, and the same rolls as
+`--motion moves` would run them: the fewest equal-phase straight tool moves whose chords keep the
+hair within the penetration tolerance of what the force needs on the string it presses most and
+no other string pressed, each a rest-to-rest movel timed as the planner times its movels. The motion times are
 computed, not measured; the wall time and a calibration loop are printed beside them.
 """
 from __future__ import annotations
@@ -32,8 +35,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from compiler.bow_plan import PIECE_SAMPLES, PIECE_SAMPLING_MARGIN_M  # noqa: E402
 from compiler.ir.common import String  # noqa: E402
 from compiler.ir.performance import Transition, TransitionKind  # noqa: E402
+from compiler.kinematics.pose import interpolate_frames, matrix_to_pose  # noqa: E402
 from compiler.planning import Planner  # noqa: E402
 from compiler.resources import default_target  # noqa: E402
 from compiler.rig import load_rig  # noqa: E402
@@ -47,6 +52,8 @@ PLACES = (("frog", 0.0), ("middle", 0.5), ("tip", 1.0))
 ROLL_SAMPLES = 41
 # The issue's rule: lift where a roll would sound the strings between longer than this.
 SOUND_BETWEEN_MAX_S = 0.015
+# Rolls as rest-to-rest movels: at most this many, chords measured at BowPlan's points.
+MAX_ROLL_PIECES = 12
 # TOPP-RA's grid on the joint path, and the limit margins tried in turn.
 GRIDPOINTS = 800
 MARGINS = (0.95, 0.9, 0.85, 0.8)
@@ -96,6 +103,37 @@ def roll_path(plan, strings: list[String], places: list[float]) -> tuple[np.ndar
         T.append(roll_transforms(plan, f, t, b, phases)[keep])
         on.append(np.where(phases <= 0, f.order, t.order)[keep])
     return np.concatenate(T), np.concatenate(on)
+
+
+def movel_roll(planner: Planner, a: String, z: String, places: list[float]) -> tuple[int, float, float]:
+    """(pieces, their total time [s], the chords' largest penetration error [m]) of the roll a -> z
+    as rest-to-rest movels (see the module docstring)."""
+    plan = planner.bow_plan
+    k, j = a.order, z.order
+    others = [x for x in range(4) if x not in (k, j)]
+    limit = plan.contact.penetration_tolerance_m - PIECE_SAMPLING_MARGIN_M
+    for n in range(2, MAX_ROLL_PIECES + 1, 2):
+        phases = np.linspace(-1.0, 1.0, n + 1)
+        T = roll_transforms(plan, a, z, np.where(phases <= 0, places[0], places[1]), phases)
+        st = plan.bow.state(interpolate_frames(T[:-1], T[1:], np.linspace(0.0, 1.0, PIECE_SAMPLES)).reshape(-1, 4, 4))
+        on = np.where(st.penetration_m[:, k] >= st.penetration_m[:, j], k, j)
+        rows = np.arange(len(on))
+        need = np.empty(len(on))
+        for s in (k, j):
+            m = on == s
+            need[m] = plan.penetration_at(s, st.hair_place_m[m, s], st.sounding_point_m[m, s])
+        err = float(np.abs(st.penetration_m[rows, on] - need).max())
+        pressed = plan.contact.contact(st, plan.bow.hair_length_m).force_n > 0
+        if err <= limit and not pressed[:, others].any():
+            break
+    else:
+        raise RuntimeError(f"the roll {a.value}->{z.value} needs more than {MAX_ROLL_PIECES} movels")
+    poses = matrix_to_pose(T, plan.near_rotvec[k])
+    q, total = planner.q_at(poses[0], planner.q_ref(a), "roll start"), 0.0
+    for i, pose in enumerate(poses[1:]):
+        seg = planner._tool_segment(q, None, pose, f"roll {i + 1}")  # the planner's own movel timing
+        total, q = total + seg.duration_s, seg.q_target_rad
+    return n, total, err
 
 
 def timed_roll(planner: Planner, limits: JointLimits, strings: list[String], places: list[float]):
@@ -158,8 +196,9 @@ def main() -> None:
                   f"{'roll' if rolled < lifted else 'lift'} |")
 
     print("\n## Adjacent crossings: lifted against rolled (rest to rest), and the double-stop band\n")
-    print("| crossing | place | from b -> lands b | lifted s | rolled s (margin) | band: phase lo..hi | band deg (from + to) |")
-    print("|---|---|---|---|---|---|---|")
+    print("| crossing | place | from b -> lands b | lifted s | rolled s (margin) | as movels: pieces, s | "
+          "band: phase lo..hi | band deg (from + to) |")
+    print("|---|---|---|---|---|---|---|---|")
     for a, z in ((String.A, String.D), (String.D, String.A), (String.D, String.G), (String.G, String.D),
                  (String.G, String.C), (String.C, String.G)):
         for name, b0 in PLACES:
@@ -168,10 +207,11 @@ def main() -> None:
             lifted = planner.transition(Transition(TransitionKind.CROSSING, a, z, b_start, places[-1], 1)).duration_s
             rolled, *_, margin, stray_m = timed_roll(planner, limits, [a, z], places)
             strays.append(stray_m)
+            pieces, movels_s, _ = movel_roll(planner, a, z, places)
             lo, hi = (x[0] for x in double_stop_band(plan, a, z, b_start))
             deg = band_degrees(plan, a, z, b_start, places[-1], lo, hi)
             print(f"| {a.value}->{z.value} | {name} | {b_start:.3f} -> {places[-1]:.3f} | {lifted:.3f} | {rolled:.3f} ({margin:g}) | "
-                  f"{lo:.3f}..{hi:.3f} | {deg[0]:.2f} + {deg[1]:.2f} = {deg[0] + deg[1]:.2f} |")
+                  f"{pieces}, {movels_s:.3f} | {lo:.3f}..{hi:.3f} | {deg[0]:.2f} + {deg[1]:.2f} = {deg[0] + deg[1]:.2f} |")
     print(f"\nthe timed splines stray at most {max(strays) * 1000:.3f} mm from the penetration the force needs "
           f"(rig tolerance {plan.contact.penetration_tolerance_m * 1000:.1f} mm)")
     print(f"\nwall {time.perf_counter() - t0:.1f} s (calibration loop {c0:.2f} s before, {calibration_s():.2f} s after)")
