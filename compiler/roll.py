@@ -17,7 +17,9 @@ in one parameter, phase in [-1, 1]:
 
 The hair pivots on F, then on T: the two sides meet at the double stop at an angle. Within
 CORNER_PHASE of 0 the pose blends (quintic, C2) from F's side extended past 0 (pressing T deeper)
-to T's extended before 0 (pressing F deeper), so that a trajectory through it need not stop there.
+to T's extended before 0 (pressing F deeper), so that a trajectory through it need not stop there
+(unblended, the pose's tangent in phase turns by 60-77 % there). At -1 and +1 the linear blends
+start and stop: a trajectory that joins strokes there should bring the phase's rate to 0.
 
 The double stop does not meet T at the same bow fraction: the hair crosses T where it crosses
 it, while b is each string's own calibration (on the shipped rig D->A at b = 0.5 lands at

@@ -9,6 +9,7 @@ from compiler.bow_state import readonly
 from compiler.contact_force import ContactModel
 from compiler.ir.common import String
 from compiler.rig import load_rig
+import compiler.roll as roll_module
 from compiler.roll import crossing_place, double_stop_band, roll_transforms
 from tests.contact.test_bow_state import SPACING_M, STEP_RAD, synthetic_cello
 
@@ -186,3 +187,22 @@ def test_bad_requests():
         crossing_place(plan, String.C, String.C, 0.5)
     with pytest.raises(ValueError, match=r"\[-1, 1\]"):
         roll_transforms(plan, String.A, String.D, 0.5, 1.5)
+
+
+def test_the_pivot_is_blended_so_the_path_has_no_corner(shipped_plan, monkeypatch):
+    """The hair pivots on from_s, then on to_s: unblended the roll turns a corner at the double stop,
+    blended its tangent is continuous through it."""
+    h = 1e-5
+
+    def tangent_jump(from_s, to_s):
+        b = 0.5
+        b_to = crossing_place(shipped_plan, from_s, to_s, b)[0]
+        phases = np.array([-5 * h, -3 * h, 3 * h, 5 * h])
+        T = roll_transforms(shipped_plan, from_s, to_s, np.where(phases <= 0, b, b_to), phases)
+        before, after = (T[1] - T[0]) / (2 * h), (T[3] - T[2]) / (2 * h)
+        return np.abs(after - before).max() / np.abs(before).max()
+
+    blended = [tangent_jump(f, t) for f, t in PAIRS]
+    monkeypatch.setattr(roll_module, "CORNER_PHASE", 1e-9)
+    cornered = [tangent_jump(f, t) for f, t in PAIRS]
+    assert max(blended) < 1e-3 and min(cornered) > 0.05, (blended, cornered)
