@@ -106,6 +106,7 @@ class _DoubleStop:
     b_to: NDArray[np.float64]
     state: BowState
     slope_m_per_deg: NDArray[np.float64]  # d(to_s's penetration excess)/d(inclination), for warm starts
+    excess_m: NDArray[np.float64]  # to_s's penetration beyond what the force needs (the solve's residual)
 
 
 def _double_stop(plan: BowPlan, from_s: String, to_s: String, b_from: NDArray[np.float64],
@@ -138,9 +139,15 @@ def _double_stop(plan: BowPlan, from_s: String, to_s: String, b_from: NDArray[np
     for _ in range(steps):  # a fixed count: each sample's result is independent of its batch
         theta = theta - r / slope
         r, st = excess(theta)
-    if not np.all(np.abs(r) <= _PENETRATION_TOLERANCE_M):
+    ds = _DoubleStop(c, theta, (st.hair_place_m[:, j] - u0) / (u1 - u0), st, slope, r)
+    if near is None:  # warm starts are steps of a search, whose caller checks its result
+        _check(ds, from_s, to_s)
+    return ds
+
+
+def _check(ds: _DoubleStop, from_s: String, to_s: String) -> None:
+    if not np.all(np.abs(ds.excess_m) <= _PENETRATION_TOLERANCE_M):
         raise ValueError(f"no double stop {from_s.value}-{to_s.value} presses both strings as planned here")
-    return _DoubleStop(c, theta, (st.hair_place_m[:, j] - u0) / (u1 - u0), st, slope)
 
 
 def crossing_place(plan: BowPlan, from_s: String, to_s: String, b_from: ArrayLike, *,
@@ -188,6 +195,7 @@ def _landing_on(plan: BowPlan, from_s: String, to_s: String, b_to: NDArray[np.fl
     for _ in range(_SOLVE_STEPS):
         x = x - (ds.b_to - b_to) / slope
         ds = _double_stop(plan, from_s, to_s, x, force_n, sp, ds)
+    _check(ds, from_s, to_s)
     if not np.all(np.abs(ds.b_to - b_to) <= _INVERSE_TOLERANCE):
         raise ValueError(f"no double stop from {from_s.value} lands on these places of {to_s.value}")
     return ds
@@ -200,7 +208,7 @@ def _part(a: NDArray[np.float64] | None, m: NDArray[np.bool_]) -> NDArray[np.flo
 def _subset(ds: _DoubleStop, m: NDArray[np.bool_]) -> _DoubleStop:
     c = BowCoordinates(*(getattr(ds.on_from, name)[m] for name in BowCoordinates.__slots__))
     st = BowState(*(getattr(ds.state, name)[m] for name in BowState.__slots__))
-    return _DoubleStop(c, ds.inclination_deg[m], ds.b_to[m], st, ds.slope_m_per_deg[m])
+    return _DoubleStop(c, ds.inclination_deg[m], ds.b_to[m], st, ds.slope_m_per_deg[m], ds.excess_m[m])
 
 
 def _blend_frames(T_a: NDArray[np.float64], T_b: NDArray[np.float64], w: NDArray[np.float64]) -> NDArray[np.float64]:
