@@ -128,7 +128,7 @@ class BowPlan:
         return self.penetration_at(k, u, sp)
 
     def penetration_at(self, k: int, u: NDArray[np.float64], sp: NDArray[np.float64],
-                     force_n: ArrayLike | None = None) -> NDArray[np.float64]:
+                       force_n: ArrayLike | None = None) -> NDArray[np.float64]:
         """What presses with force_n [N] (None: the plan's force) at places u on string k, sounding points sp."""
         sp4 = np.zeros(u.shape + (4,))
         sp4[..., k] = sp
