@@ -32,12 +32,16 @@ Both strings are pressed only in `double_stop_band`, judged with the hair's defl
 between the strings (`ContactModel.contact`, as `compiler.sounding` does): rigid, the hair
 would touch T over a much wider span of phases than it really does.
 
+A rock (alternating strings) rolls only as far as `rock_phases`: either side of the double stop,
+the phase at which the string left is ROCK_CLEARANCE_M clear of the deflected hair.
+
 Every function is vectorised: arrays (n,) broadcast together, a scalar is a batch of one.
 `force_n` / `sounding_point_m`, None = the plan's (the rig's defaults), set the penetration
 and sounding point of whichever string the hair is on.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,6 +49,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from compiler.bow_plan import BowCoordinates, BowPlan
 from compiler.bow_state import BowState
+from compiler.contact_force import Contact
 from compiler.ir.common import String
 from compiler.kinematics.pose import matrix_to_rotvec, rotvec_to_matrix
 
@@ -69,6 +74,8 @@ _INVERSE_TOLERANCE = 1e-12
 CORNER_PHASE = 0.2
 # Bisection steps for the band's edges: 2^-40 of a phase.
 _BAND_STEPS = 40
+# How far a rock keeps the string it leaves clear (the issue: 0.5 mm) [m].
+ROCK_CLEARANCE_M = 0.0005
 
 
 def _adjacent(from_s: String, to_s: String) -> tuple[int, int]:
@@ -254,31 +261,57 @@ def roll_transforms(plan: BowPlan, from_s: String, to_s: String, b: ArrayLike, p
     return T
 
 
+def _edges(plan: BowPlan, from_s: String, to_s: String, b: ArrayLike, force_n: ArrayLike | None,
+           sounding_point_m: ArrayLike | None, touching: Callable[[Contact, int, int], NDArray[np.bool_]],
+           what: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The phases either side of the double stop (n,) where `touching(contact, k, j)` (true at the
+    double stop) ends, bisected on the still bow's roll; -1 or 1 where it holds to the roll's end."""
+    k, j = _adjacent(from_s, to_s)
+    b, f, sp = _batch(b, force_n, sounding_point_m)
+    ds = _double_stop(plan, from_s, to_s, b, f, sp)
+
+    def holds(phase: NDArray[np.float64]) -> NDArray[np.bool_]:
+        T = _poses(plan, from_s, to_s, ds, ds.b_to, phase, f, sp)
+        return touching(plan.contact.contact(plan.bow.state(T), plan.bow.hair_length_m), k, j)
+
+    if not holds(np.zeros(len(b))).all():
+        raise ValueError(f"the double stop {from_s.value}-{to_s.value} does not {what}")
+
+    def edge(outer: float) -> NDArray[np.float64]:
+        inside, outside = np.zeros(len(b)), np.full(len(b), outer)
+        to_the_end = holds(outside)
+        for _ in range(_BAND_STEPS):
+            mid = 0.5 * (inside + outside)
+            hit = holds(mid)
+            inside, outside = np.where(hit, mid, inside), np.where(hit, outside, mid)
+        return np.where(to_the_end, outer, outside)  # the side where it no longer holds
+
+    return edge(-1.0), edge(1.0)
+
+
 def double_stop_band(plan: BowPlan, from_s: String, to_s: String, b: ArrayLike, *, force_n: ArrayLike | None = None,
                      sounding_point_m: ArrayLike | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(phase_lo, phase_hi), arrays (n,): the phases around 0 in which the hair presses both strings
     (the deflection-shared contact, `ContactModel.contact`), for the roll at bow fractions b (n,) of
     from_s and, past the double stop, at their landing (the unclipped crossing place) on to_s: the
     bow held still. -1 or 1 where both stay pressed to the roll's end."""
-    k, j = _adjacent(from_s, to_s)
-    b, f, sp = _batch(b, force_n, sounding_point_m)
-    ds = _double_stop(plan, from_s, to_s, b, f, sp)
 
-    def both_pressed(phase: NDArray[np.float64]) -> NDArray[np.bool_]:
-        T = _poses(plan, from_s, to_s, ds, ds.b_to, phase, f, sp)
-        force = plan.contact.contact(plan.bow.state(T), plan.bow.hair_length_m).force_n
-        return (force[:, k] > 0.0) & (force[:, j] > 0.0)
+    def both_pressed(c: Contact, k: int, j: int) -> NDArray[np.bool_]:
+        return (c.force_n[:, k] > 0.0) & (c.force_n[:, j] > 0.0)
 
-    if not both_pressed(np.zeros(len(b))).all():
-        raise ValueError(f"the double stop {from_s.value}-{to_s.value} does not press both strings")
+    return _edges(plan, from_s, to_s, b, force_n, sounding_point_m, both_pressed, "press both strings")
 
-    def edge(outer: float) -> NDArray[np.float64]:
-        inside, outside = np.zeros(len(b)), np.full(len(b), outer)
-        to_the_end = both_pressed(outside)
-        for _ in range(_BAND_STEPS):
-            mid = 0.5 * (inside + outside)
-            hit = both_pressed(mid)
-            inside, outside = np.where(hit, mid, inside), np.where(hit, outside, mid)
-        return np.where(to_the_end, outer, 0.5 * (inside + outside))
 
-    return edge(-1.0), edge(1.0)
+def rock_phases(plan: BowPlan, from_s: String, to_s: String, b: ArrayLike, clearance_m: float = ROCK_CLEARANCE_M, *,
+                force_n: ArrayLike | None = None, sounding_point_m: ArrayLike | None = None
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(phase_from, phase_to), arrays (n,): the phases nearest the double stop at which the hair, on
+    from_s (phase <= 0) or on to_s (> 0), keeps the other string clearance_m clear once the hair and
+    strings have deflected (`Contact.deflected_gap_m`): how far a rock must roll either side; the
+    still bow at b of from_s and its landing on to_s, as `double_stop_band`. -1 or 1 where the roll
+    never clears it (the plan's own inclination keeps the neighbours about 1 mm clear)."""
+
+    def near(c: Contact, k: int, j: int) -> NDArray[np.bool_]:
+        return (c.deflected_gap_m[:, j] < clearance_m) & (c.deflected_gap_m[:, k] < clearance_m)
+
+    return _edges(plan, from_s, to_s, b, force_n, sounding_point_m, near, "press both strings")

@@ -10,7 +10,7 @@ from compiler.contact_force import ContactModel
 from compiler.ir.common import String
 from compiler.rig import load_rig
 import compiler.roll as roll_module
-from compiler.roll import crossing_place, double_stop_band, roll_transforms
+from compiler.roll import ROCK_CLEARANCE_M, crossing_place, double_stop_band, rock_phases, roll_transforms
 from tests.contact.test_bow_state import SPACING_M, STEP_RAD, synthetic_cello
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -206,3 +206,27 @@ def test_the_pivot_is_blended_so_the_path_has_no_corner(shipped_plan, monkeypatc
     monkeypatch.setattr(roll_module, "CORNER_PHASE", 1e-9)
     cornered = [tangent_jump(f, t) for f, t in PAIRS]
     assert max(blended) < 1e-3 and min(cornered) > 0.05, (blended, cornered)
+
+
+def test_a_rock_clears_the_other_string_by_the_clearance(plan):
+    """At the rock's phases the hair presses only the string it is on and keeps the other one the
+    clearance clear once everything has deflected (a micro-phase nearer the double stop it does not);
+    they lie outside the double-stop band, and a lighter force needs less rocking."""
+    for from_s, to_s in PAIRS:
+        k, j = from_s.order, to_s.order
+        for b in (0.2, 0.5, 0.8):
+            b_to = crossing_place(plan, from_s, to_s, b)[0]
+            if np.isnan(b_to):
+                continue
+            lo, hi = (e[0] for e in double_stop_band(plan, from_s, to_s, b))
+            on_from, on_to = (e[0] for e in rock_phases(plan, from_s, to_s, b))
+            assert -1.0 < on_from < lo and hi < on_to < 1.0
+            phases = np.array([on_from, on_from + 1e-6, on_to, on_to - 1e-6])
+            T = roll_transforms(plan, from_s, to_s, np.where(phases <= 0, b, b_to), phases)
+            c = plan.contact.contact(plan.bow.state(T), plan.bow.hair_length_m)
+            assert (c.force_n > 0).tolist() == [[x == s for x in range(4)] for s in (k, k, j, j)]
+            gap_other = c.deflected_gap_m[[0, 1, 2, 3], [j, j, k, k]]
+            assert gap_other[0] >= ROCK_CLEARANCE_M and gap_other[2] >= ROCK_CLEARANCE_M
+            assert gap_other[1] < ROCK_CLEARANCE_M and gap_other[3] < ROCK_CLEARANCE_M
+            light_from, light_to = (e[0] for e in rock_phases(plan, from_s, to_s, b, force_n=0.8))
+            assert on_from < light_from and light_to < on_to
