@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-from compiler import __version__, contract
+from compiler import __version__, bowing_search, contract
 from compiler.backend import urscript
 from compiler.checks import MotionCheck, check_motion
 from compiler.choices import PASS_NAMES, PROFILES
@@ -522,6 +522,8 @@ def build_report(score_path, score, rig: Rig, perf: Performance, prog: MotionPro
         "rests": len(perf.rests),
         "bows": len(strokes),
         "bow_changes": sum(1 for a, b in zip(strokes, strokes[1:]) if a.bow is not b.bow),
+        # down-bows on strong beats, marks kept, retakes, and why each note is bowed as it is
+        "bowing": bowing_search.summary(perf, perf.profile != "paper" and rig.bowing.unmarked == "search"),
         # junctions where a stroke is cut into more straight moves to keep its penetration (the
         # moves are rest to rest: the bow slows to a stop there), and the largest planned error
         "stroke_moves_split": splits,

@@ -35,6 +35,8 @@ MIN_STROKE_LENGTH_M = 0.05
 # Controller periods: e-Series (2 ms) and CB3 (8 ms).
 CONTROL_PERIODS_S = (0.002, 0.008)
 ORIENTATION_MODES = ("interpolate", "hold_frog")
+# bowing.unmarked: how the notes nothing marks are bowed (passes/bowing.py); the paper profile always alternates.
+UNMARKED_BOWINGS = ("search", "alternate")
 FORMAT_VERSIONS = (1,)
 # A rig file is a few kB (the reference one 7 kB); this bounds the parse to milliseconds.
 MAX_RIG_BYTES = 256 * 1024
@@ -166,6 +168,7 @@ SCHEMA = Section({
         "highest_pitch": Field(Kind.INTEGER, lo=36, hi=127),
         "min_bow_speed_m_s": _num(0.0, 1.0),
         "max_bow_accel_m_s2": _num(0.01, 20.0),
+        "unmarked": Field(Kind.TEXT, choices=UNMARKED_BOWINGS, required=False),
     }),
     "rests": Section({
         "lift_min_s": _num(0.0, 60.0),
@@ -440,6 +443,7 @@ class BowingSettings:
     highest_pitch: int
     min_bow_speed_m_s: float
     max_bow_accel_m_s2: float
+    unmarked: str = "search"  # UNMARKED_BOWINGS
 
 
 @dataclass(frozen=True, slots=True)
@@ -604,6 +608,7 @@ def rig_from_dict(data: Mapping[str, Any], *, path: str = "<rig>", sha256: str =
         highest_pitch=int(_get(data, "bowing.highest_pitch")),
         min_bow_speed_m_s=num("bowing.min_bow_speed_m_s"),
         max_bow_accel_m_s2=num("bowing.max_bow_accel_m_s2"),
+        unmarked=_get(data, "bowing.unmarked") or "search",
     )
     strings: dict[String, StringLine] = {}
     for s in String:

@@ -35,12 +35,14 @@ def _written(n) -> str:
 
 def dump_performance(perf: Performance) -> str:
     lines = [f"performance profile={perf.profile} timing={perf.timing_policy} items={len(perf.items)}"]
+    why = perf.bow_reasons
     for it in perf.items:
         if isinstance(it, PerfNote):
             n = it.note
             head = (f"  note {n.index} {n.name} on {it.string.value if it.string else '?'}"
                     f"{' fingered' if it.fingered else ''} mark={it.bow_mark.value if it.bow_mark else '-'}"
-                    f"{' fixed' if it.bow_explicit else ''}{f' slur={n.slur}' if n.slur is not None else ''}")
+                    f"{' fixed' if it.bow_explicit else ''}{f' why={why[n.index].value}' if why else ''}"
+                    f"{f' slur={n.slur}' if n.slur is not None else ''}")
             if it.sounding:
                 head += f" sounds {_f(it.sounding.start_s)}..{_f(it.sounding.end_s)}"
             lines.append(head)

@@ -103,6 +103,20 @@ class PerfNote:
         return PerfNote(self.note, self.string, self.fingered, self.bow_mark, self.bow_explicit, self.strokes, sounding)
 
 
+class BowReason(enum.Enum):
+    """Why a note is bowed the way it is (the bowing pass; shown by --dump-ir-after bowing and the report)."""
+
+    FILE = "file"  # the bowings file
+    MARK = "mark"  # the score's up-bow or down-bow mark
+    SLUR = "slur"  # a later note of a slur: the bow of its first note
+    ALTERNATE = "alternate"  # a bow change (the paper profile, or what the search found cheapest)
+    STRONG_BEAT = "strong-beat"  # search: a down-bow on a downbeat or secondary strong beat
+    PICKUP = "pickup"  # search: an up-bow into a downbeat
+    BUDGET = "budget"  # search: another direction than an endless bow would take, to save bow
+    RETAKE = "retake"  # search: no direction has room: the bow is retaken (foreseen)
+    HOOK = "hook"  # search: the same way on as the bow before, for the notes after it
+
+
 class TransitionKind(enum.Enum):
     CROSSING = "crossing"  # to another string
     RETAKE = "retake"  # same string, bow moved back in the air (a reset)
@@ -166,6 +180,7 @@ class Performance:
     items: tuple[Item, ...]
     profile: str
     timing_policy: str = "recover"
+    bow_reasons: tuple[BowReason, ...] = ()  # per note, from the bowing pass (empty before it)
 
     @property
     def notes(self) -> tuple[PerfNote, ...]:

@@ -1,7 +1,7 @@
 """Crossing insertion: a transition wherever the bow must leave the string."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from compiler.errors import Diagnostic
 from compiler.ir.performance import Performance, PerfNote, Stage, Transition, TransitionKind
@@ -36,5 +36,4 @@ class InsertTransitions:
             if isinstance(item, PerfNote):
                 prev = item
             out.append(item)
-        return Performance(score=perf.score, items=tuple(out), profile=perf.profile,
-                           timing_policy=perf.timing_policy)
+        return replace(perf, items=tuple(out))

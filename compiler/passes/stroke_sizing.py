@@ -68,6 +68,12 @@ def _advance(u: float, bow: Bow, frac: float) -> float:
     return round(end * U_GRID) / U_GRID
 
 
+def first_place(bow: Bow, need: float) -> float:
+    """Where the first note's stroke starts: at the frog for a down-bow; an up-bow (a pickup) starts
+    where it ends at the frog, leaving the whole bow to the down-bow after it."""
+    return 0.0 if bow is Bow.DOWN else min(1.0, math.ceil(need * U_GRID - 1e-9) / U_GRID)
+
+
 @dataclass(frozen=True)
 class SizeStrokes:
     """Needs bowing; guarantees every note has strokes within the bow, shares summing to 1.
@@ -82,7 +88,7 @@ class SizeStrokes:
     stage = Stage.STROKES
 
     def run(self, perf: Performance, rig: Rig, diags: list[Diagnostic]) -> Performance:
-        u = 0.0  # the program starts at the frog of the first note's string
+        u: float | None = None  # the first note's start: see first_place
         last_bow: Bow | None = None
         from compiler.bow_plan import BowPlan
         plan = self.planner.bow_plan if self.planner is not None else BowPlan.from_rig(rig)
@@ -159,7 +165,7 @@ class SizeStrokes:
             times.update({i: (written, bowed) for i in g})
         return times
 
-    def _size_note(self, pn: PerfNote, u: float, last_bow: Bow | None, rig: Rig, bow_len: float, profile: str,
+    def _size_note(self, pn: PerfNote, u: float | None, last_bow: Bow | None, rig: Rig, bow_len: float, profile: str,
                    diags: list[Diagnostic], slur: tuple[float, float] | None = None
                    ) -> tuple[tuple[Stroke, ...], float, Bow]:
         tol = rig.bowing.finish_tolerance_m / bow_len
@@ -182,6 +188,8 @@ class SizeStrokes:
             bow = last_bow
         else:
             bow = Bow.DOWN if last_bow is None else last_bow.flipped()
+        if u is None:
+            u = first_place(bow, need)
 
         left = _left(u, bow)
         if left >= need - 1e-12:
