@@ -89,8 +89,10 @@ class Step:
 
 
 def units(score: Score, notes: Sequence[PerfNote], fixed: Sequence[Bow | None], slurred: Sequence[bool],
-          stroke_length: StrokeLength, cap_s: float, tol: Mapping[String, float]) -> tuple[Unit, ...]:
-    """The bows of the line: a note and the slurred notes after it are one bow."""
+          stroke_length: StrokeLength, cap_s: float, tol: Mapping[String, float],
+          bow_time_s: Sequence[float] | None = None) -> tuple[Unit, ...]:
+    """The bows of the line: a note and the slurred notes after it are one bow. bow_time_s: per note, how
+    long the bow is drawn (the sizing rounds'; None: the written durations), what its stroke is sized by."""
     groups: list[list[int]] = []
     for k in range(len(notes)):
         if slurred[k] and groups:
@@ -101,8 +103,9 @@ def units(score: Score, notes: Sequence[PerfNote], fixed: Sequence[Bow | None], 
     strengths = [beat_strength(score, pn.note) for pn in notes]
     for gi, g in enumerate(groups):
         played = [notes[k] for k in g]
-        dur = sum(pn.note.duration_s for pn in played)
-        n_bows = max(1, math.ceil(dur / cap_s - 1e-9)) if len(g) == 1 else 1
+        written = sum(pn.note.duration_s for pn in played)
+        dur = written if bow_time_s is None else sum(bow_time_s[k] for k in g)
+        n_bows = max(1, math.ceil(written / cap_s - 1e-9)) if len(g) == 1 else 1
         nxt = groups[gi + 1][0] if gi + 1 < len(groups) else None
         pickup = nxt is not None and strengths[nxt] == 1.0 and strengths[g[0]] == 0.0
         dyn = played[0].note.dynamic

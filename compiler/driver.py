@@ -30,7 +30,7 @@ from compiler.ir.dump import dump
 from compiler.ir.motion import Mark, MotionProgram
 from compiler.ir.performance import Performance, Stage, TransitionKind
 from compiler.ir.score import Score, ScoreNote
-from compiler.passes.bowing import AssignBowing
+from compiler.passes.bowing import AssignBowing, searches
 from compiler.passes.crossings import InsertTransitions
 from compiler.passes.lowering import Lower, stroke_places
 from compiler.passes.stroke_sizing import SizeStrokes
@@ -213,7 +213,25 @@ def _plan(score_path, opts: CompileOptions, rig: Rig, bowings, planner: Planner,
     yields bow times, and is not): the plan a compile at opts.tempo_scale makes."""
     score, bowed = _bowed(score_path, opts, rig, bowings, diags, after)
     bow_time, _ = _size(bowed, planner, rig, opts, after)
+    bowed, bow_time = _rebowed(bowed, bow_time, bowings, planner, rig, opts, after)
     return score, _time_exactly(bowed, bow_time, planner, rig, opts, diags, after)
+
+
+def _rebowed(bowed: Performance, bow_time, bowings, planner: Planner, rig: Rig, opts: CompileOptions,
+             after: Callable[[str, object, float], None]) -> tuple[Performance, tuple[float, ...] | None]:
+    """The bowing search again on the bow times of the sizing rounds (a crossing takes its time from the
+    note before it, and that note's stroke shrinks: the bow's places the search budgets by move), and,
+    where its choices change, one estimated round for the bow times of the new bowing."""
+    if bow_time is None or not searches(bowed, rig):
+        return bowed, bow_time
+    t0 = time.perf_counter()
+    again = AssignBowing(bowings, bow_time_s=bow_time).run(bowed, rig, [])
+    again.verify(Stage.BOWING)
+    after("bowing", again, t0)
+    if [pn.bow_mark for pn in again.notes] == [pn.bow_mark for pn in bowed.notes]:
+        return again, bow_time
+    perf = _size_and_time(again, bow_time, EstimatingTimer(planner), rig, opts, after, [], verify=False)
+    return again, _bow_times(perf)
 
 
 def _size(bowed: Performance, planner: Planner, rig: Rig, opts: CompileOptions,
@@ -431,6 +449,7 @@ def search_tempo_scale(score_path, opts: CompileOptions, rig: Rig, bowings, plan
                 if est is None:  # reached by a jump: the rounds a compile here makes
                     bow_time, est = _size(bowed, planner, rig, trial, lambda *a: None)
                 replans += 1
+                bowed, bow_time = _rebowed(bowed, bow_time, bowings, planner, rig, trial, lambda *a: None)
                 exact = _time_exactly(bowed, bow_time, planner, rig, trial, [], lambda *a: None)
                 held = summarise(exact, rig)
                 if held.late_notes == 0:
@@ -523,7 +542,7 @@ def build_report(score_path, score, rig: Rig, perf: Performance, prog: MotionPro
         "bows": len(strokes),
         "bow_changes": sum(1 for a, b in zip(strokes, strokes[1:]) if a.bow is not b.bow),
         # down-bows on strong beats, marks kept, retakes, and why each note is bowed as it is
-        "bowing": bowing_search.summary(perf, perf.profile != "paper" and rig.bowing.unmarked == "search"),
+        "bowing": bowing_search.summary(perf, searches(perf, rig)),
         # junctions where a stroke is cut into more straight moves to keep its penetration (the
         # moves are rest to rest: the bow slows to a stop there), and the largest planned error
         "stroke_moves_split": splits,

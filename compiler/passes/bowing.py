@@ -25,16 +25,18 @@ class AssignBowing:
     A bowings file is always honoured: its down or up inside a slur starts a new bow there (warned). A
     score's mark inside a slur (not on its first note) is dropped with a warning: the slur is one bow.
     stroke_length: the bow fraction of one bow (its notes, its seconds) the search budgets with; None:
-    stroke sizing's rule on the written durations."""
+    stroke sizing's rule. bow_time_s: the seconds it is given (the driver bows again with the sizing
+    rounds' bow times: a crossing takes its time from the note before, and its stroke shrinks)."""
 
     bowings: Bowings | None = None
     stroke_length: bowing_search.StrokeLength | None = None
+    bow_time_s: tuple[float, ...] | None = None  # per note, the sizing rounds' bow time (None: as written)
     name = "bowing"
     stage = Stage.BOWING
 
     def run(self, perf: Performance, rig: Rig, diags: list[Diagnostic]) -> Performance:
         marks, why = self._written(perf, diags)
-        if perf.profile != "paper" and rig.bowing.unmarked == "search":
+        if searches(perf, rig):
             marks, why = self._searched(perf, rig, marks, why, diags)
         it = iter(marks)
         items = tuple(replace(i, bow_mark=(m := next(it))[0], bow_explicit=m[1]) if isinstance(i, PerfNote) else i
@@ -86,7 +88,7 @@ class AssignBowing:
         length = self.stroke_length or _sizing_rule(rig, perf.profile, lengths)
         us = bowing_search.units(perf.score, notes, [_BOW.get(m) if fixed else None for m, fixed in marks],
                                  [m is BowMark.SLURRED for m, _ in marks], length, DURATION_CAP_S,
-                                 {s: rig.bowing.finish_tolerance_m / b for s, b in lengths.items()})
+                                 {s: rig.bowing.finish_tolerance_m / b for s, b in lengths.items()}, self.bow_time_s)
         plan = bowing_search.search(us)
         free = bowing_search.search(us, budget=False)
         reasons = bowing_search.reasons(us, plan, free)
@@ -96,12 +98,12 @@ class AssignBowing:
                 # the slur's first note (or the note); its slurred notes keep SLURRED
                 marks[unit.first] = (_WRITTEN[bow], False)
                 why[unit.first] = r
-        retakes = sum(plan.retakes)
-        if retakes:
-            diags.append(Diagnostic(Level.INFO, "bowing-retakes",
-                                    f"the bowing search foresees {retakes} retake(s): the marked bowings or the "
-                                    "notes' lengths leave no direction with room"))
         return marks, why
+
+
+def searches(perf: Performance, rig: Rig) -> bool:
+    """Whether the bowing search chooses the unmarked notes' directions (else they alternate)."""
+    return perf.profile != "paper" and rig.bowing.unmarked == "search"
 
 
 def _sizing_rule(rig: Rig, profile: str, lengths: Mapping[String, float]) -> bowing_search.StrokeLength:

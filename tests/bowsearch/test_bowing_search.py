@@ -148,16 +148,20 @@ def test_a_slur_has_no_bow_change_inside_and_is_searched_as_one_bow(xml, rig):
 
 
 def test_a_long_forte_note_gets_bow_saved_for_it(midi, rig):
-    # quick notes then a 2.4 s note that wants most of the bow: plain alternation reaches it with
-    # too little bow either way (a retake); the search arrives with room
+    # quick notes then two 2.4 s forte notes that want most of the bow
     notes = [(0, 1, D), (1, 1, D), (2, 1, D), (3, 0.5, D), (3.5, 0.5, D), (4, 4, D, 110), (8, 4, D, 110)]
     path = midi(notes, tempi=[(0, 100)])
     perf, sized = bowed(path, rig)
     _, paper = bowed(path, rig, profile="paper")
     cases = [st.case.value for pn in sized.notes for st in pn.strokes]
     paper_cases = [st.case.value for pn in paper.notes for st in pn.strokes]
-    assert "reset" not in cases
-    assert cases.count("reset") + cases.count("flip") <= paper_cases.count("reset") + paper_cases.count("flip")
+    # alternation reaches the long note (bar 2's downbeat) with the bow near the frog on an up-bow:
+    # stroke sizing flips it, two down-bows; the search plays the eighths up, up (budget, pickup)
+    # and starts the long note at the frog, on a down-bow with the whole bow before it
+    assert "flip" in paper_cases and paper.notes[5].strokes[0].bow is Bow.DOWN
+    assert not {"reset", "flip"} & set(cases)
+    assert first_bows(sized)[3:6] == [Bow.UP, Bow.UP, Bow.DOWN] and sized.notes[5].u_start == 0.0
+    assert perf.bow_reasons[3:6] == (BowReason.BUDGET, BowReason.PICKUP, BowReason.STRONG_BEAT)
 
 
 def test_the_dump_after_bowing_says_why(midi):

@@ -149,9 +149,9 @@ def test_dump_after_strokes_is_readable(rig, midi):
     # the 2 s up-bow wants alpha(2) = 0.75 but has 0.25 left: flipped to a down-bow
     assert dump_performance(perf) == (
         "performance profile=paper timing=recover items=2\n"
-        "  note 0 D3 on D mark=alternate\n"
+        "  note 0 D3 on D mark=alternate why=alternate\n"
         "    stroke down u 0.0000->0.2500 length_m=0.1176 share=1.000 normal\n"
-        "  note 1 A3 on A mark=alternate\n"
+        "  note 1 A3 on A mark=alternate why=alternate\n"
         "    stroke down u 0.2500->1.0000 length_m=0.3318 share=1.000 flip\n"
     )
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -30,6 +31,8 @@ UP, DOWN = "<technical><up-bow/></technical>", "<technical><down-bow/></technica
 
 
 def bowed(score, rig, bowings=None):
+    """Bowed with plain alternation where nothing is marked (the bowing search: tests/bowsearch)."""
+    rig = replace(rig, bowing=replace(rig.bowing, unmarked="alternate"))
     diags = []
     perf = AssignStrings().run(score, rig, "default", diags)
     perf = AssignBowing(parse_bowings(bowings) if bowings else None).run(perf, rig, diags)
@@ -65,7 +68,8 @@ def test_a_slur_is_one_bow_sized_for_the_whole_slur(xml, shipped_rig):
     assert sum(pn.u_end - pn.u_start for pn in slur) == pytest.approx(whole, abs=0.01)
     assert sized.notes[4].strokes[0].bow is Bow.UP  # alternation resumes after the slur
     dump = dump_performance(perf)
-    assert "  note 0 D3 on D mark=alternate slur=0\n  note 1 D3 on D mark=slurred fixed slur=0\n" in dump
+    assert ("  note 0 D3 on D mark=alternate why=alternate slur=0\n"
+            "  note 1 D3 on D mark=slurred fixed why=slur slur=0\n") in dump
 
 
 def test_a_slur_starts_with_its_written_mark_and_a_mark_inside_it_is_not_followed(xml, shipped_rig):
@@ -102,7 +106,7 @@ def test_the_shipped_example_compiles_end_to_end_and_its_dynamics_reach_the_scor
     assert [n.bow for n in notes[:4]] == [Bow.DOWN, Bow.UP, Bow.DOWN, Bow.UP]
     assert notes[-1].fermata and notes[-1].duration_s == pytest.approx(2 * 1.25)
     ((name, text),) = result.dumps
-    assert name == "bowing" and "mark=slurred fixed slur=0" in text
+    assert name == "bowing" and "mark=slurred fixed why=slur slur=0" in text
     for pn in result.performance.notes:  # the written marks survive sizing and timing
         if pn.note.bow is not None:
             assert pn.strokes[0].bow is pn.note.bow, pn.note.index
