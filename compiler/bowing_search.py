@@ -38,6 +38,10 @@ W_HOOK = 0.4
 # Per bow fraction a stroke ends short of its planned length (the finish case: it stops at the
 # frog/tip with less bow, so less sound), times the note's loudness over mf (a forte note needs it more).
 W_SHORTFALL = 2.0
+# Per bow fraction from the frog at which the bow leaves for another string: the arm turns the bow about
+# the strings, and the farther along the bow the contact, the longer its move (measured on conductor.mid:
+# A->D crossings take 0.34 s at u = 0.06, 0.41 s at u = 0.69; a slower crossing makes a note late).
+W_CROSSING_PLACE = 0.5
 # The bow's place is followed on this many buckets of the stick (0 .. 1): 2 % of the bow each.
 PLACE_BUCKETS = 50
 
@@ -76,6 +80,7 @@ class Unit:
     pickup: bool  # it ends into a downbeat (the next bow starts on beat 1) and is not on a strong beat
     loudness: float  # the first note's level over mf's
     tol: float  # stroke sizing's finish tolerance on its string, in bow fractions
+    crosses_after: bool  # the next bow starts on another string (a crossing leaves from where this one ends)
 
 
 @dataclass(frozen=True, slots=True)
@@ -111,7 +116,8 @@ def units(score: Score, notes: Sequence[PerfNote], fixed: Sequence[Bow | None], 
         dyn = played[0].note.dynamic
         loud = (dyn.level if dyn is not None else Dynamic.MF.level) / Dynamic.MF.level
         out.append(Unit(g[0], g[-1], fixed[g[0]], stroke_length(played, dur / n_bows), n_bows, strengths[g[0]],
-                        pickup, loud, tol[played[0].string]))
+                        pickup, loud, tol[played[0].string],
+                        nxt is not None and notes[nxt].string is not played[-1].string))
     return tuple(out)
 
 
@@ -151,6 +157,8 @@ def step(unit: Unit, u: float, prev: Bow | None, bow: Bow, budget: bool = True) 
         u = _advance(u, last, need) if budget else u
     if unit.pickup and last is Bow.DOWN:
         cost += W_PICKUP_DOWN
+    if unit.crosses_after and budget:
+        cost += W_CROSSING_PLACE * u
     return Step(u, last, retake, cost)
 
 

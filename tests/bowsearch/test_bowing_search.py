@@ -198,3 +198,27 @@ def test_the_search_is_deterministic(midi, rig):
     a = dump_performance(bowed(path, rig)[1])
     b = dump_performance(bowed(path, rig)[1])
     assert a == b
+
+
+SHIPPED = sorted(p for p in (ROOT / "scores").iterdir() if p.suffix in (".mid", ".musicxml"))
+TEMPO = {"etude_fast": 0.22}  # compiled at the tempo the compiler proposes for it (tests/golden/regenerate.py)
+
+
+def planned(path, rig):
+    """The plan a compile makes (every pass up to timing), with the rig's bowing.unmarked."""
+    from compiler.driver import _plan
+    from compiler.planning import Planner
+    opts = CompileOptions(tempo_scale=TEMPO.get(path.stem, 1.0))
+    return _plan(path, opts, rig, None, Planner(rig, opts.profile), [], lambda *a: None)[1]
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
+def test_the_search_never_retakes_more_than_plain_alternation_on_the_shipped_scores(path, rig):
+    from dataclasses import replace
+
+    from compiler.bowing_search import summary
+    alternating = replace(rig, bowing=replace(rig.bowing, unmarked="alternate"))
+    searched, plain = summary(planned(path, rig), True), summary(planned(path, alternating), False)
+    assert searched["retakes"] <= plain["retakes"], (searched, plain)
+    assert searched["down_on_downbeats"] >= plain["down_on_downbeats"], (searched, plain)
+    assert searched["marks_kept"] == searched["marks"]
