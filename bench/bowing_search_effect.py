@@ -37,7 +37,7 @@ def main(stems: list[str]) -> None:
         scores = [p for p in scores if p.stem in stems]
     print(f"load average {os.getloadavg()[0]:.2f}")
     print(f"{'score':18} {'mode':9} {'retakes':>7} {'late':>4} {'flips':>5} {'down/downbeats':>14} "
-          f"{'down/strong':>11} {'bow changes':>11}")
+          f"{'down/strong':>11} {'bow changes':>11} {'max tempo':>9}")
     with tempfile.TemporaryDirectory() as tmp:
         rigs = {m: rig_with(m, Path(tmp)) for m in ("alternate", "search")}
         for p in scores:
@@ -46,7 +46,7 @@ def main(stems: list[str]) -> None:
                 b = r["bowing"]
                 print(f"{p.stem:18} {mode:9} {r['retakes']:7d} {r['late_notes']:4d} {b['flipped_by_sizing']:5d} "
                       f"{b['down_on_downbeats']:>6d}/{b['downbeats']:<7d} {b['down_on_strong_beats']:>5d}/"
-                      f"{b['strong_beats']:<5d} {r['bow_changes']:11d}", flush=True)
+                      f"{b['strong_beats']:<5d} {r['bow_changes']:11d} {r['max_tempo_scale']!s:>9}", flush=True)
 
 
 if __name__ == "__main__":

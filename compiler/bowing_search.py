@@ -8,14 +8,16 @@ other has it; a retake where neither has: passes/stroke_sizing.py), so a long no
 is reached with the bow it needs, where the notes before it allow.
 
 State after each bow: (direction, the bow's place on a grid of PLACE_BUCKETS); the best path into
-each state is kept (ties: the earlier direction tried, plain alternation first), so the search is
-deterministic and linear in the notes.
+each state is kept (ties: a bow change, as plain alternation), so the search is deterministic and
+linear in the notes (numpy over the states of each bow).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 from typing import Callable, Mapping, Sequence
+
+import numpy as np
 
 from compiler.ir.common import Bow, BowMark, String
 from compiler.ir.performance import BowReason, Performance, PerfNote
@@ -83,16 +85,6 @@ class Unit:
     crosses_after: bool  # the next bow starts on another string (a crossing leaves from where this one ends)
 
 
-@dataclass(frozen=True, slots=True)
-class Step:
-    """Where one bow leaves the bow, and what it cost."""
-
-    u_end: float
-    last: Bow  # the direction of its last bow
-    retake: bool
-    cost: float
-
-
 def units(score: Score, notes: Sequence[PerfNote], fixed: Sequence[Bow | None], slurred: Sequence[bool],
           stroke_length: StrokeLength, cap_s: float, tol: Mapping[String, float],
           bow_time_s: Sequence[float] | None = None) -> tuple[Unit, ...]:
@@ -121,45 +113,54 @@ def units(score: Score, notes: Sequence[PerfNote], fixed: Sequence[Bow | None], 
     return tuple(out)
 
 
-def _left(u: float, bow: Bow) -> float:
-    return 1.0 - u if bow is Bow.DOWN else u
+_BOWS = (Bow.DOWN, Bow.UP)  # direction codes 0, 1 in the search's arrays; -1: no bow yet
 
 
-def _advance(u: float, bow: Bow, frac: float) -> float:
-    return min(1.0, u + frac) if bow is Bow.DOWN else max(0.0, u - frac)
+@dataclass(frozen=True, slots=True)
+class Steps:
+    """One unit bowed `bow` from each of a batch of states: where each leaves the bow, and its cost."""
+
+    valid: np.ndarray  # False where stroke sizing would flip it (free, short this way, room the other way)
+    u_end: np.ndarray
+    last: int  # code of the direction of its last bow
+    retake: np.ndarray
+    cost: np.ndarray
 
 
-def step(unit: Unit, u: float, prev: Bow | None, bow: Bow, budget: bool = True) -> Step | None:
-    """Bow `unit` starting `bow` from place u after a bow `prev` (None: the first; it starts where stroke
-    sizing starts it, stroke_sizing.first_place); None where stroke sizing would flip it (free, short of bow
-    this way, with room the other way). budget=False: an endless bow (for naming the budget's choices)."""
+def steps(unit: Unit, prev: np.ndarray, u: np.ndarray, bow: Bow, budget: bool = True) -> Steps:
+    """Bow `unit` starting `bow` from places u after bows prev (codes; -1: the first bow, which starts where
+    stroke sizing starts it, stroke_sizing.first_place). budget=False: an endless bow (to name the
+    budget's choices)."""
     need, tol = unit.frac, unit.tol
-    if prev is None:
-        u = first_place(bow, need)
-    cost = W_DOWNBEAT_UP * (unit.strength == 1.0) + W_SECONDARY_UP * (unit.strength == 0.5)
-    cost = cost if bow is Bow.UP else 0.0
-    retake = False
+    down = bow is Bow.DOWN
+    if prev[0] < 0:  # only the first unit's single state
+        u = np.full(len(u), first_place(bow, need))
+    up_cost = W_DOWNBEAT_UP * (unit.strength == 1.0) + W_SECONDARY_UP * (unit.strength == 0.5)
+    hook = prev == _BOWS.index(bow)
     if budget:
-        left = _left(u, bow)
-        if left < need - tol:
-            if unit.fixed is None and _left(u, bow.flipped()) >= need - tol:
-                return None
-            retake, u = True, (0.0 if bow is Bow.DOWN else 1.0)
-            cost += W_RETAKE
-        elif left < need:
-            cost += W_SHORTFALL * (need - left) * unit.loudness
-    if prev is bow and not retake:
-        cost += W_HOOK
+        left, other = (1.0 - u, u) if down else (u, 1.0 - u)
+        short = left < need - tol
+        valid = ~(short & (other >= need - tol)) if unit.fixed is None else np.ones(len(u), dtype=bool)
+        retake = short & valid
+        u = np.where(retake, 0.0 if down else 1.0, u)
+        shortfall = np.where(short, 0.0, np.maximum(need - left, 0.0))
+        cost = (W_RETAKE * retake + (W_SHORTFALL * unit.loudness) * shortfall + W_HOOK * (hook & ~retake)
+                + (0.0 if down else up_cost))
+    else:
+        valid = retake = np.zeros(len(u), dtype=bool)
+        valid = ~valid
+        cost = W_HOOK * hook + (0.0 if down else up_cost)
     last = bow
     for i in range(unit.n_bows):
         if i:
             last = last.flipped()
-        u = _advance(u, last, need) if budget else u
+        if budget:
+            u = np.minimum(1.0, u + need) if last is Bow.DOWN else np.maximum(0.0, u - need)
     if unit.pickup and last is Bow.DOWN:
         cost += W_PICKUP_DOWN
     if unit.crosses_after and budget:
         cost += W_CROSSING_PLACE * u
-    return Step(u, last, retake, cost)
+    return Steps(valid, u, _BOWS.index(last), retake, cost)
 
 
 @dataclass(frozen=True, slots=True)
@@ -172,38 +173,44 @@ class Plan:
 
 
 def search(us: Sequence[Unit], budget: bool = True) -> Plan:
-    """The cheapest directions for the units (fixed ones kept)."""
-    # state (last direction, place bucket) -> (cost, place, back-pointer index into trail)
-    states: dict[tuple[Bow, int], tuple[float, float, int]] = {}
-    trail: list[tuple[int, Bow, bool]] = []  # (parent trail index, direction, retake)
-    prev_states: list[tuple[Bow | None, float, float, int]] = [(None, 0.0, 0.0, -1)]
+    """The cheapest directions for the units (fixed ones kept): per unit, every state (last direction,
+    place bucket) keeps its cheapest path in; ties go to a bow change (plain alternation), then to the
+    state listed first."""
+    prev, u, cost = np.array([-1]), np.array([0.0]), np.array([0.0])
+    trail: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # per unit: (parent, direction code, retake)
+    index = np.arange(1)
     for unit in us:
-        states = {}
-        for prev, u, cost, back in prev_states:
-            order = (Bow.DOWN, Bow.UP) if prev is None or prev is Bow.UP else (Bow.UP, Bow.DOWN)
-            for bow in order:  # plain alternation first: it wins ties
-                if unit.fixed is not None and bow is not unit.fixed:
-                    continue
-                s = step(unit, u, prev, bow, budget)
-                if s is None:
-                    continue
-                key = (s.last, round(s.u_end * PLACE_BUCKETS) if budget else 0)
-                c = cost + s.cost
-                if key not in states or c < states[key][0] - 1e-12:
-                    trail.append((back, bow, s.retake))
-                    states[key] = (c, s.u_end, len(trail) - 1)
-        if not states:  # cannot happen: a fixed unit always has its retake, a free one a direction
+        if len(index) != len(prev):
+            index = np.arange(len(prev))
+        parts = []
+        for bow in _BOWS:
+            if unit.fixed is not None and bow is not unit.fixed:
+                continue
+            st = steps(unit, prev, u, bow, budget)
+            b = _BOWS.index(bow)
+            v = st.valid
+            change = np.where(prev < 0, b == 0, prev != b)[v]  # the first bow: down counts as the change
+            bucket = np.rint(st.u_end[v] * PLACE_BUCKETS).astype(int) if budget else 0
+            key = st.last * (PLACE_BUCKETS + 1) + bucket + np.zeros(len(change), dtype=int)
+            parts.append((key, cost[v] + st.cost[v], ~change, index[v], b + 2 * st.retake[v], st.u_end[v]))
+        key, c, rank, parent, code, u_end = (np.concatenate(x) for x in zip(*parts))
+        # the cheapest per key, then a bow change, then the parent listed first
+        order = np.lexsort((parent, rank, c, key))
+        ko = key[order]
+        keep = np.ones(len(order), dtype=bool)
+        keep[1:] = ko[1:] != ko[:-1]
+        first = order[keep]
+        if first.size == 0:  # cannot happen: a fixed unit always has its retake, a free one a direction
             raise AssertionError("the bowing search lost every path")
-        prev_states = [(k[0], u, c, i) for k, (c, u, i) in sorted(states.items(), key=lambda kv: (kv[0][0].value, kv[0][1]))]
-    best = min(prev_states, key=lambda s: s[2])
-    bows, retakes = [], []
-    i = best[3]
-    while i >= 0:
-        back, bow, rt = trail[i]
-        bows.append(bow)
-        retakes.append(rt)
-        i = back
-    return Plan(tuple(reversed(bows)), tuple(reversed(retakes)), best[2])
+        trail.append((parent[first], code[first] % 2, code[first] >= 2))
+        prev, u, cost = key[first] // (PLACE_BUCKETS + 1), u_end[first], c[first]
+    best = int(np.argmin(cost))
+    out_bows, out_rt = [], []
+    for parent, bows, rt in reversed(trail):
+        out_bows.append(_BOWS[int(bows[best])])
+        out_rt.append(bool(rt[best]))
+        best = int(parent[best])
+    return Plan(tuple(reversed(out_bows)), tuple(reversed(out_rt)), float(cost.min()))
 
 
 def reasons(us: Sequence[Unit], plan: Plan, free_plan: Plan) -> tuple[BowReason, ...]:

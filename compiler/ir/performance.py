@@ -112,7 +112,7 @@ class BowReason(enum.Enum):
     ALTERNATE = "alternate"  # a bow change (the paper profile, or what the search found cheapest)
     STRONG_BEAT = "strong-beat"  # search: a down-bow on a downbeat or secondary strong beat
     PICKUP = "pickup"  # search: an up-bow into a downbeat
-    BUDGET = "budget"  # search: not what an endless bow would take: bow saved for a later note, or a crossing nearer the frog
+    BUDGET = "budget"  # search: not what an endless bow takes: bow saved for a later note, or crossing nearer the frog
     RETAKE = "retake"  # search: no direction has room: the bow is retaken (foreseen)
     HOOK = "hook"  # search: the same way on as the bow before, for the notes after it
 
