@@ -1,7 +1,7 @@
 """The bowing search's effect on the shipped scores: `.venv/bin/python bench/bowing_search_effect.py`.
 
-Compiles each shipped score twice with the shipped rig, once with `bowing.unmarked: search` (the
-default) and once with `alternate` (plain alternation), and prints retakes, late notes, bow flips,
+Compiles each shipped score twice with the shipped rig, once with `bowing.unmarked: search` and once
+with `alternate` (plain alternation; MODES=search runs one), and prints retakes, late notes, bow flips,
 and down-bows on downbeats and on strong beats. Figures, not assertions (tests/bowsearch asserts
 the retakes never rise).
 """
@@ -39,7 +39,8 @@ def main(stems: list[str]) -> None:
     print(f"{'score':18} {'mode':9} {'retakes':>7} {'late':>4} {'flips':>5} {'down/downbeats':>14} "
           f"{'down/strong':>11} {'bow changes':>11} {'max tempo':>9}")
     with tempfile.TemporaryDirectory() as tmp:
-        rigs = {m: rig_with(m, Path(tmp)) for m in ("alternate", "search")}
+        modes = [m for m in ("alternate", "search") if os.environ.get("MODES", "alternate,search").count(m)]
+        rigs = {m: rig_with(m, Path(tmp)) for m in modes}
         for p in scores:
             for mode, rig in rigs.items():
                 r = compile_score(p, CompileOptions(target=rig, **OPTIONS.get(p.stem, {}))).report

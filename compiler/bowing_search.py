@@ -44,6 +44,10 @@ W_SHORTFALL = 2.0
 # the strings, and the farther along the bow the contact, the longer its move (measured on conductor.mid:
 # A->D crossings take 0.34 s at u = 0.06, 0.41 s at u = 0.69; a slower crossing makes a note late).
 W_CROSSING_PLACE = 0.5
+# The search counts a direction as having room only with this much bow to spare (a fraction of the
+# bow): the final strokes are sized on bow times it saw only estimated, and a plan with no slack
+# (twinkle_bowed: 9 mm short for its marked last up-bow) ends in a retake.
+ROOM_MARGIN = 0.03
 # The bow's place is followed on this many buckets of the stick (0 .. 1): 2 % of the bow each.
 PLACE_BUCKETS = 50
 
@@ -131,7 +135,7 @@ def steps(unit: Unit, prev: np.ndarray, u: np.ndarray, bow: Bow, budget: bool = 
     """Bow `unit` starting `bow` from places u after bows prev (codes; -1: the first bow, which starts where
     stroke sizing starts it, stroke_sizing.first_place). budget=False: an endless bow (to name the
     budget's choices)."""
-    need, tol = unit.frac, unit.tol
+    need, tol = unit.frac, unit.tol - ROOM_MARGIN
     down = bow is Bow.DOWN
     if prev[0] < 0:  # only the first unit's single state
         u = np.full(len(u), first_place(bow, need))

@@ -43,6 +43,9 @@ from compiler.rig import Rig, load_rig
 from compiler.timing.bounds import trapezoid_time
 
 MAX_SIZING_ROUNDS = 4
+# Rounds of the bowing search on the sizing rounds' bow times (each with one estimated sizing round),
+# until its choices repeat.
+REBOW_ROUNDS = 3
 SIZING_TOLERANCE_S = 0.002
 # The tempo search's bounds: sizing rounds, in notes (every grid point of a piece of up to about
 # 200 notes; 10-50 of a 2,000-note one), and exact rounds.
@@ -220,18 +223,21 @@ def _plan(score_path, opts: CompileOptions, rig: Rig, bowings, planner: Planner,
 def _rebowed(bowed: Performance, bow_time, bowings, planner: Planner, rig: Rig, opts: CompileOptions,
              after: Callable[[str, object, float], None]) -> tuple[Performance, tuple[float, ...] | None]:
     """The bowing search again on the bow times of the sizing rounds (a crossing takes its time from the
-    note before it, and that note's stroke shrinks: the bow's places the search budgets by move), and,
-    where its choices change, one estimated round for the bow times of the new bowing."""
+    note before it, and that note's stroke shrinks: the bow's places the search budgets by move); where
+    its choices change, one estimated round gives the new bowing's bow times, up to REBOW_ROUNDS."""
     if bow_time is None or not searches(bowed, rig):
         return bowed, bow_time
-    t0 = time.perf_counter()
-    again = AssignBowing(bowings, bow_time_s=bow_time).run(bowed, rig, [])
-    again.verify(Stage.BOWING)
-    after("bowing", again, t0)
-    if [pn.bow_mark for pn in again.notes] == [pn.bow_mark for pn in bowed.notes]:
-        return again, bow_time
-    perf = _size_and_time(again, bow_time, EstimatingTimer(planner), rig, opts, after, [], verify=False)
-    return again, _bow_times(perf)
+    for _ in range(REBOW_ROUNDS):
+        t0 = time.perf_counter()
+        again = AssignBowing(bowings, bow_time_s=bow_time).run(bowed, rig, [])
+        again.verify(Stage.BOWING)
+        after("bowing", again, t0)
+        if [pn.bow_mark for pn in again.notes] == [pn.bow_mark for pn in bowed.notes]:
+            return again, bow_time
+        bowed = again
+        bow_time = _bow_times(_size_and_time(again, bow_time, EstimatingTimer(planner), rig, opts, after, [],
+                                             verify=False))
+    return bowed, bow_time
 
 
 def _size(bowed: Performance, planner: Planner, rig: Rig, opts: CompileOptions,

@@ -35,8 +35,9 @@ MIN_STROKE_LENGTH_M = 0.05
 # Controller periods: e-Series (2 ms) and CB3 (8 ms).
 CONTROL_PERIODS_S = (0.002, 0.008)
 ORIENTATION_MODES = ("interpolate", "hold_frog")
-# bowing.unmarked: how the notes nothing marks are bowed (passes/bowing.py); the paper profile always alternates.
-UNMARKED_BOWINGS = ("search", "alternate")
+# bowing.unmarked: how the notes nothing marks are bowed (passes/bowing.py): auto searches a MusicXML part's
+# and alternates a MIDI file's (README, bowing); the paper profile always alternates.
+UNMARKED_BOWINGS = ("auto", "search", "alternate")
 FORMAT_VERSIONS = (1,)
 # A rig file is a few kB (the reference one 7 kB); this bounds the parse to milliseconds.
 MAX_RIG_BYTES = 256 * 1024
@@ -443,7 +444,7 @@ class BowingSettings:
     highest_pitch: int
     min_bow_speed_m_s: float
     max_bow_accel_m_s2: float
-    unmarked: str = "search"  # UNMARKED_BOWINGS
+    unmarked: str = "auto"  # UNMARKED_BOWINGS
 
 
 @dataclass(frozen=True, slots=True)
@@ -608,7 +609,7 @@ def rig_from_dict(data: Mapping[str, Any], *, path: str = "<rig>", sha256: str =
         highest_pitch=int(_get(data, "bowing.highest_pitch")),
         min_bow_speed_m_s=num("bowing.min_bow_speed_m_s"),
         max_bow_accel_m_s2=num("bowing.max_bow_accel_m_s2"),
-        unmarked=_get(data, "bowing.unmarked") or "search",
+        unmarked=_get(data, "bowing.unmarked") or "auto",
     )
     strings: dict[String, StringLine] = {}
     for s in String:

@@ -18,8 +18,7 @@ _BOW = {BowMark.DOWN: Bow.DOWN, BowMark.UP: Bow.UP}
 @dataclass(frozen=True)
 class AssignBowing:
     """Needs strings; guarantees every note has a bow mark and a reason: the bowings file's, else the score's
-    up/down mark, else (profile paper, or the rig's bowing.unmarked: alternate) alternate, else the bowing
-    search's direction (compiler/bowing_search.py; not fixed: stroke sizing may still flip it); the notes of a
+    up/down mark, else alternate where the search is off (`searches`), else the bowing search's direction (compiler/bowing_search.py; not fixed: stroke sizing may still flip it); the notes of a
     slur after its first are SLURRED (one bow, sized whole by stroke sizing).
 
     A bowings file is always honoured: its down or up inside a slur starts a new bow there (warned). A
@@ -102,8 +101,11 @@ class AssignBowing:
 
 
 def searches(perf: Performance, rig: Rig) -> bool:
-    """Whether the bowing search chooses the unmarked notes' directions (else they alternate)."""
-    return perf.profile != "paper" and rig.bowing.unmarked == "search"
+    """Whether the bowing search chooses the unmarked notes' directions (else they alternate): not in the
+    paper profile; the rig's bowing.unmarked: search, or auto (the default) for a MusicXML part."""
+    from compiler.frontend.musicxml import is_musicxml
+    mode = rig.bowing.unmarked
+    return perf.profile != "paper" and (mode == "search" or (mode == "auto" and is_musicxml(perf.score.source_path)))
 
 
 def _sizing_rule(rig: Rig, profile: str, lengths: Mapping[String, float]) -> bowing_search.StrokeLength:

@@ -1,9 +1,11 @@
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
+import yaml
 
 from compiler.frontend.midi_build import Track, build_midi
 from compiler.resources import default_target
@@ -14,7 +16,21 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "musicxml"))  # xml
 
 @pytest.fixture(scope="session")
 def rig():
-    return load_rig(default_target())
+    """The shipped rig with bowing.unmarked: search (its default, auto, alternates a MIDI file's notes)."""
+    shipped = load_rig(default_target())
+    return replace(shipped, bowing=replace(shipped.bowing, unmarked="search"))
+
+
+@pytest.fixture(scope="session")
+def rig_file(tmp_path_factory):
+    """rig_file(unmarked) -> path of the shipped rig file with bowing.unmarked set."""
+    def make(unmarked: str) -> str:
+        data = yaml.safe_load(Path(default_target()).read_text())
+        data["bowing"]["unmarked"] = unmarked
+        out = tmp_path_factory.mktemp("rig") / f"rig_{unmarked}.yaml"
+        out.write_text(yaml.safe_dump(data, sort_keys=False))
+        return str(out)
+    return make
 
 
 @pytest.fixture
