@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-from compiler import __version__, contract
+from compiler import __version__, bowing_search, contract
 from compiler.backend import urscript
 from compiler.checks import MotionCheck, check_motion
 from compiler.choices import PASS_NAMES, PROFILES
@@ -30,7 +30,7 @@ from compiler.ir.dump import dump
 from compiler.ir.motion import Mark, MotionProgram
 from compiler.ir.performance import Performance, Stage, TransitionKind
 from compiler.ir.score import Score, ScoreNote
-from compiler.passes.bowing import AssignBowing
+from compiler.passes.bowing import AssignBowing, searches
 from compiler.passes.crossings import InsertTransitions
 from compiler.passes.lowering import Lower, stroke_places
 from compiler.passes.stroke_sizing import SizeStrokes
@@ -43,6 +43,9 @@ from compiler.rig import Rig, load_rig
 from compiler.timing.bounds import trapezoid_time
 
 MAX_SIZING_ROUNDS = 4
+# Rounds of the bowing search on the sizing rounds' bow times (each with one estimated sizing round),
+# until its choices repeat.
+REBOW_ROUNDS = 3
 SIZING_TOLERANCE_S = 0.002
 # The tempo search's bounds: sizing rounds, in notes (every grid point of a piece of up to about
 # 200 notes; 10-50 of a 2,000-note one), and exact rounds.
@@ -213,7 +216,28 @@ def _plan(score_path, opts: CompileOptions, rig: Rig, bowings, planner: Planner,
     yields bow times, and is not): the plan a compile at opts.tempo_scale makes."""
     score, bowed = _bowed(score_path, opts, rig, bowings, diags, after)
     bow_time, _ = _size(bowed, planner, rig, opts, after)
+    bowed, bow_time = _rebowed(bowed, bow_time, bowings, planner, rig, opts, after)
     return score, _time_exactly(bowed, bow_time, planner, rig, opts, diags, after)
+
+
+def _rebowed(bowed: Performance, bow_time, bowings, planner: Planner, rig: Rig, opts: CompileOptions,
+             after: Callable[[str, object, float], None]) -> tuple[Performance, tuple[float, ...] | None]:
+    """The bowing search again on the bow times of the sizing rounds (a crossing takes its time from the
+    note before it, and that note's stroke shrinks: the bow's places the search budgets by move); where
+    its choices change, one estimated round gives the new bowing's bow times, up to REBOW_ROUNDS."""
+    if bow_time is None or not searches(bowed, rig):
+        return bowed, bow_time
+    for _ in range(REBOW_ROUNDS):
+        t0 = time.perf_counter()
+        again = AssignBowing(bowings, bow_time_s=bow_time).run(bowed, rig, [])
+        again.verify(Stage.BOWING)
+        after("bowing", again, t0)
+        if [pn.bow_mark for pn in again.notes] == [pn.bow_mark for pn in bowed.notes]:
+            return again, bow_time
+        bowed = again
+        bow_time = _bow_times(_size_and_time(again, bow_time, EstimatingTimer(planner), rig, opts, after, [],
+                                             verify=False))
+    return bowed, bow_time
 
 
 def _size(bowed: Performance, planner: Planner, rig: Rig, opts: CompileOptions,
@@ -431,6 +455,7 @@ def search_tempo_scale(score_path, opts: CompileOptions, rig: Rig, bowings, plan
                 if est is None:  # reached by a jump: the rounds a compile here makes
                     bow_time, est = _size(bowed, planner, rig, trial, lambda *a: None)
                 replans += 1
+                bowed, bow_time = _rebowed(bowed, bow_time, bowings, planner, rig, trial, lambda *a: None)
                 exact = _time_exactly(bowed, bow_time, planner, rig, trial, [], lambda *a: None)
                 held = summarise(exact, rig)
                 if held.late_notes == 0:
@@ -522,6 +547,8 @@ def build_report(score_path, score, rig: Rig, perf: Performance, prog: MotionPro
         "rests": len(perf.rests),
         "bows": len(strokes),
         "bow_changes": sum(1 for a, b in zip(strokes, strokes[1:]) if a.bow is not b.bow),
+        # down-bows on strong beats, marks kept, retakes, and why each note is bowed as it is
+        "bowing": bowing_search.summary(perf, searches(perf, rig)),
         # junctions where a stroke is cut into more straight moves to keep its penetration (the
         # moves are rest to rest: the bow slows to a stop there), and the largest planned error
         "stroke_moves_split": splits,
