@@ -46,6 +46,9 @@ def plan_batch(pl: Planner, transitions: Iterable[Transition]) -> None:
         return  # the paper's path is one movel-movej-movel: planned one by one
     todo: dict[tuple, Transition] = {}
     for tr in transitions:
+        if tr.from_double_stop is not None or tr.to_double_stop is not None:
+            _one_by_one(pl, lambda tr=tr: pl.transition(tr))  # the batches place the bow on one string
+            continue
         key = pl._key(tr)
         if key not in pl._cache and key not in todo:
             todo[key] = pl.canonical(tr)

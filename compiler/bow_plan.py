@@ -138,23 +138,65 @@ class BowPlan:
         return self.bow.pose(s.order, c.hair_place_m, c.penetration_m, c.sounding_point_m, c.inclination_deg, c.skew_deg,
                              c.tilt_deg)
 
+    def double_stop_transforms(self, s: String, partner: String, b: ArrayLike,
+                               force_n: float | None = None) -> NDArray[np.float64]:
+        """T_base_tcp (n, 4, 4) of a double stop on s and the adjacent `partner` at bow fractions b (n,)
+        of s: s's hair place, sounding point, skew and tilt, rolled to the pair's double-stop
+        inclination (`BowModel.double_stop_pose`: the rigid hair presses both by one penetration),
+        pressed so that the two strings' forces, the hair's deflection shared between them
+        (`ContactModel.contact`), average `force_n` (None: the plan's force)."""
+        return self._double_stop(s, partner, b, force_n)[0]
+
+    def double_stop_poses(self, s: String, partner: String, b: ArrayLike) -> NDArray[np.float64]:
+        """`double_stop_transforms` as TCP poses (n, 6), rotation vectors near s's taught frog's."""
+        return matrix_to_pose(self.double_stop_transforms(s, partner, b), self.near_rotvec[s.order])
+
+    def _double_stop(self, s: String, partner: String, b: ArrayLike,
+                     force_n: float | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(T_base_tcp (n, 4, 4), the penetration of both strings (n,) [m]) of `double_stop_transforms`.
+
+        Both strings pressed, the forces are linear in the common penetration (F = M⁻¹·p·1), so the
+        penetration that presses one string with the force gives the scale."""
+        c = self.coordinates(s, b)
+        pair = [s.order, partner.order]
+
+        def pose(pen: NDArray[np.float64]) -> NDArray[np.float64]:
+            return self.bow.double_stop_pose(pair, c.hair_place_m, pen, c.sounding_point_m, c.skew_deg, c.tilt_deg)
+
+        trial = self.contact.contact(self.bow.state(pose(c.penetration_m)), self.bow.hair_length_m).force_n[:, pair]
+        if np.any(trial <= 0.0):
+            raise ValueError(f"the double stop {s.value}+{partner.value} does not press both strings "
+                             "(the second one off the hair or the string)")
+        pen = c.penetration_m * (self.force_n if force_n is None else force_n) / trial.mean(axis=1)
+        return pose(pen), pen
+
     def poses(self, s: String, b: ArrayLike) -> NDArray[np.float64]:
         """TCP poses (n, 6) [m, rad] at bow fractions b (n,) on s, rotation vectors near the taught frog's."""
         return matrix_to_pose(self.transforms(s, b), self.near_rotvec[s.order])
 
-    def chord_errors_m(self, s: String, b0: ArrayLike, b1: ArrayLike) -> NDArray[np.float64]:
+    def chord_errors_m(self, s: String, b0: ArrayLike, b1: ArrayLike, partner: String | None = None) -> NDArray[np.float64]:
         """Largest |penetration - planned penetration| [m] (n,) along the straight tool moves
-        (position linear, rotation slerped, as movel runs them) from bow fraction b0 to b1 (n,) on s,
-        at PIECE_SAMPLES points each."""
+        (position linear, rotation slerped, as movel runs them) from bow fraction b0 to b1 (n,) on s
+        (a double stop with `partner`: on both strings), at PIECE_SAMPLES points each."""
         b0, b1 = np.atleast_1d(np.asarray(b0, float)), np.atleast_1d(np.asarray(b1, float))
-        T = interpolate_frames(self.transforms(s, b0), self.transforms(s, b1), np.linspace(0.0, 1.0, PIECE_SAMPLES))
-        return self.penetration_errors_m(s, T.reshape(-1, 4, 4)).reshape(len(b0), PIECE_SAMPLES).max(axis=1)
+        if partner is None:
+            T0, T1 = self.transforms(s, b0), self.transforms(s, b1)
+        else:
+            T0, T1 = self.double_stop_transforms(s, partner, b0), self.double_stop_transforms(s, partner, b1)
+        T = interpolate_frames(T0, T1, np.linspace(0.0, 1.0, PIECE_SAMPLES))
+        return self.penetration_errors_m(s, T.reshape(-1, 4, 4), partner).reshape(len(b0), PIECE_SAMPLES).max(axis=1)
 
-    def penetration_errors_m(self, s: String, T_base_tcp: ArrayLike) -> NDArray[np.float64]:
-        """|penetration - planned penetration at the same hair place| [m] (n,) of TCP poses on s."""
+    def penetration_errors_m(self, s: String, T_base_tcp: ArrayLike, partner: String | None = None) -> NDArray[np.float64]:
+        """|penetration - planned penetration at the same hair place| [m] (n,) of TCP poses on s (a double
+        stop with `partner`: the larger of both strings' errors from the double stop's planned one)."""
         st = self.bow.state(T_base_tcp)
         k = s.order
-        return np.abs(st.penetration_m[:, k] - self.planned_penetration_m(s, st.hair_place_m[:, k]))
+        u = st.hair_place_m[:, k]
+        if partner is None:
+            return np.abs(st.penetration_m[:, k] - self.planned_penetration_m(s, u))
+        b = (u - self.hair_place_m[k, 0]) / (self.hair_place_m[k, 1] - self.hair_place_m[k, 0])
+        planned = self._double_stop(s, partner, b)[1]
+        return np.abs(st.penetration_m[:, [k, partner.order]] - planned[:, None]).max(axis=1)
 
     def span_m(self) -> float:
         """The hair span [m] over which a chord of the pure hair-compliance parabola strays the
@@ -170,11 +212,11 @@ class BowPlan:
         dh = np.abs(np.atleast_1d(np.asarray(b1, float)) - np.atleast_1d(np.asarray(b0, float))) * self.length_m(s)
         return np.maximum(1, np.ceil(dh * np.sqrt(error_factor) / self.span_m() - 1e-12)).astype(np.int64)
 
-    def pieces(self, s: String, b0: ArrayLike, b1: ArrayLike) -> NDArray[np.int64]:
+    def pieces(self, s: String, b0: ArrayLike, b1: ArrayLike, partner: String | None = None) -> NDArray[np.int64]:
         """The fewest equal parts (n,) of the strokes b0 -> b1 (n,) on s whose chords each keep the
         hair within the tolerance of the planned penetration (see the module docstring): searched
         from `pieces_estimate`, each count measured (`chord_errors_m`) until n parts hold and
-        n - 1 do not."""
+        n - 1 do not. A double stop with `partner`: its chords on both strings."""
         b0, b1 = np.atleast_1d(np.asarray(b0, float)), np.atleast_1d(np.asarray(b1, float))
         limit = self.contact.penetration_tolerance_m - PIECE_SAMPLING_MARGIN_M
         fails = np.zeros(len(b0), dtype=np.int64)  # the most parts known to stray
@@ -192,7 +234,7 @@ class BowPlan:
             f0 = np.concatenate([np.arange(k) / k for k in n])
             f1 = np.concatenate([np.arange(1, k + 1) / k for k in n])
             span = (b1 - b0)[todo][owner]
-            err = self.chord_errors_m(s, b0[todo][owner] + f0 * span, b0[todo][owner] + f1 * span)
+            err = self.chord_errors_m(s, b0[todo][owner] + f0 * span, b0[todo][owner] + f1 * span, partner)
             worst = np.zeros(len(todo))
             np.maximum.at(worst, owner, err)
             ok = worst <= limit

@@ -7,4 +7,4 @@ value import it from here.
 PROFILES = ("default", "paper")
 PASS_NAMES = ("frontend", "strings", "bowing", "strokes", "crossings", "timing", "lowering")
 TIMING_POLICIES = ("recover", "strict")
-CHORD_CHOICES = ("error", "top", "bottom")
+CHORD_CHOICES = ("error", "double", "top", "bottom")

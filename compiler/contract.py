@@ -128,8 +128,10 @@ RTDE_FIELDS = ("timestamp", "target_q", "actual_q", "actual_qd", "actual_TCP_pos
                register_field(REGISTER_NOTE_INDEX), register_field(REGISTER_EVENT))
 
 # -- header --------------------------------------------------------------------------------------
+# planned_onset_s may be left out (older scripts); double_stop (the second string of a double stop) is
+# written only in a double stop's row
 NOTE_COLUMNS = ("index", "pitch", "name", "string", "bowing", "onset_s", "duration_s", "bar", "beat",
-                "planned_onset_s")
+                "planned_onset_s", "double_stop")
 REQUIRED_HEADER_KEYS = ("rtde-frequency-hz", "rtde-fields", "register-note-index", "register-event",
                         "duration-s", "program-start-s")
 

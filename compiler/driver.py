@@ -461,7 +461,8 @@ def _note_rows(perf: Performance, prog: MotionProgram) -> list[list[str]]:
     planned = _onsets_s(prog)
     return [[str(pn.note.index), str(pn.note.pitch), note_name(pn.note.pitch), pn.string.value,
              pn.strokes[0].bow.value, f"{pn.note.onset_s:.6f}", f"{pn.note.duration_s:.6f}", str(pn.note.bar),
-             f(pn.note.beat, 4), f"{planned[pn.note.index]:.6f}"] for pn in perf.notes]
+             f(pn.note.beat, 4), f"{planned[pn.note.index]:.6f}"] + ([] if pn.double_stop is None else [pn.double_stop.value])
+            for pn in perf.notes]
 
 
 def _header(score_path, score, rig: Rig, perf: Performance, prog: MotionProgram, opts: CompileOptions):
@@ -555,17 +556,17 @@ def build_report(score_path, score, rig: Rig, perf: Performance, prog: MotionPro
 def _stroke_moves(perf: Performance, planner: Planner) -> tuple[int, float]:
     """(extra moves, largest |penetration - planned| [m]) over the straight moves every stroke is
     lowered to (lowering.stroke_places; BowPlan.chord_errors_m at each move's samples)."""
-    chords: dict[String, list[tuple[float, float]]] = {}
+    chords: dict[tuple[String, String | None], list[tuple[float, float]]] = {}
     splits = 0
     for pn in perf.notes:
         for st in pn.strokes:
             places = [st.u_start] + stroke_places(planner, pn, st)
             splits += len(places) - 2
-            chords.setdefault(pn.string, []).extend(zip(places, places[1:]))
+            chords.setdefault((pn.string, pn.double_stop), []).extend(zip(places, places[1:]))
     worst = 0.0
-    for s, pairs in chords.items():
+    for (s, partner), pairs in chords.items():
         a = np.array(pairs)
-        worst = max(worst, float(planner.bow_plan.chord_errors_m(s, a[:, 0], a[:, 1]).max()))
+        worst = max(worst, float(planner.bow_plan.chord_errors_m(s, a[:, 0], a[:, 1], partner).max()))
     return splits, worst
 
 

@@ -153,29 +153,34 @@ class Planner:
                            path=self.rig.path) from None
 
     # -- poses and joints --------------------------------------------------
-    def pose_on(self, s: String, u: float) -> np.ndarray:
-        """TCP pose (6,) on string s at bow fraction u, planned in bow coordinates (`BowPlan`;
-        memoised; callers must not modify it)."""
-        return self.poses_on(s, [u])[0]
+    def pose_on(self, s: String, u: float, partner: String | None = None) -> np.ndarray:
+        """TCP pose (6,) on string s at bow fraction u (a double stop with the adjacent `partner`:
+        BowPlan.double_stop_poses), planned in bow coordinates (`BowPlan`; memoised; callers must
+        not modify it)."""
+        return self.poses_on(s, [u], partner)[0]
 
-    def poses_on(self, s: String, u) -> np.ndarray:
+    def poses_on(self, s: String, u, partner: String | None = None) -> np.ndarray:
         """`pose_on` for bow fractions u (n,): (n, 6), the ones not memoised yet in one batch."""
         u = [float(x) for x in u]
-        todo = sorted({x for x in u if ("pose", s, x) not in self._cache})
+        key = ("pose", s) if partner is None else ("pose", s, partner)
+        todo = sorted({x for x in u if key + (x,) not in self._cache})
         if todo:
-            for x, pose in zip(todo, self.bow_plan.poses(s, np.array(todo))):
+            b = np.array(todo)
+            poses = self.bow_plan.poses(s, b) if partner is None else self.bow_plan.double_stop_poses(s, partner, b)
+            for x, pose in zip(todo, poses):
                 pose.flags.writeable = False
-                self._cache[("pose", s, x)] = pose
-        return np.array([self._cache[("pose", s, x)] for x in u]).reshape(-1, 6)
+                self._cache[key + (x,)] = pose
+        return np.array([self._cache[key + (x,)] for x in u]).reshape(-1, 6)
 
-    def stroke_pieces(self, s: String, u0, u1) -> np.ndarray:
-        """The number of straight tool moves (n,) each stroke u0 -> u1 (n,) on s is lowered to
-        (`BowPlan.pieces`; memoised, the ones not known yet in one batch)."""
+    def stroke_pieces(self, s: String, u0, u1, partner: String | None = None) -> np.ndarray:
+        """The number of straight tool moves (n,) each stroke u0 -> u1 (n,) on s (a double stop with
+        `partner`) is lowered to (`BowPlan.pieces`; memoised, the ones not known yet in one batch)."""
         # a stroke and its reverse run the same chords
-        keys = [("pieces", s, float(min(a, b)), float(max(a, b))) for a, b in zip(np.atleast_1d(u0), np.atleast_1d(u1))]
-        todo = sorted({k for k in keys if k not in self._cache})
+        keys = [("pieces", s, partner, float(min(a, b)), float(max(a, b)))
+                for a, b in zip(np.atleast_1d(u0), np.atleast_1d(u1))]
+        todo = sorted({k for k in keys if k not in self._cache}, key=lambda k: k[3:])
         if todo:
-            found = self.bow_plan.pieces(s, np.array([k[2] for k in todo]), np.array([k[3] for k in todo]))
+            found = self.bow_plan.pieces(s, np.array([k[3] for k in todo]), np.array([k[4] for k in todo]), partner)
             self._cache.update(zip(todo, found.tolist()))
         return np.array([self._cache[k] for k in keys], dtype=np.int64)
 
@@ -216,20 +221,21 @@ class Planner:
         self._checked_lines.add(s)
 
     # -- lifts ----------------------------------------------------------------
-    def lift_vector(self, s: String, u: float, clearance_m: float | None = None) -> np.ndarray:
+    def lift_vector(self, s: String, u: float, clearance_m: float | None = None,
+                    partner: String | None = None) -> np.ndarray:
         """Base-frame lift (3,) [m] off string s at u: `clearance_m` (default: the rig's) along the
         rig's lift direction (default profile) or the paper's Delta_out, shortened to what the arm
         reaches with a margin (paper)."""
         c = self.rig.crossing
         if self.profile == "default":
             return c.lift_direction * (c.clearance_m if clearance_m is None else clearance_m)
-        key = ("lift", s, round(u, 6))
+        key = ("lift", s, round(u, 6)) + (() if partner is None else (partner,))
         if key in self._cache:
             return self._cache[key]
         full = np.asarray(c.paper_lift_m, dtype=float)
         length = float(np.linalg.norm(full))
         direction = full / length
-        base = self.pose_on(s, u)
+        base = self.pose_on(s, u, partner)
         margin = c.reach_margin_m
 
         def ok(dist: float) -> bool:
@@ -268,9 +274,10 @@ class Planner:
                     out.append(d)
         return out
 
-    def lifted(self, s: String, u: float, clearance_m: float | None = None) -> np.ndarray:
-        p = self.pose_on(s, u).copy()
-        p[:3] += self.lift_vector(s, u, clearance_m)
+    def lifted(self, s: String, u: float, clearance_m: float | None = None,
+               partner: String | None = None) -> np.ndarray:
+        p = self.pose_on(s, u, partner).copy()
+        p[:3] += self.lift_vector(s, u, clearance_m, partner)
         return p
 
     # -- transitions ----------------------------------------------------------
@@ -447,16 +454,18 @@ class Planner:
             f"{timed[4] * 1000:.0f} mm lift, {c.lower_m * 1000:.1f} mm clear")
 
     def _key(self, tr: Transition) -> tuple:
-        return ("tr", self.profile, tr.from_string, tr.to_string, round(tr.u_from, 9), round(tr.u_to, 9))
+        return ("tr", self.profile, tr.from_string, tr.to_string, round(tr.u_from, 9), round(tr.u_to, 9),
+                tr.from_double_stop, tr.to_double_stop)
 
     def bucket(self, tr: Transition) -> tuple:
         """The ANCHOR_CELL-wide cells of the bow both ends of tr fall in, with its strings."""
         return ("choice", self.profile, tr.from_string, tr.to_string,
-                round(round(tr.u_from, 9) / ANCHOR_CELL), round(round(tr.u_to, 9) / ANCHOR_CELL))
+                round(round(tr.u_from, 9) / ANCHOR_CELL), round(round(tr.u_to, 9) / ANCHOR_CELL),
+                tr.from_double_stop, tr.to_double_stop)
 
     def anchor(self, tr: Transition) -> Transition:
         """The transition between the same strings at the centres of tr's bucket."""
-        _, _, _, _, i_from, i_to = self.bucket(tr)
+        i_from, i_to = self.bucket(tr)[4:6]
         return tr.at(min(1.0, i_from * ANCHOR_CELL), min(1.0, i_to * ANCHOR_CELL))
 
     def anchor_choice(self, tr: Transition) -> tuple[str, float] | None:
@@ -483,7 +492,8 @@ class Planner:
 
     def q_from(self, tr: Transition) -> np.ndarray:
         """Joints (6,) [rad] of the seated bow a transition leaves."""
-        return self.q_at(self.pose_on(tr.from_string, tr.u_from), self.q_ref(tr.from_string), f"{tr.kind.value} start")
+        return self.q_at(self.pose_on(tr.from_string, tr.u_from, tr.from_double_stop), self.q_ref(tr.from_string),
+                         f"{tr.kind.value} start")
 
     def _search(self, tr: Transition, q_from: np.ndarray):
         """Every path family at its smallest clear lift, the fastest kept:
@@ -580,21 +590,21 @@ class Planner:
         string would sweep the hair through another string, near the tip);
         cartesian: up, across as a straight tool move (the bow turns about its own
         place, as a cellist's does), down; paper: the paper's lift, across, reseat."""
-        down = self.pose_on(tr.to_string, tr.u_to)
+        down = self.pose_on(tr.to_string, tr.u_to, tr.to_double_stop)
         if family == "paper":
-            up = self.lifted(tr.from_string, tr.u_from)
-            over = self.lifted(tr.to_string, tr.u_to)
+            up = self.lifted(tr.from_string, tr.u_from, partner=tr.from_double_stop)
+            over = self.lifted(tr.to_string, tr.u_to, partner=tr.to_double_stop)
             q_up = self._tool_path_end(q_from, up, "lift")
             q_over = self.q_at(over, q_up, f"above {tr.to_string.value}")
             q_down = self._tool_path_end(q_over, down, "reseat")
             return [(MoveKind.MOVEL, q_up, up, "lift"), (MoveKind.MOVEJ, q_over, None, "across"),
                     (MoveKind.MOVEL, q_down, down, "reseat")]
-        over = self.lifted(tr.to_string, tr.u_to, lift_m)
+        over = self.lifted(tr.to_string, tr.u_to, lift_m, tr.to_double_stop)
         if family == "direct":
             q_over = self.q_at(over, q_from, f"above {tr.to_string.value}")
             q_down = self.q_at(down, q_over, f"reseat on {tr.to_string.value}")
             return [(MoveKind.MOVEJ, q_over, None, "across"), (MoveKind.MOVEJ, q_down, None, "reseat")]
-        up = self.lifted(tr.from_string, tr.u_from, lift_m)
+        up = self.lifted(tr.from_string, tr.u_from, lift_m, tr.from_double_stop)
         q_up = self.q_at(up, q_from, f"lift off {tr.from_string.value}")
         if family == "lift_first":
             q_over = self.q_at(over, q_up, f"above {tr.to_string.value}")
@@ -647,7 +657,8 @@ class Planner:
         T = np.concatenate(frames)
         dist = self.geometry.hair_string_distances(T)[None]  # one call for the whole path
         return float(path_clearance(self.bow_plan, dist, lambda rows, idx: T[idx], np.array([tr.from_string.order]),
-                                    np.array([tr.to_string.order]), (len(moves) - 1) * CLEARANCE_SAMPLES)[0])
+                                    np.array([tr.to_string.order]), (len(moves) - 1) * CLEARANCE_SAMPLES,
+                                    *double_stop_orders([tr]))[0])
 
     def _ticks_up(self, t_s: float) -> float:
         """t_s rounded up to whole controller ticks, at least one."""
@@ -817,8 +828,14 @@ class Planner:
         return plan.duration_s, plan.lower_bound_s
 
 
+def double_stop_orders(transitions) -> tuple[np.ndarray, np.ndarray]:
+    """The second strings (0 A .. 3 C; -1: none) of the double stops transitions leave and land on (n,) each."""
+    return (np.array([-1 if t.from_double_stop is None else t.from_double_stop.order for t in transitions]),
+            np.array([-1 if t.to_double_stop is None else t.to_double_stop.order for t in transitions]))
+
+
 def path_clearance(plan: BowPlan, dist: np.ndarray, frames, i_from: np.ndarray, i_to: np.ndarray,
-                   reseat_start: int) -> np.ndarray:
+                   reseat_start: int, p_from: np.ndarray | None = None, p_to: np.ndarray | None = None) -> np.ndarray:
     """Smallest hair-string distance [m] (n,) of n transition paths sampled at S poses each, while
     the bow is off the strings, with a penalty where the strings it leaves and lands next to come
     nearer than they are to the seated bow.
@@ -836,18 +853,28 @@ def path_clearance(plan: BowPlan, dist: np.ndarray, frames, i_from: np.ndarray, 
     deflected gaps (their rigid gaps where the hair touches them), and none may come more than
     SEATED_TOLERANCE_M closer than it is to the seated bow (or to MIN_CLEARANCE_M). A path that
     breaks this scores MIN_CLEARANCE_M plus the (negative) excess, so it is never clear.
-    Rows whose hair never leaves its string score their largest distance to it."""
+    Rows whose hair never leaves its string score their largest distance to it.
+
+    p_from, p_to (n,): the second strings of double stops left and landed on (-1: none), which the
+    hair is meant to touch there as it touches i_from and i_to: it has left once clear of both."""
     n, S, _ = dist.shape
     rows = np.arange(n)
+    p_from = np.full(n, -1) if p_from is None else np.asarray(p_from)
+    p_to = np.full(n, -1) if p_to is None else np.asarray(p_to)
     d = dist[:, :reseat_start]
-    clear_of_from = d[rows, :, i_from] >= MIN_CLEARANCE_M + CLEARANCE_SAMPLING_MARGIN_M  # (n, reseat_start)
+    d_from = d[rows, :, i_from]  # (n, reseat_start): to the strings it leaves (a double stop's nearer one)
+    d_from = np.where((p_from < 0)[:, None], d_from, np.minimum(d_from, d[rows, :, np.maximum(p_from, 0)]))
+    # the capsule distance is unsigned beyond the radii: a hair pressed deeper (a double stop's 7-8 mm) reads
+    # as clear until it rises through the strings; it has left only once it was near them first
+    was_near = np.maximum.accumulate(d_from < MIN_CLEARANCE_M + CLEARANCE_SAMPLING_MARGIN_M, axis=1)
+    clear_of_from = (d_from >= MIN_CLEARANCE_M + CLEARANCE_SAMPLING_MARGIN_M) & was_near
     left = np.argmax(clear_of_from, axis=1)
     has_left = clear_of_from.any(axis=1)
     after = np.arange(reseat_start)[None, :] >= left[:, None]
     free = np.where(after, d.min(axis=2), np.inf).min(axis=1)
     strings = np.arange(4)
-    others_start = (strings[None, :] != i_from[:, None])[:, None, :]
-    others_end = (strings[None, :] != i_to[:, None])[:, None, :]
+    others_start = ((strings[None, :] != i_from[:, None]) & (strings[None, :] != p_from[:, None]))[:, None, :]
+    others_end = ((strings[None, :] != i_to[:, None]) & (strings[None, :] != p_to[:, None]))[:, None, :]
     # leaving and landing samples where another string is within MIN_CLEARANCE_M (rigid): the
     # rest need no deflection, their rigid distance already clears every floor (a deflected gap
     # is never below the rigid one of a string the hair does not press)
@@ -873,7 +900,7 @@ def path_clearance(plan: BowPlan, dist: np.ndarray, frames, i_from: np.ndarray, 
     late = np.where(landing & others_end, gaps - end_floor, np.inf).min(axis=(1, 2))
     dip = np.minimum(early, late)
     out = np.where(dip < -SEATED_TOLERANCE_M, np.minimum(free, MIN_CLEARANCE_M + dip), free)
-    return np.where(has_left, out, d[rows, :, i_from].max(axis=1))
+    return np.where(has_left, out, np.where(was_near, d_from, -np.inf).max(axis=1))
 
 
 @dataclass(frozen=True)

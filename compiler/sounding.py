@@ -11,8 +11,8 @@ when), the emulator (`actual_TCP_force`) and listen (the bowed-string synthesis)
 - `hair_place_m`, `sounding_point_m`: where on the hair and on the string (m from the bridge);
 - `deflected_gap_m`: the gap left once hair and strings have deflected (0 where pressed);
 - `sounding`: the string is pressed with a force inside its window, the hair slides at least
-  `min_bow_speed_m_s`, and it presses no other string (a double stop is two strings pressed:
-  `pressed` says which; notes on one string need `sounding`).
+  `min_bow_speed_m_s`, and it presses no other string (notes on one string need `sounding`);
+  `sounding_together` judges a double stop: each of its strings so, pressing no string but them.
 """
 from __future__ import annotations
 
@@ -68,6 +68,17 @@ def sounding_samples(bow: BowModel, contact: ContactModel, T_base_tcp: ArrayLike
     sounding = in_window & (np.abs(speed) >= contact.min_bow_speed_m_s) & (others == 0)
     return SoundingSamples(c.force_n, speed, u, st.sounding_point_m, c.deflected_gap_m, pressed, in_window,
                            sounding, st)
+
+
+def sounding_together(pressed: NDArray[np.bool_], in_window: NDArray[np.bool_], bow_speed_m_s: NDArray[np.float64],
+                      strings: list[int], min_bow_speed_m_s: float) -> NDArray[np.bool_]:
+    """(n, len(strings)): each of `strings` (column indices 0 A .. 3 C, a double stop's two) sounds as
+    part of the set: pressed with a force in its window, the hair sliding at least min_bow_speed_m_s,
+    and no string outside the set pressed. For one string, `SoundingSamples.sounding`'s column."""
+    outside = np.ones(pressed.shape[1], dtype=bool)
+    outside[strings] = False
+    alone = ~pressed[:, outside].any(axis=1, keepdims=True)
+    return pressed[:, strings] & in_window[:, strings] & (np.abs(bow_speed_m_s[:, strings]) >= min_bow_speed_m_s) & alone
 
 
 def _drop_first(st: BowState) -> BowState:

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from compiler import contract
 from compiler.contract import HEADER_VERSION, NOTE_COLUMNS
 from compiler.errors import ScriptError
+from compiler.ir.common import String
 
 
 @dataclass(frozen=True, slots=True)
@@ -27,10 +28,16 @@ class NoteRow:
     bar: int
     beat: float
     planned_onset_s: float | None = None  # where the program starts the note, if not on the score's onset
+    double_stop: str | None = None  # a double stop's second string, sounding with `string`
 
     @property
     def end_s(self) -> float:
         return self.onset_s + self.duration_s
+
+    @property
+    def strings(self) -> tuple[str, ...]:
+        """The strings the note sounds on: `string`, and a double stop's second one."""
+        return (self.string,) if self.double_stop is None else (self.string, self.double_stop)
 
 
 @dataclass(frozen=True, slots=True)
@@ -135,11 +142,15 @@ def parse_header(text: str, path: str = "<script>") -> ScriptHeader:
         try:
             if key == "note":
                 cols = value.split()
-                if len(cols) not in (len(NOTE_COLUMNS) - 1, len(NOTE_COLUMNS)):
-                    raise ValueError(f"expected {len(NOTE_COLUMNS)} columns, got {len(cols)}")
-                planned = float(cols[9]) if len(cols) == len(NOTE_COLUMNS) else None
+                if len(cols) not in (len(NOTE_COLUMNS) - 2, len(NOTE_COLUMNS) - 1, len(NOTE_COLUMNS)):
+                    raise ValueError(f"expected {len(NOTE_COLUMNS) - 1} or {len(NOTE_COLUMNS)} columns, got {len(cols)}")
+                planned = float(cols[9]) if len(cols) > 9 else None
+                double_stop = cols[10] if len(cols) > 10 else None
+                if double_stop is not None and double_stop not in {x.value for x in String}:
+                    raise ValueError(f"double stop on {double_stop!r}, not a string (A, D, G, C)")
                 notes.append(NoteRow(int(cols[0]), int(cols[1]), cols[2], cols[3], cols[4],
-                                     float(cols[5]), float(cols[6]), int(cols[7]), float(cols[8]), planned))
+                                     float(cols[5]), float(cols[6]), int(cols[7]), float(cols[8]), planned,
+                                     double_stop))
             elif key == "event":
                 events.append(_event(value))
             else:

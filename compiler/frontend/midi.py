@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 
 from compiler.choices import CHORD_CHOICES
 from compiler.errors import Diagnostic, Level, MidiError, ScoreError, Where, quoted, sanitise_line
+from compiler.frontend.chords import ChordPart, chord_parts
 from compiler.frontend.smf import MAX_FILE_BYTES, Smf, parse_smf
 from compiler.ir.common import ScoreSeconds, note_name
 from compiler.ir.score import Score, ScoreNote, TimeSignature, dynamic_of_velocity
@@ -279,6 +280,7 @@ def _monophonic(raw: tuple[_RawNote, ...], tempo: TempoMap, meter: _Meter, chord
         kept.append(n)
     # Chords: notes that start on the same tick.
     line: list[_RawNote] = []
+    chord_of: dict[int, list[int]] = {}  # --chords double: line index -> the chord's pitches
     i = 0
     while i < len(kept):
         j = i
@@ -292,8 +294,17 @@ def _monophonic(raw: tuple[_RawNote, ...], tempo: TempoMap, meter: _Meter, chord
                 pitches += f" and {len(group) - CHORD_PITCHES_SHOWN} more"
             where = Where(bar=bar, beat=beat, time_s=score_s(group[0].start_tick))
             if chords == "error":
-                raise ScoreError(f"chord {pitches}: cellocc plays one line; use --chords top or --chords bottom "
-                                 "to keep one voice", path=path, where=where)
+                raise ScoreError(f"chord {pitches}: use --chords double to play it (double stops, broken chords), "
+                                 "or --chords top or --chords bottom to keep one voice", path=path, where=where)
+            if chords == "double":
+                chord_parts([g.pitch for g in group], 1.0, path, where)  # refused here, in time order, if unplayable
+                # one entry: its top note, held as long as the chord's longest note
+                top = max(group, key=lambda g: g.pitch)
+                chord_of[len(line)] = [g.pitch for g in group]
+                line.append(_RawNote(top.start_tick, max(g.end_tick for g in group), top.pitch,
+                                     max(g.velocity for g in group), top.channel, top.track))
+                i = j + 1
+                continue
             choice = group[-1] if chords == "top" else group[0]
             diags.append(Diagnostic(Level.INFO, "chord-reduced",
                                     f"chord {pitches}: kept {note_name(choice.pitch)} (--chords {chords})", where))
@@ -303,6 +314,7 @@ def _monophonic(raw: tuple[_RawNote, ...], tempo: TempoMap, meter: _Meter, chord
     if not line:
         raise ScoreError("the score has no notes of non-zero length", path=path)
     notes: list[ScoreNote] = []
+    next_slur = 0
     for k, n in enumerate(line):
         end_tick = n.end_tick
         if k + 1 < len(line) and line[k + 1].start_tick < end_tick:
@@ -318,11 +330,22 @@ def _monophonic(raw: tuple[_RawNote, ...], tempo: TempoMap, meter: _Meter, chord
         bar, beat = meter.bar_beat(n.start_tick)
         onset = score_s(n.start_tick)
         end = score_s(end_tick)
-        _check_note(k, n, onset, end, limits, bar, beat, path)
-        notes.append(ScoreNote(index=k, pitch=n.pitch, velocity=n.velocity, onset_s=ScoreSeconds(onset),
-                               duration_s=end - onset, onset_beats=n.start_tick / tpb,
-                               duration_beats=(end_tick - n.start_tick) / tpb, bar=bar, beat=beat,
-                               dynamic=dynamic_of_velocity(n.velocity)))
+        _check_note(len(notes), n, onset, end, limits, bar, beat, path)
+        where = Where(note=len(notes), bar=bar, beat=beat, time_s=onset)
+        parts = chord_parts(chord_of[k], end - onset, path, where) if k in chord_of else \
+            (ChordPart(n.pitch, None, 0.0, 1.0),)
+        slur = None
+        if len(parts) > 1:  # a broken chord is one bow
+            slur, next_slur = next_slur, next_slur + 1
+        beats = (end_tick - n.start_tick) / tpb
+        for pt in parts:  # a broken chord's parts keep its bar and beat (the chord's place)
+            notes.append(ScoreNote(index=len(notes), pitch=pt.pitch, velocity=n.velocity,
+                                   onset_s=ScoreSeconds(onset + pt.start_fraction * (end - onset)),
+                                   duration_s=pt.fraction * (end - onset),
+                                   onset_beats=n.start_tick / tpb + pt.start_fraction * beats,
+                                   duration_beats=pt.fraction * beats, bar=bar, beat=beat,
+                                   dynamic=dynamic_of_velocity(n.velocity), slur=slur,
+                                   double_stop_pitch=pt.double_stop_pitch))
     return tuple(notes)
 
 

@@ -9,7 +9,8 @@ What is read, and how (README, MusicXML scores):
 - the tempo map from metronome marks and <sound tempo> (120 quarter notes a minute before any);
 - fermatas: the note (or rest) lasts score_limits.fermata_factor times its written length;
 - grace notes are dropped with a warning (they would steal time the planner cannot give);
-- chords follow --chords (error, or keep the top or bottom note with a diagnostic);
+- chords follow --chords (error; double: double stops and broken chords, compiler/frontend/chords.py; or keep
+  the top or bottom note with a diagnostic);
 - two voices in a measure are refused with the measure named.
 
 Bounded: the file, an .mxl's members and its unzipped score are capped before parsing, an XML file
@@ -31,6 +32,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from compiler.errors import Diagnostic, Level, MusicXmlError, ScoreError, Where, quoted, sanitise_line
+from compiler.frontend.chords import ChordPart, chord_parts
 from compiler.frontend.midi import checked_read_options
 from compiler.ir.common import Bow, ScoreSeconds, note_name
 from compiler.ir.score import (Articulation, Dynamic, Hairpin, HairpinKind, Score, ScoreNote, TempoChange,
@@ -304,10 +306,12 @@ def _check_part(part, chords: str, limits: ScoreLimits, p: str, diags: list[Diag
             if not pitches:
                 raise ScoreError("an unpitched (percussion) note: not a cello part; choose the cello part with --part",
                                  path=p, where=_place(el, m))
-            if el.isChord and len(pitches) > 1 and chords == "error":
-                raise ScoreError(f"chord {', '.join(note_name(q) for q in sorted(pitches))}: double stops are not "
-                                 "played yet; use --chords top or --chords bottom to keep one note", path=p,
-                                 where=_place(el, m))
+            if el.isChord and len(set(pitches)) > 1 and chords == "error":
+                raise ScoreError(f"chord {', '.join(note_name(q) for q in sorted(pitches))}: use --chords double to "
+                                 "play it (double stops, broken chords), or --chords top or --chords bottom to keep "
+                                 "one note", path=p, where=_place(el, m))
+            if el.isChord and len(set(pitches)) > 1 and chords == "double":
+                chord_parts(pitches, 1.0, p, _place(el, m))  # refused here, in written order, if unplayable
             kept = _kept_pitch(pitches, chords)
             if kept < LOWEST_PITCH:
                 raise ScoreError(f"{note_name(kept)} is below C2, the cello's open C string; transpose the part or "
@@ -534,13 +538,14 @@ def _line(played, chords: str, tempo_scale: float, limits: ScoreLimits, p: str,
     prev_src: int | None = None
     prev_sid: int | None = None
     next_sid = 0
-    for k, (onset_s, dur_s, off, ql, beat, m, el) in enumerate(raw):
+    for onset_s, dur_s, off, ql, beat, m, el in raw:
+        k = len(notes)
         onset = (onset_s - origin_s) / tempo_scale
         duration = dur_s / tempo_scale
         where = Where(note=k, bar=m.number, beat=beat, time_s=onset)
         pitches = [q.midi for q in el.pitches]
         pitch = _kept_pitch(pitches, chords)
-        if el.isChord and len(pitches) > 1:
+        if el.isChord and len(set(pitches)) > 1 and chords != "double":
             diags.append(Diagnostic(Level.INFO, "chord-reduced",
                                     f"chord {', '.join(note_name(q) for q in sorted(pitches))}: kept "
                                     f"{note_name(pitch)} (--chords {chords})", where))
@@ -568,10 +573,18 @@ def _line(played, chords: str, tempo_scale: float, limits: ScoreLimits, p: str,
             sid, next_sid = next_sid, next_sid + 1
         prev_src, prev_sid = src, sid
         fermata = written.fermata if written is not None else _has_fermata(el)
-        notes.append(ScoreNote(index=k, pitch=pitch, velocity=dynamic.velocity, onset_s=ScoreSeconds(onset),
-                               duration_s=duration, onset_beats=off, duration_beats=ql, bar=m.number,
-                               beat=beat, dynamic=dynamic, bow=bow,
-                               slur=sid, articulations=arts, hairpin=hairpin, fermata=fermata))
+        parts = (chord_parts(pitches, duration, p, where) if el.isChord and len(set(pitches)) > 1
+                 and chords == "double" else (ChordPart(pitch, None, 0.0, 1.0),))
+        if len(parts) > 1 and sid is None:  # a broken chord is one bow
+            sid, next_sid = next_sid, next_sid + 1
+            prev_src, prev_sid = None, None
+        for j, pt in enumerate(parts):  # a broken chord's parts keep its bar and beat (the chord's place)
+            notes.append(ScoreNote(index=len(notes), pitch=pt.pitch, velocity=dynamic.velocity,
+                                   onset_s=ScoreSeconds(onset + pt.start_fraction * duration),
+                                   duration_s=pt.fraction * duration, onset_beats=off + pt.start_fraction * ql,
+                                   duration_beats=pt.fraction * ql, bar=m.number, beat=beat, dynamic=dynamic,
+                                   bow=bow if j == 0 else None, slur=sid, articulations=arts, hairpin=hairpin,
+                                   fermata=fermata, double_stop_pitch=pt.double_stop_pitch))
     notes = _single_note_slurs_dropped(notes)
     for a, b in zip(notes, notes[1:]):
         if b.onset_s < a.end_s - 1e-9:

@@ -77,10 +77,22 @@ class PerfNote:
     bow_explicit: bool = False  # the bowings file fixed the direction
     strokes: tuple[Stroke, ...] = ()
     sounding: Span | None = None  # planned, score clock
+    # a double stop: the second string, adjacent to `string` (which takes the bow fraction u), pressed with it
+    double_stop: String | None = None
+
+    def __post_init__(self) -> None:
+        if self.double_stop is not None and (self.string is None or abs(self.double_stop.order - self.string.order) != 1):
+            raise IRVerificationError(f"note {self.note.index}: double stop on {self.string} and "
+                                      f"{self.double_stop.value}, not adjacent strings")
 
     @property
     def where(self) -> Where:
         return self.note.where
+
+    @property
+    def strings(self) -> tuple[String, ...]:
+        """The strings it sounds on: one, or a double stop's two."""
+        return (self.string,) if self.double_stop is None else (self.string, self.double_stop)
 
     @property
     def u_start(self) -> float:
@@ -97,15 +109,17 @@ class PerfNote:
 
     # the passes rebuild thousands of these per sizing round: the constructor, not dataclasses.replace
     def with_strokes(self, strokes: tuple[Stroke, ...]) -> PerfNote:
-        return PerfNote(self.note, self.string, self.fingered, self.bow_mark, self.bow_explicit, strokes, self.sounding)
+        return PerfNote(self.note, self.string, self.fingered, self.bow_mark, self.bow_explicit, strokes, self.sounding,
+                        self.double_stop)
 
     def with_sounding(self, sounding: Span) -> PerfNote:
-        return PerfNote(self.note, self.string, self.fingered, self.bow_mark, self.bow_explicit, self.strokes, sounding)
+        return PerfNote(self.note, self.string, self.fingered, self.bow_mark, self.bow_explicit, self.strokes, sounding,
+                        self.double_stop)
 
 
 class TransitionKind(enum.Enum):
-    CROSSING = "crossing"  # to another string
-    RETAKE = "retake"  # same string, bow moved back in the air (a reset)
+    CROSSING = "crossing"  # to another string, or to or from a double stop
+    RETAKE = "retake"  # same string(s), bow moved back in the air (a reset)
 
 
 @dataclass(frozen=True, slots=True)
@@ -120,18 +134,22 @@ class Transition:
     before_note: int
     span: Span | None = None  # planned, score clock
     lower_bound_s: float | None = None  # minimum time of the motion (timing pass)
+    from_double_stop: String | None = None  # the double stop's second string it leaves (PerfNote.double_stop)
+    to_double_stop: String | None = None  # and the one it lands on
 
     def __post_init__(self) -> None:
-        if (self.kind is TransitionKind.CROSSING) == (self.from_string is self.to_string):
+        same = (self.from_string, self.from_double_stop) == (self.to_string, self.to_double_stop)
+        if (self.kind is TransitionKind.CROSSING) == same:
             raise IRVerificationError(f"{self.kind.value} from {self.from_string.value} to {self.to_string.value}")
 
     def timed(self, span: Span, lower_bound_s: float | None) -> Transition:
         return Transition(self.kind, self.from_string, self.to_string, self.u_from, self.u_to, self.before_note,
-                          span, lower_bound_s)
+                          span, lower_bound_s, self.from_double_stop, self.to_double_stop)
 
     def at(self, u_from: float, u_to: float) -> Transition:
         """The same transition leaving and landing at other bow places, untimed."""
-        return Transition(self.kind, self.from_string, self.to_string, u_from, u_to, self.before_note)
+        return Transition(self.kind, self.from_string, self.to_string, u_from, u_to, self.before_note,
+                          from_double_stop=self.from_double_stop, to_double_stop=self.to_double_stop)
 
 
 @dataclass(frozen=True, slots=True)
@@ -214,13 +232,15 @@ class Performance:
             if isinstance(item, Transition):
                 if prev is None or pending is not None:
                     raise IRVerificationError(f"transition before note {item.before_note} is misplaced")
-                if item.from_string is not prev.string or abs(item.u_from - prev.u_end) > 1e-9:
+                if item.from_string is not prev.string or item.from_double_stop is not prev.double_stop \
+                        or abs(item.u_from - prev.u_end) > 1e-9:
                     raise IRVerificationError(f"transition before note {item.before_note} does not start where note {prev.note.index} ends")
                 pending = item
             elif isinstance(item, PerfNote):
                 if prev is not None:
                     string, u = (pending.to_string, pending.u_to) if pending else (prev.string, prev.u_end)
-                    if item.string is not string or abs(item.u_start - u) > 1e-9:
+                    partner = pending.to_double_stop if pending else prev.double_stop
+                    if item.string is not string or item.double_stop is not partner or abs(item.u_start - u) > 1e-9:
                         raise IRVerificationError(
                             f"note {item.note.index} starts on {item.string.value} at u={item.u_start:.4f} "
                             f"but the bow is on {string.value} at u={u:.4f}: a transition is missing")

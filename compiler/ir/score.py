@@ -106,6 +106,8 @@ class ScoreNote:
     articulations: tuple[Articulation, ...] = ()
     hairpin: Hairpin | None = None
     fermata: bool = False  # its duration already holds the rig's fermata factor
+    # a double stop: the lower note, played with `pitch` on the adjacent string (compiler/frontend/chords.py)
+    double_stop_pitch: int | None = None
 
     def __post_init__(self) -> None:
         if not 0 <= self.pitch <= 127:
@@ -114,6 +116,9 @@ class ScoreNote:
             raise IRVerificationError(f"note {self.index}: velocity {self.velocity} outside 1..127")
         if not self.duration_s > 0:
             raise IRVerificationError(f"note {self.index}: duration {self.duration_s} s is not positive")
+        if self.double_stop_pitch is not None and not 0 <= self.double_stop_pitch < self.pitch:
+            raise IRVerificationError(f"note {self.index}: double-stop pitch {self.double_stop_pitch} is not "
+                                      f"below its pitch {self.pitch}")
 
     @property
     def end_s(self) -> float:
@@ -122,6 +127,11 @@ class ScoreNote:
     @property
     def name(self) -> str:
         return note_name(self.pitch)
+
+    @property
+    def pitches(self) -> tuple[int, ...]:
+        """The pitches sounding, lowest first (two for a double stop)."""
+        return (self.pitch,) if self.double_stop_pitch is None else (self.double_stop_pitch, self.pitch)
 
     @property
     def where(self) -> Where:

@@ -24,7 +24,7 @@ class InsertTransitions:
         prev: PerfNote | None = None
         for item in perf.items:
             if isinstance(item, PerfNote) and prev is not None:
-                if item.string is not prev.string:
+                if item.string is not prev.string or item.double_stop is not prev.double_stop:
                     kind = TransitionKind.CROSSING
                 elif abs(item.u_start - prev.u_end) > SAME_PLACE:
                     kind = TransitionKind.RETAKE
@@ -32,7 +32,8 @@ class InsertTransitions:
                     kind = None
                 if kind is not None:
                     out.append(Transition(kind=kind, from_string=prev.string, to_string=item.string,
-                                          u_from=prev.u_end, u_to=item.u_start, before_note=item.note.index))
+                                          u_from=prev.u_end, u_to=item.u_start, before_note=item.note.index,
+                                          from_double_stop=prev.double_stop, to_double_stop=item.double_stop))
             if isinstance(item, PerfNote):
                 prev = item
             out.append(item)

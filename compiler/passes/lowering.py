@@ -8,6 +8,7 @@ import numpy as np
 
 from compiler import contract as ev
 from compiler.errors import Diagnostic, IRVerificationError, KinematicsError
+from compiler.ir.common import String, note_name
 from compiler.ir.motion import Comment, Mark, MotionProgram, Move, MoveKind, Wait
 from compiler.ir.performance import Performance, PerfNote, PerfRest, Transition, TransitionKind
 from compiler.planning import (JOINT_RAMP_FRACTION, MIN_DISTANCE, STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S,
@@ -64,22 +65,34 @@ class _Builder:
             self.tick = end_tick
 
 
+def crossing_strings(tr: Transition) -> tuple[String, String]:
+    """The strings a crossing's event names, left and landed on: its strings, or where one is the same
+    (to or from a double stop on it), the second string that joins or leaves."""
+    if tr.from_string is not tr.to_string:
+        return tr.from_string, tr.to_string
+    if tr.from_double_stop is None:
+        return tr.from_string, tr.to_double_stop
+    return tr.from_double_stop, tr.to_double_stop or tr.to_string
+
+
 def stroke_places(pl: Planner, pn: PerfNote, st) -> list[float]:
     """The bow fractions each move of a stroke ends at: Planner.stroke_pieces equal parts of it,
     the last at its end (a chord of the bow curve each, within the penetration tolerance)."""
-    k = int(pl.stroke_pieces(pn.string, [st.u_start], [st.u_end])[0])
+    k = int(pl.stroke_pieces(pn.string, [st.u_start], [st.u_end], pn.double_stop)[0])
     return [st.u_start + j / k * (st.u_end - st.u_start) for j in range(1, k)] + [st.u_end]
 
 
 def _stroke_ends(perf: Performance, pl: Planner) -> dict:
-    """{(string, u): (raw (8, 6), valid (8,))} the IK branches of every stroke move's end pose, solved
-    in one batch (the lowering picks each one nearest the joints before it); singular wrists left out."""
-    places = sorted({(pn.string, u) for pn in perf.notes for st in pn.strokes for u in stroke_places(pl, pn, st)},
-                    key=lambda k: (k[0].order, k[1]))
+    """{(string, double-stop string or None, u): (raw (8, 6), valid (8,))} the IK branches of every stroke
+    move's end pose, solved in one batch (the lowering picks each one nearest the joints before it);
+    singular wrists left out."""
+    places = sorted({(pn.string, pn.double_stop, u) for pn in perf.notes for st in pn.strokes
+                     for u in stroke_places(pl, pn, st)},
+                    key=lambda k: (k[0].order, -1 if k[1] is None else k[1].order, k[2]))
     if not places:
         return {}
-    poses = np.array([pl.pose_on(s, u) for s, u in places])
-    raw, valid = pl.model.ik_raw_batch(poses, np.array([pl.q_ref(s)[5] for s, _ in places]))
+    poses = np.array([pl.pose_on(s, u, partner) for s, partner, u in places])
+    raw, valid = pl.model.ik_raw_batch(poses, np.array([pl.q_ref(s)[5] for s, _, _ in places]))
     singular = (np.abs(np.sin(raw[..., 4])) < 1e-9).any(-1)
     return {k: (raw[i], valid[i]) for i, k in enumerate(places) if not singular[i]}
 
@@ -131,7 +144,7 @@ class Lower:
         # Approach: from the safe pose, unhurried, to just above the first note, then seat.
         b.mark(ev.NO_NOTE, ev.IDLE, "program start")
         b.mark(ev.NO_NOTE, ev.APPROACH, "approach")
-        seat = pl.pose_on(first.string, first.u_start)
+        seat = pl.pose_on(first.string, first.u_start, first.double_stop)
         # the approach comes down from higher where the joint move to just above would pass the cello
         for lift in _APPROACH_LIFTS_M:
             above = seat.copy()
@@ -185,7 +198,9 @@ class Lower:
     @staticmethod
     def _note(b: _Builder, pn: PerfNote, at, pl: Planner, ends: dict) -> None:
         n = pn.note
-        b.instrs.append(Comment(f"note {n.index}: {n.name} on {pn.string.value}, bar {n.bar} beat {n.beat:g}, "
+        with_ds = "" if pn.double_stop is None else \
+            f" with {note_name(n.double_stop_pitch)} on {pn.double_stop.value} (double stop)"
+        b.instrs.append(Comment(f"note {n.index}: {n.name} on {pn.string.value}{with_ds}, bar {n.bar} beat {n.beat:g}, "
                                 f"{pn.strokes[0].bow.value}-bow"))
         span = pn.sounding
         b.wait(at(span.start_s), f"before note {n.index}")
@@ -204,8 +219,8 @@ class Lower:
             places = stroke_places(pl, pn, st)
             start_tick = b.tick
             for j, u in enumerate(places, 1):
-                pose = pl.pose_on(pn.string, u)
-                raw, valid = ends.get((pn.string, u), (None, None))
+                pose = pl.pose_on(pn.string, u, pn.double_stop)
+                raw, valid = ends.get((pn.string, pn.double_stop, u), (None, None))
                 if raw is None:  # at a wrist singularity ik_near takes the previous wrist 3
                     q = pl.q_at(pose, b.q, f"note {n.index}", n.where)
                 else:
@@ -254,7 +269,8 @@ class Lower:
         plan = pl.checked(tr)
         b.wait(at(tr.span.start_s), f"before the {tr.kind.value} to note {tr.before_note}")
         crossing = tr.kind is not TransitionKind.RETAKE
-        event = ev.crossing_event(tr.from_string, tr.to_string) if crossing else ev.RETAKE
+        a, z = crossing_strings(tr)
+        event = ev.crossing_event(a, z) if crossing else ev.RETAKE
         b.mark(tr.before_note, event, f"{tr.kind.value} to note {tr.before_note}")
         b.instrs.append(Comment(f"{tr.kind.value} {tr.from_string.value} -> {tr.to_string.value} "
                                 f"(u {tr.u_from:.3f} -> {tr.u_to:.3f})"))
@@ -266,5 +282,5 @@ class Lower:
             b.move(seg.kind, seg.q_target_rad, seg.pose_target, b.tick + round(seg.duration_s / b.period_s),
                    f"{tr.kind.value} {seg.label}", seg.ramp_fraction)
         if crossing:  # in the period of the next note's START, which is what RTDE shows (as in the group's logs)
-            b.mark(tr.before_note, ev.crossing_event(tr.from_string, tr.to_string, end=True),
+            b.mark(tr.before_note, ev.crossing_event(a, z, end=True),
                    f"{tr.kind.value} to note {tr.before_note} end")

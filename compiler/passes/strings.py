@@ -1,10 +1,10 @@
-"""String assignment: builds the performance from the score."""
+"""String assignment: builds the performance from the score (a double stop's two pitches on two adjacent strings)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 from compiler.errors import Diagnostic, Level, ScoreError
-from compiler.ir.common import STRINGS_LOW_TO_HIGH, ScoreSeconds, String
+from compiler.ir.common import STRINGS_LOW_TO_HIGH, ScoreSeconds, String, note_name
 from compiler.ir.performance import Performance, PerfNote, PerfRest, Span, Stage
 from compiler.ir.score import Score
 from compiler.rig import Rig
@@ -27,7 +27,8 @@ def string_for_pitch(pitch: int) -> tuple[String, bool]:
 
 @dataclass(frozen=True)
 class AssignStrings:
-    """Needs a score; guarantees every note has a string and every written rest is an item."""
+    """Needs a score; guarantees every note has a string (a double stop: and its adjacent second string)
+    and every written rest is an item."""
 
     name = "strings"
     stage = Stage.STRINGS
@@ -44,11 +45,24 @@ class AssignStrings:
                                  f"{rig.bowing.highest_pitch} (bowing.highest_pitch in the rig file)",
                                  path=score.source_path, where=n.where)
             string, fingered = string_for_pitch(n.pitch)
-            if fingered:
-                diags.append(Diagnostic(Level.INFO, "fingered-note",
-                                        f"{n.name} is not an open string: bowed on {string.value}, "
-                                        "the left hand is missing", n.where))
-            items.append(PerfNote(note=n, string=string, fingered=fingered))
+            partner = None
+            if n.double_stop_pitch is not None:
+                partner, _ = string_for_pitch(n.double_stop_pitch)
+                if n.double_stop_pitch < lowest:
+                    raise ScoreError(f"{note_name(n.double_stop_pitch)} (MIDI {n.double_stop_pitch}) is below the "
+                                     "cello's C2 (36)", path=score.source_path, where=n.where)
+                if abs(partner.order - string.order) != 1:
+                    raise ScoreError(f"double stop {note_name(n.double_stop_pitch)}+{n.name} on the {partner.value} "
+                                     f"and {string.value} strings, which are not adjacent; a double stop is two "
+                                     "neighbouring strings", path=score.source_path, where=n.where)
+            for pitch in n.pitches:
+                on, stopped = string_for_pitch(pitch)
+                fingered = fingered or stopped
+                if stopped:
+                    diags.append(Diagnostic(Level.INFO, "fingered-note",
+                                            f"{note_name(pitch)} is not an open string: bowed on {on.value}, "
+                                            "the left hand is missing", n.where))
+            items.append(PerfNote(note=n, string=string, fingered=fingered, double_stop=partner))
             if k + 1 < len(score.notes):
                 gap = score.notes[k + 1].onset_s - n.end_s
                 if gap * score.tempo_scale >= MIN_REST_S:

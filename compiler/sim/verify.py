@@ -58,7 +58,7 @@ from compiler.sim.collisions import CollisionChecker, dh_frames
 from compiler.sim.replay import CHUNK_SAMPLES, Replay, Trace
 from compiler.sim.scene import JOINT_NAMES, scene_xml
 from compiler.sim.urscript import URScriptRuntimeError
-from compiler.sounding import sounding_samples
+from compiler.sounding import sounding_samples, sounding_together
 
 CROSSING_CLEARANCE_M = 0.005
 ONSET_TOLERANCE_S = 0.010
@@ -148,11 +148,15 @@ class NoteSound:
     samples with the hair pressing its string; first_sounding_s, last_sounding_s (score clock, None:
     silent); force_n, bow_speed_m_s (|speed|): over the samples that press its string (None: never);
     sounding_point_m: mean over the sounding samples [m from the bridge]; why_silent: the dominant
-    reason of its silent samples, as a phrase ("" if none).
+    reason of its silent samples, as a phrase ("" if none). A double stop sounds where both its strings
+    sound together (`compiler.sounding.sounding_together`); string_sounding_s: each string's own time
+    sounding (in the set), in the order of `strings`; force_n, bow speed and the sounding point are
+    its first string's.
     """
 
     index: int
     strings: tuple[str, ...]
+    string_sounding_s: tuple[float, ...]
     sounding_s: float
     sounding_fraction: float
     contact_fraction: float
@@ -297,6 +301,7 @@ class _Heard:
     sounding_point_m: NDArray[np.float64]
     deflected_gap_m: NDArray[np.float64]
     pressed: NDArray[np.bool_]
+    in_window: NDArray[np.bool_]
     sounding: NDArray[np.bool_]
 
     @classmethod
@@ -326,12 +331,17 @@ class _Sound:
     and speeds of the samples pressing its string (for the medians: one note's worth, dropped when
     the note is summed up), so memory stays flat in the program's length."""
 
-    __slots__ = ("string", "samples", "pressed", "sounding", "first_k", "last_k", "point_sum_m",
-                 "force_n", "speed_m_s", "why", "air_gap_sum_m", "high_n", "low_n", "others")
+    __slots__ = ("strings", "string", "samples", "pressed", "sounding", "string_sounding", "first_k", "last_k",
+                 "point_sum_m", "force_n", "speed_m_s", "why", "air_gap_sum_m", "air_string", "high_n", "low_n",
+                 "others")
 
-    def __init__(self, string: int) -> None:
-        self.string = string
+    def __init__(self, strings: tuple[int, ...]) -> None:
+        """strings: the note's (0 A .. 3 C), two for a double stop; the first takes the bow's figures."""
+        self.strings = strings
+        self.string = strings[0]
         self.samples = self.pressed = self.sounding = 0
+        self.string_sounding = np.zeros(len(strings), dtype=np.int64)
+        self.air_string = np.zeros(4, dtype=np.int64)  # silent samples with each of its strings in the air
         self.first_k = self.last_k = -1
         self.point_sum_m = 0.0
         self.force_n: list[NDArray[np.float64]] = []
@@ -341,13 +351,20 @@ class _Sound:
         self.high_n, self.low_n = 0.0, np.inf
         self.others = np.zeros(4, dtype=np.int64)  # silent samples pressing each other string too
 
-    def add(self, k0: int, snd: _Heard, a: int, b: int, window_n: NDArray[np.float64]) -> None:
-        """Samples a..b of a chunk (k0: the first one's index in the program)."""
-        j = self.string
+    def add(self, k0: int, snd: _Heard, a: int, b: int, window_n: NDArray[np.float64], min_speed_m_s: float) -> None:
+        """Samples a..b of a chunk (k0: the first one's index in the program); window_n (4, 2)."""
+        j, js = self.string, list(self.strings)
         f = snd.force_n[a:b, j]
         v = np.abs(snd.bow_speed_m_s[a:b, j])
-        on = snd.sounding[a:b, j]
-        own = snd.pressed[a:b, j]
+        if len(js) == 1:
+            each = snd.sounding[a:b, js]
+        else:
+            each = sounding_together(snd.pressed[a:b], snd.in_window[a:b], snd.bow_speed_m_s[a:b], js, min_speed_m_s)
+        on = each.all(axis=1)
+        self.string_sounding += each.sum(axis=0)
+        pressed = snd.pressed[a:b, js]
+        own = pressed.all(axis=1)
+        f_all = snd.force_n[a:b, js]
         self.samples += b - a
         self.pressed += int(own.sum())
         self.force_n.append(f[own])
@@ -362,17 +379,21 @@ class _Sound:
         silent = ~on
         if not silent.any():
             return
-        other = np.delete(snd.pressed[a:b], j, axis=1).any(axis=1)
-        why = np.select([~own, other, f > window_n[1], f < window_n[0]],
+        other = np.delete(snd.pressed[a:b], js, axis=1).any(axis=1)
+        lo_n, hi_n = window_n[js, 0], window_n[js, 1]
+        above, below = (f_all > hi_n).any(axis=1), (f_all < lo_n).any(axis=1)
+        why = np.select([~own, other, above, below],
                         [_Why.AIR, _Why.OTHER, _Why.HIGH, _Why.LOW], _Why.SLOW)[silent]
         self.why += np.bincount(why, minlength=len(_Why))
         air = silent & ~own
-        self.air_gap_sum_m += float(snd.deflected_gap_m[a:b, j][air].sum())
-        high, low = silent & own & ~other & (f > window_n[1]), silent & own & ~other & (f < window_n[0])
+        gaps = snd.deflected_gap_m[a:b, js]
+        self.air_string[js] += (air[:, None] & ~pressed).sum(axis=0)
+        self.air_gap_sum_m += float(np.where(pressed, -np.inf, gaps).max(axis=1)[air].sum())
+        high, low = silent & own & ~other & above, silent & own & ~other & below
         if high.any():
-            self.high_n = max(self.high_n, float(f[high].max()))
+            self.high_n = max(self.high_n, float(f_all[high].max()))
         if low.any():
-            self.low_n = min(self.low_n, float(f[low].min()))
+            self.low_n = min(self.low_n, float(f_all[low].min()))
         self.others += snd.pressed[a:b][silent & own & other].sum(axis=0)
 
     def reason(self, duration_s: float, dt_s: float, window_n: NDArray[np.float64], min_speed_m_s: float) -> str:
@@ -381,19 +402,20 @@ class _Sound:
             return ""
         why = _Why(int(np.argmax(self.why)))
         share = f"for {_percent(self.why[why] * dt_s / duration_s)} of the note"
-        s = STRING_NAMES[self.string]
+        s = "+".join(STRING_NAMES[j] for j in self.strings)
         if why is _Why.AIR:
+            s = STRING_NAMES[int(np.argmax(self.air_string))]
             gap_mm = self.air_gap_sum_m / self.why[why] * 1000
             return f"hair {gap_mm:.1f} mm above {s} {share}" if gap_mm >= 0.95 else \
                 f"hair {gap_mm:.2f} mm above {s} {share}"
         if why is _Why.OTHER:
             others = self.others.copy()
-            others[self.string] = 0
+            others[list(self.strings)] = 0
             return f"touches {STRING_NAMES[int(np.argmax(others))]} too {share}"
         if why is _Why.HIGH:
-            return f"force {self.high_n:.1f} N above {s}'s window ({window_n[1]:g} N) {share}"
+            return f"force {self.high_n:.1f} N above {s}'s window ({window_n[self.string, 1]:g} N) {share}"
         if why is _Why.LOW:
-            return f"force {self.low_n:.2g} N below {s}'s window ({window_n[0]:g} N) {share}"
+            return f"force {self.low_n:.2g} N below {s}'s window ({window_n[self.string, 0]:g} N) {share}"
         return f"bow slower than {min_speed_m_s:g} m/s {share}"
 
 
@@ -411,6 +433,9 @@ class _Open:
     min_d_m: NDArray[np.float64] = field(default_factory=lambda: np.full(4, np.inf))
     passing_m: float = np.inf  # crossing: nearest string in between while off both ends
     closest_m: float = np.inf  # crossing: nearest string while off both ends
+    lands: tuple[str, ...] = ()  # the strings a note plays, or a crossing lands on (double stops: two)
+    ends: tuple[int, ...] = ()  # crossing: the strings it leaves and lands on (0 A .. 3 C), double stops' too
+    near_ends: bool = False  # crossing: the hair has been within CROSSING_CLEARANCE_M of them
 
     @property
     def string(self) -> str | None:
@@ -430,7 +455,7 @@ class _Run:
     fails: _Failures = field(default_factory=_Failures)
     open: _Open | None = None
     last_regs: tuple[int, int] | None = None  # (event, note) of the previous sample
-    last_string: str | None = None
+    last_strings: tuple[str, ...] = ()  # what the last note or crossing played or landed on
     pending_idle: list[tuple[_Open, str | None]] = field(default_factory=list)
     segments: list[Segment] = field(default_factory=list)
     onsets: dict[int, float] = field(default_factory=dict)
@@ -659,12 +684,20 @@ class Verifier:
         st.open = seg
         dt = self.rig.limits.control_period_s
         if seg.string is not None:
-            for idle, before in st.pending_idle:
-                self._idle(st, idle, before, seg.string, header)
+            row, before = _row(header, seg.note), _row(header, seg.note - 1)
+            seg.lands = tuple(dict.fromkeys(
+                ((seg.string,) if seg.code in CROSSING_CODES or row is None or row.string != seg.string else ())
+                + (row.strings if row is not None else ())))
+            if seg.code in CROSSING_CODES:
+                names = CROSSING_CODES[seg.code] + seg.lands + (before.strings if before is not None else ())
+                seg.ends = tuple(sorted({STRING_NAMES.index(x) for x in names}))
+            for idle, before_strings in st.pending_idle:
+                self._idle(st, idle, before_strings, seg.lands, header)
             st.pending_idle.clear()
         if seg.code in NOTE_START_CODES:
-            seg.sound = _Sound(STRING_NAMES.index(NOTE_START_CODES[seg.code]))
             row = _row(header, seg.note)
+            strings = row.strings if row is not None and row.string == seg.string else (seg.string,)
+            seg.sound = _Sound(tuple(STRING_NAMES.index(x) for x in strings))
             if row is None:
                 st.fails.add("table", self._where(header, seg.note, seg.k0 * dt),
                              f"note index {seg.note} announced but not in the note table")
@@ -678,19 +711,22 @@ class Verifier:
         seg.k1 = k0 + len(D)
         seg.touches.add(k0, mask)
         if seg.sound is not None:
-            seg.sound.add(k0, snd, a, b, self.contact.force_window_n[seg.sound.string])
+            seg.sound.add(k0, snd, a, b, self.contact.force_window_n, self.contact.min_bow_speed_m_s)
         elif seg.code in CROSSING_CODES:
-            a, b = CROSSING_CODES[seg.code]
-            ia, ib = STRING_NAMES.index(a), STRING_NAMES.index(b)
+            ends = list(seg.ends)
             nearest = D.min(axis=1)
             seg.lift_m = max(seg.lift_m, float(nearest.max()))
             seg.min_d_m = np.minimum(seg.min_d_m, D.min(axis=0))
             # a seated bow is a few millimetres from its neighbours: the strings in between must be
-            # clear while the hair is off both the string it leaves and the one it lands on
-            off = (D[:, ia] >= CROSSING_CLEARANCE_M) & (D[:, ib] >= CROSSING_CLEARANCE_M)
+            # clear while the hair is off the strings it leaves and the ones it lands on
+            # (the capsule distance is unsigned beyond the radii: a double stop pressed 7-8 mm deep reads as
+            # clear until the hair rises through the strings; it is off them once it was near them first)
+            off = (D[:, ends] >= CROSSING_CLEARANCE_M).all(axis=1)
+            off &= seg.near_ends | np.maximum.accumulate(~off)
+            seg.near_ends = seg.near_ends or bool((~off).any())
             if off.any():
                 seg.closest_m = min(seg.closest_m, float(nearest[off].min()))
-                between = list(range(min(ia, ib) + 1, max(ia, ib)))
+                between = [j for j in range(min(ends) + 1, max(ends)) if j not in ends]
                 if between:
                     seg.passing_m = min(seg.passing_m, float(D[off][:, between].min()))
 
@@ -705,9 +741,9 @@ class Verifier:
         elif seg.code in CROSSING_CODES:
             self._crossing(st, seg, header)
         else:
-            st.pending_idle.append((seg, st.last_string))
+            st.pending_idle.append((seg, st.last_strings))
         if seg.string is not None:
-            st.last_string = seg.string
+            st.last_strings = seg.lands
 
     def _note(self, st: _Run, seg: _Open, header: ScriptHeader) -> None:
         """One note's segment: how it sounded (`NoteSound`), and seconds on another string."""
@@ -718,11 +754,11 @@ class Verifier:
         t0 = header.program_start_s
         st.onsets.setdefault(seg.note, seg.k0 * dt - t0)
         st.ends[seg.note] = seg.k1 * dt - t0
-        s = STRING_NAMES.index(seg.string)
-        wrong, k, m = seg.touches.other(1 << s)
+        allowed = sum(1 << j for j in seg.sound.strings)
+        wrong, k, m = seg.touches.other(allowed)
         if wrong:
             st.fails.add("wrong_string", self._where(header, seg.note, k * dt),
-                         f"bow on {_lowest_string(m & ~(1 << s))} while note wants {row.string}")
+                         f"bow on {_lowest_string(m & ~allowed)} while note wants {'+'.join(row.strings)}")
         st.wrong_s += wrong * dt
         sound = self._sound(seg.sound, row, header)
         before = st.notes.get(seg.note)
@@ -731,12 +767,12 @@ class Verifier:
     def _sound(self, acc: _Sound, row: NoteRow, header: ScriptHeader) -> NoteSound:
         """A note's accumulated sound, summed up (its per-sample forces and speeds are dropped)."""
         dt, t0 = self.rig.limits.control_period_s, header.program_start_s
-        window = self.contact.force_window_n[acc.string]
+        window = self.contact.force_window_n
         force = np.concatenate(acc.force_n) if acc.force_n else np.zeros(0)
         speed = np.concatenate(acc.speed_m_s) if acc.speed_m_s else np.zeros(0)
         return NoteSound(
-            index=row.index, strings=(STRING_NAMES[acc.string],),
-            sounding_s=acc.sounding * dt, sounding_fraction=acc.sounding * dt / row.duration_s,
+            index=row.index, strings=tuple(STRING_NAMES[j] for j in acc.strings),
+            string_sounding_s=tuple(float(x) * dt for x in acc.string_sounding), sounding_s=acc.sounding * dt, sounding_fraction=acc.sounding * dt / row.duration_s,
             contact_fraction=acc.pressed / max(acc.samples, 1),
             first_sounding_s=None if acc.first_k < 0 else acc.first_k * dt - t0,
             last_sounding_s=None if acc.last_k < 0 else acc.last_k * dt - t0,
@@ -749,8 +785,7 @@ class Verifier:
         neither its start nor its target."""
         dt = self.rig.limits.control_period_s
         a, b = CROSSING_CODES[seg.code]
-        ia, ib = STRING_NAMES.index(a), STRING_NAMES.index(b)
-        between = list(range(min(ia, ib) + 1, max(ia, ib)))
+        between = [j for j in range(min(seg.ends) + 1, max(seg.ends)) if j not in seg.ends]
         where = self._where(header, seg.note, seg.k0 * dt)
         need = f"needs {CROSSING_CLEARANCE_M * 1000:.0f} mm"
         if seg.lift_m < CROSSING_CLEARANCE_M:
@@ -760,7 +795,7 @@ class Verifier:
             j = between[int(np.argmin(seg.min_d_m[between]))]
             st.fails.add("crossing", where,
                          f"crossing {a}->{b} passes {seg.passing_m * 1000:.1f} mm from {STRING_NAMES[j]} ({need})")
-        ends = (1 << ia) | (1 << ib)
+        ends = sum(1 << j for j in seg.ends)
         wrong, _, _ = seg.touches.other(ends)
         st.wrong_s += wrong * dt
         other = seg.touches.union() & ~ends & ~sum(1 << j for j in between)  # in between: reported as a pass
@@ -769,9 +804,9 @@ class Verifier:
         clearance = seg.closest_m if np.isfinite(seg.closest_m) else seg.lift_m
         st.crossings.append(Crossing(seg.segment(), seg.lift_m, clearance))
 
-    def _idle(self, st: _Run, seg: _Open, before: str | None, after: str | None, header: ScriptHeader) -> None:
+    def _idle(self, st: _Run, seg: _Open, before: tuple[str, ...], after: tuple[str, ...], header: ScriptHeader) -> None:
         """Rests, approach and retreat may touch only the strings of the notes either side."""
-        allowed = sum(1 << STRING_NAMES.index(s) for s in {before, after} if s is not None)
+        allowed = sum(1 << STRING_NAMES.index(s) for s in set(before) | set(after))
         wrong, k, m = seg.touches.other(allowed)
         dt = self.rig.limits.control_period_s
         st.wrong_s += wrong * dt
@@ -844,7 +879,7 @@ class Verifier:
         """Close the last segment, then the per-note checks, the contact events and the runtime error."""
         self._close(st, header)
         for idle, before in st.pending_idle:
-            self._idle(st, idle, before, None, header)
+            self._idle(st, idle, before, (), header)
         fails, dt = st.fails, self.rig.limits.control_period_s
         if error is not None and last is not None:
             k = min(max(int(round(error.time_s / dt)), last.k0), last.k0 + last.n - 1)
@@ -982,7 +1017,8 @@ def _merged(a: NoteSound, b: NoteSound, duration_s: float) -> NoteSound:
     lasts = [t for t in (a.last_sounding_s, b.last_sounding_s) if t is not None]
     sounding = a.sounding_s + b.sounding_s
     return NoteSound(
-        index=a.index, strings=a.strings, sounding_s=sounding, sounding_fraction=sounding / duration_s,
+        index=a.index, strings=a.strings,
+        string_sounding_s=tuple(x + y for x, y in zip(a.string_sounding_s, b.string_sounding_s)), sounding_s=sounding, sounding_fraction=sounding / duration_s,
         contact_fraction=min(a.contact_fraction, b.contact_fraction),
         first_sounding_s=min(firsts, default=None), last_sounding_s=max(lasts, default=None),
         force_n=spread(a.force_n, b.force_n), bow_speed_m_s=spread(a.bow_speed_m_s, b.bow_speed_m_s),
@@ -1003,7 +1039,11 @@ def _note_results(header: ScriptHeader, meas: Measurements, planned: dict[int, f
         first = None if snd is None else snd.first_sounding_s
         entry: dict[str, Any] = {
             "index": row.index,
-            "strings": list(snd.strings) if snd is not None else [row.string],
+            "strings": list(snd.strings) if snd is not None else list(row.strings),
+            # each string's own sounding (a double stop's two: each in the pair, no third string)
+            "string_sounding_fractions": {s: (0.0 if snd is None else round(t / row.duration_s, 4))
+                                          for s, t in zip(row.strings, snd.string_sounding_s if snd is not None
+                                                          else (0.0,) * len(row.strings))},
             "bar": row.bar, "beat": row.beat,
             "sounding_s": 0.0 if snd is None else round(snd.sounding_s, 4),
             "sounding_fraction": 0.0 if snd is None else round(snd.sounding_fraction, 4),
