@@ -17,7 +17,7 @@ UP, DOWN = "<technical><up-bow/></technical>", "<technical><down-bow/></technica
 def test_bow_marks_are_read_on_notes_and_on_chords(xml):
     chord = [note("D3", notations=UP), note("A3", chord=True)]
     path = xml([[note("D3", notations=DOWN), note("A3", notations=UP), note("D3"), *chord]])
-    with pytest.raises(Exception, match="chord D3, A3: double stops are not played yet"):
+    with pytest.raises(Exception, match="chord D3, A3: use --chords double to play it"):
         read_musicxml(path)
     score, diags = read_musicxml(path, chords="top")
     assert [n.bow for n in score.notes] == [Bow.DOWN, Bow.UP, None, Bow.UP]

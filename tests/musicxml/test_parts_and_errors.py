@@ -96,8 +96,8 @@ def test_two_voices_name_the_measure(xml, capsys, tmp_path):
 def test_a_chord_without_a_policy_names_the_measure(xml, capsys, tmp_path):
     path = xml([[note("D3", "h"), note("D3", "h"), note("A3", "h", chord=True)]])
     assert refused(capsys, tmp_path, path) == (
-        f"cellocc: error: {path}:bar 1 beat 3: chord D3, A3: double stops are not played yet; use --chords top "
-        "or --chords bottom to keep one note")
+        f"cellocc: error: {path}:bar 1 beat 3: chord D3, A3: use --chords double to play it (double stops, "
+        "broken chords), or --chords top or --chords bottom to keep one note")
 
 
 def test_mxl_archives(tmp_path, capsys):
