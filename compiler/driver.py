@@ -255,15 +255,16 @@ def crossing_floors_s(planner: Planner, pairs) -> dict[tuple[String, String], fl
     places between the samples."""
     lim = planner.rig.limits
     places = np.linspace(0.0, 1.0, FLOOR_PLACES)
-    seated: dict[String, np.ndarray] = {}
-    for st in {x for pair in pairs for x in pair}:
+    seated: dict = {}
+    for x in {x for pair in pairs for x in pair}:  # a string, or (string, a double stop's second string or None)
+        st, partner = x if isinstance(x, tuple) else (x, None)
         qs = []
         for u in places:
             try:
-                qs.append(planner.q_at(planner.pose_on(st, float(u)), planner.q_ref(st), "tempo floor"))
+                qs.append(planner.q_at(planner.pose_on(st, float(u), partner), planner.q_ref(st), "tempo floor"))
             except CelloccError:  # a place the bow cannot reach is one no plan uses
                 continue
-        seated[st] = np.array(qs).reshape(-1, 6)
+        seated[x] = np.array(qs).reshape(-1, 6)
     floors = {}
     for a, b in pairs:
         if not (len(seated[a]) and len(seated[b])):
@@ -291,16 +292,19 @@ def tempo_ceiling(perf: Performance, planner: Planner) -> TempoCeiling | None:
     onset before it, less the part of that note that must sound, is shorter than the crossing."""
     rig = planner.rig
     crossings = [t for t in perf.transitions if t.kind is TransitionKind.CROSSING]
-    floors = crossing_floors_s(planner, {(t.from_string, t.to_string) for t in crossings})
+    def ends(t):  # what the bow leaves and lands on: a string, with a double stop's second string
+        return (t.from_string, t.from_double_stop), (t.to_string, t.to_double_stop)
+
+    floors = crossing_floors_s(planner, {ends(t) for t in crossings})
     fmin = rig.bowing.min_sounding_fraction
     best: TempoCeiling | None = None
     for tr in crossings:
-        if (tr.from_string, tr.to_string) not in floors:
+        if floors.get(ends(tr), 0.0) <= 0.0:  # unreachable, or (a double stop's roll) no floor above 0
             continue
         nxt, prv = perf.score.notes[tr.before_note], perf.score.notes[tr.before_note - 1]
         # two ticks of slack for the onsets' rounding to the tick grid
         gap = nxt.onset_s - prv.onset_s - fmin * prv.duration_s + 2 * rig.limits.control_period_s
-        floor = floors[(tr.from_string, tr.to_string)]
+        floor = floors[ends(tr)]
         scale = perf.score.tempo_scale * max(gap, 0.0) / floor
         if best is None or scale < best.scale:
             best = TempoCeiling(scale, nxt, gap, floor)

@@ -227,3 +227,17 @@ def test_the_cli_compiles_the_fixture_with_chords_double(tmp_path):
     out, report = tmp_path / "ds.script", tmp_path / "report.json"
     assert main([str(FIXTURE), "-o", str(out), "--chords", "double", "--report", str(report)]) == 0
     assert json.loads(report.read_text())["notes"] == 5
+
+
+def test_broken_chords_compile_and_verify_with_each_part_on_its_strings(tmp_path, rig):
+    """The broken parts are crossings apart (lifted until rolls exist: the upper pair starts late, planned
+    so), including the one between two double stops on one string (D+G -> A+D keeps neither; G+D -> D
+    alone keeps D)."""
+    path = _xml(tmp_path, _note("D3", 8, "half") + _chord("G2", "D3", "A3", dur=8, typ="half"),
+                _chord("C2", "G2", "D3", "A3", dur=16, typ="whole"))
+    result = compile_score(path, CompileOptions(chords="double"))
+    verified = Verifier(rig.raw, str(rig.path)).verify(result.script, "broken.script")
+    assert verified.ok, [f.line("broken.script") for f in verified.failures]
+    assert [r["strings"] for r in verified.report["note_results"]] == [
+        ["D"], ["D", "G"], ["A", "D"], ["G", "C"], ["A", "D"]]
+    assert all(min(r["string_sounding_fractions"].values()) > 0.2 for r in verified.report["note_results"])
