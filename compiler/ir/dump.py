@@ -1,6 +1,7 @@
 """Short, stable text dumps of each IR level (for --dump-ir-after and pass tests)."""
 from __future__ import annotations
 
+from compiler.ir.common import note_name
 from compiler.ir.motion import Comment, Mark, MotionProgram, Move, Trajectory, Wait
 from compiler.ir.performance import Performance, PerfNote, PerfRest, Transition
 from compiler.ir.score import Score
@@ -21,7 +22,8 @@ def dump_score(score: Score) -> str:
 
 def _written(n) -> str:
     """What the score wrote beyond pitch and time (MIDI: only the dynamic from the velocity)."""
-    out = f" dynamic={n.dynamic.value}" if n.dynamic is not None else ""
+    out = f" double_stop={note_name(n.double_stop_pitch)}" if n.double_stop_pitch is not None else ""
+    out += f" dynamic={n.dynamic.value}" if n.dynamic is not None else ""
     if n.hairpin is not None:
         out += f" {n.hairpin.kind.value}={n.hairpin.start_level:.2f}->{n.hairpin.end_level:.2f}"
     if n.bow is not None:
@@ -39,6 +41,7 @@ def dump_performance(perf: Performance) -> str:
         if isinstance(it, PerfNote):
             n = it.note
             head = (f"  note {n.index} {n.name} on {it.string.value if it.string else '?'}"
+                    f"{f' with {note_name(n.double_stop_pitch)} on {it.double_stop.value}' if it.double_stop else ''}"
                     f"{' fingered' if it.fingered else ''} mark={it.bow_mark.value if it.bow_mark else '-'}"
                     f"{' fixed' if it.bow_explicit else ''}{f' slur={n.slur}' if n.slur is not None else ''}")
             if it.sounding:
@@ -50,7 +53,9 @@ def dump_performance(perf: Performance) -> str:
         elif isinstance(it, Transition):
             span = f" {_f(it.span.start_s)}..{_f(it.span.end_s)}" if it.span else ""
             lb = f" lower_bound_s={_f(it.lower_bound_s)}" if it.lower_bound_s is not None else ""
-            lines.append(f"  {it.kind.value} {it.from_string.value}->{it.to_string.value} "
+            frm = it.from_string.value + (f"+{it.from_double_stop.value}" if it.from_double_stop else "")
+            to = it.to_string.value + (f"+{it.to_double_stop.value}" if it.to_double_stop else "")
+            lines.append(f"  {it.kind.value} {frm}->{to} "
                          f"u {it.u_from:.4f}->{it.u_to:.4f} before note {it.before_note}{span}{lb}")
         elif isinstance(it, PerfRest):
             span = f" planned {_f(it.span.start_s)}..{_f(it.span.end_s)}" if it.span else ""

@@ -261,7 +261,7 @@ def test_chords_top_and_bottom_keep_one_voice(write_midi, chords, kept):
 
 def test_unknown_chords_choice_is_refused(write_midi):
     path = write_midi(CHORD_NOTES)
-    with pytest.raises(ScoreError, match="valid: error, top, bottom"):
+    with pytest.raises(ScoreError, match="valid: error, double, top, bottom"):
         read_midi(path, chords="middle")
 
 
