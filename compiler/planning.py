@@ -204,21 +204,24 @@ class Planner:
         except KinematicsError as exc:
             raise KinematicsError(f"{what}: {exc.message}", where=where) from None
 
-    def check_line(self, s: String) -> None:
-        """The whole frog->tip stroke of s is reachable on one IK branch, away from singularities."""
-        if s in self._checked_lines:
+    def check_line(self, s: String, partner: String | None = None) -> None:
+        """The whole frog->tip stroke of s (a double stop with `partner`) is reachable on one IK branch,
+        away from singularities."""
+        if (s, partner) in self._checked_lines:
             return
+        line = s.value + ("" if partner is None else f"+{partner.value} (double stop)")
         n = max(50, int(self.bow_length_m(s) * PATH_SAMPLES_PER_M))
-        res = self.model.ik_path(self.poses_on(s, np.linspace(0.0, 1.0, n)), self.q_ref(s))
+        res = self.model.ik_path(self.poses_on(s, np.linspace(0.0, 1.0, n), partner), self.q_ref(s))
         if res.branch_flips:
-            raise KinematicsError(f"string {s.value}: the IK branch flips along the bow line at "
+            raise KinematicsError(f"string {line}: the IK branch flips along the bow line at "
                                   f"u={res.branch_flips[0] / (n - 1):.3f}", path=self.rig.path)
-        self.line_manipulability[s] = res.min_manipulability
+        if partner is None:
+            self.line_manipulability[s] = res.min_manipulability
         if res.min_manipulability < MANIPULABILITY_MIN_M3:
-            raise KinematicsError(f"string {s.value}: near-singular at u={res.argmin_manipulability / (n - 1):.3f} "
+            raise KinematicsError(f"string {line}: near-singular at u={res.argmin_manipulability / (n - 1):.3f} "
                                   f"(manipulability {res.min_manipulability:.4f} < {MANIPULABILITY_MIN_M3})",
                                   path=self.rig.path)
-        self._checked_lines.add(s)
+        self._checked_lines.add((s, partner))
 
     # -- lifts ----------------------------------------------------------------
     def lift_vector(self, s: String, u: float, clearance_m: float | None = None,

@@ -138,8 +138,8 @@ class Lower:
         lim = rig.limits
         b = _Builder(period, [], pl.model.fk, 0, rig.safe_joints_rad.copy(), None)
         first = perf.notes[0]
-        for s in {pn.string for pn in perf.notes}:
-            pl.check_line(s)
+        for s, partner in {(pn.string, pn.double_stop) for pn in perf.notes}:
+            pl.check_line(s, partner)
 
         # Approach: from the safe pose, unhurried, to just above the first note, then seat.
         b.mark(ev.NO_NOTE, ev.IDLE, "program start")
