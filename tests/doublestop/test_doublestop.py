@@ -241,3 +241,38 @@ def test_broken_chords_compile_and_verify_with_each_part_on_its_strings(tmp_path
     assert [r["strings"] for r in verified.report["note_results"]] == [
         ["D"], ["D", "G"], ["A", "D"], ["G", "C"], ["A", "D"]]
     assert all(min(r["string_sounding_fractions"].values()) > 0.2 for r in verified.report["note_results"])
+
+
+def test_a_crossing_between_double_stops_is_judged_with_both_partners_meant_to_be_touched(rig):
+    """The planner's clearance of A+D -> D+G: clear with the partners named; the same path judged as if
+    only A and D were the strings it leaves and lands on fails (the partner G, pressed at the landing,
+    would be another string touched)."""
+    from compiler.ir.performance import Transition, TransitionKind
+    from compiler.planning import CLEARANCE_SAMPLES, MIN_CLEARANCE_M, Planner, path_clearance
+    from compiler.ir.motion import MoveKind
+    from compiler.kinematics.pose import interpolate_pose, pose_to_matrix
+
+    pl = Planner(rig, "default")
+    tr = Transition(TransitionKind.CROSSING, String.A, String.D, 0.39, 0.39, 2,
+                    from_double_stop=String.D, to_double_stop=String.G)
+    plan = pl.transition(tr)
+    assert plan.min_clearance_m >= MIN_CLEARANCE_M
+    q, frames = pl.q_from(tr), []
+    pose = pl.model.fk(q)
+    u = np.linspace(0.0, 1.0, CLEARANCE_SAMPLES)
+    for sg in plan.segments:
+        if sg.kind is MoveKind.MOVEL:
+            frames.append(pose_to_matrix(interpolate_pose(pose, sg.pose_target, u)))
+        else:
+            frames.append(pl.model.fk_batch(q + np.outer(u, sg.q_target_rad - q)))
+        q, pose = sg.q_target_rad, pl.model.fk(sg.q_target_rad)
+    T = np.concatenate(frames)
+    dist = pl.geometry.hair_string_distances(T)[None]
+    reseat = (len(plan.segments) - 1) * CLEARANCE_SAMPLES
+
+    def judged(p_from, p_to):
+        return float(path_clearance(pl.bow_plan, dist, lambda rows, idx: T[idx], np.array([String.A.order]),
+                                    np.array([String.D.order]), reseat, p_from, p_to)[0])
+
+    assert judged(np.array([String.D.order]), np.array([String.G.order])) >= MIN_CLEARANCE_M
+    assert judged(None, None) < MIN_CLEARANCE_M
