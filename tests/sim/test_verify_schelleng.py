@@ -60,7 +60,8 @@ def test_the_verdict_follows_the_median_force():
     lo, hi = (float(x) for x in force_limits_n(strings, 1, 0.1, 0.06))
     verdicts = []
     for f in (0.5 * lo, 0.5 * (lo + hi), 2.0 * hi):
-        snd = NoteSound(index=0, strings=("D",), string_sounding_s=(1.0,), sounding_s=1.0, sounding_fraction=1.0, contact_fraction=1.0,
+        snd = NoteSound(index=0, strings=("D",), string_sounding_s=(1.0,), sounding_s=1.0, sounding_fraction=1.0,
+                        contact_fraction=1.0,
                         first_sounding_s=0.0, last_sounding_s=1.0, force_n=Spread(f, f, f),
                         bow_speed_m_s=Spread(0.1, 0.1, 0.1), sounding_point_m=0.06, why_silent="")
         verdicts.append(_schelleng(strings, "D", snd)["verdict"])
