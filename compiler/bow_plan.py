@@ -174,7 +174,8 @@ class BowPlan:
         """TCP poses (n, 6) [m, rad] at bow fractions b (n,) on s, rotation vectors near the taught frog's."""
         return matrix_to_pose(self.transforms(s, b), self.near_rotvec[s.order])
 
-    def chord_errors_m(self, s: String, b0: ArrayLike, b1: ArrayLike, partner: String | None = None) -> NDArray[np.float64]:
+    def chord_errors_m(self, s: String, b0: ArrayLike, b1: ArrayLike,
+                       partner: String | None = None) -> NDArray[np.float64]:
         """Largest |penetration - planned penetration| [m] (n,) along the straight tool moves
         (position linear, rotation slerped, as movel runs them) from bow fraction b0 to b1 (n,) on s
         (a double stop with `partner`: on both strings), at PIECE_SAMPLES points each."""
@@ -184,9 +185,11 @@ class BowPlan:
         else:
             T0, T1 = self.double_stop_transforms(s, partner, b0), self.double_stop_transforms(s, partner, b1)
         T = interpolate_frames(T0, T1, np.linspace(0.0, 1.0, PIECE_SAMPLES))
-        return self.penetration_errors_m(s, T.reshape(-1, 4, 4), partner).reshape(len(b0), PIECE_SAMPLES).max(axis=1)
+        errors = self.penetration_errors_m(s, T.reshape(-1, 4, 4), partner)
+        return errors.reshape(len(b0), PIECE_SAMPLES).max(axis=1)
 
-    def penetration_errors_m(self, s: String, T_base_tcp: ArrayLike, partner: String | None = None) -> NDArray[np.float64]:
+    def penetration_errors_m(self, s: String, T_base_tcp: ArrayLike,
+                             partner: String | None = None) -> NDArray[np.float64]:
         """|penetration - planned penetration at the same hair place| [m] (n,) of TCP poses on s (a double
         stop with `partner`: the larger of both strings' errors from the double stop's planned one)."""
         st = self.bow.state(T_base_tcp)

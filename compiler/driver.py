@@ -465,7 +465,8 @@ def _note_rows(perf: Performance, prog: MotionProgram) -> list[list[str]]:
     planned = _onsets_s(prog)
     return [[str(pn.note.index), str(pn.note.pitch), note_name(pn.note.pitch), pn.string.value,
              pn.strokes[0].bow.value, f"{pn.note.onset_s:.6f}", f"{pn.note.duration_s:.6f}", str(pn.note.bar),
-             f(pn.note.beat, 4), f"{planned[pn.note.index]:.6f}"] + ([] if pn.double_stop is None else [pn.double_stop.value])
+             f(pn.note.beat, 4), f"{planned[pn.note.index]:.6f}"]
+            + ([] if pn.double_stop is None else [pn.double_stop.value])
             for pn in perf.notes]
 
 

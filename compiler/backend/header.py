@@ -143,7 +143,8 @@ def parse_header(text: str, path: str = "<script>") -> ScriptHeader:
             if key == "note":
                 cols = value.split()
                 if len(cols) not in (len(NOTE_COLUMNS) - 2, len(NOTE_COLUMNS) - 1, len(NOTE_COLUMNS)):
-                    raise ValueError(f"expected {len(NOTE_COLUMNS) - 1} or {len(NOTE_COLUMNS)} columns, got {len(cols)}")
+                    raise ValueError(f"expected {len(NOTE_COLUMNS) - 1} or {len(NOTE_COLUMNS)} columns, "
+                                     f"got {len(cols)}")
                 planned = float(cols[9]) if len(cols) > 9 else None
                 double_stop = cols[10] if len(cols) > 10 else None
                 if double_stop is not None and double_stop not in {x.value for x in String}:

@@ -36,7 +36,8 @@ class ChordPart:
     fraction: float
 
 
-def chord_parts(pitches: list[int] | tuple[int, ...], duration_s: float, path: str, where: Where) -> tuple[ChordPart, ...]:
+def chord_parts(pitches: list[int] | tuple[int, ...], duration_s: float, path: str,
+                where: Where) -> tuple[ChordPart, ...]:
     """The notes a chord (two or more pitches, any order) is played as, by the rule above."""
     ps = sorted(set(pitches))
     names = ", ".join(note_name(p) for p in ps)

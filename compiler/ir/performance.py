@@ -81,7 +81,8 @@ class PerfNote:
     double_stop: String | None = None
 
     def __post_init__(self) -> None:
-        if self.double_stop is not None and (self.string is None or abs(self.double_stop.order - self.string.order) != 1):
+        if self.double_stop is not None and (self.string is None
+                                             or abs(self.double_stop.order - self.string.order) != 1):
             raise IRVerificationError(f"note {self.note.index}: double stop on {self.string} and "
                                       f"{self.double_stop.value}, not adjacent strings")
 

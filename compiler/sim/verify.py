@@ -772,7 +772,8 @@ class Verifier:
         speed = np.concatenate(acc.speed_m_s) if acc.speed_m_s else np.zeros(0)
         return NoteSound(
             index=row.index, strings=tuple(STRING_NAMES[j] for j in acc.strings),
-            string_sounding_s=tuple(float(x) * dt for x in acc.string_sounding), sounding_s=acc.sounding * dt, sounding_fraction=acc.sounding * dt / row.duration_s,
+            string_sounding_s=tuple(float(x) * dt for x in acc.string_sounding), sounding_s=acc.sounding * dt,
+            sounding_fraction=acc.sounding * dt / row.duration_s,
             contact_fraction=acc.pressed / max(acc.samples, 1),
             first_sounding_s=None if acc.first_k < 0 else acc.first_k * dt - t0,
             last_sounding_s=None if acc.last_k < 0 else acc.last_k * dt - t0,
@@ -1018,7 +1019,8 @@ def _merged(a: NoteSound, b: NoteSound, duration_s: float) -> NoteSound:
     sounding = a.sounding_s + b.sounding_s
     return NoteSound(
         index=a.index, strings=a.strings,
-        string_sounding_s=tuple(x + y for x, y in zip(a.string_sounding_s, b.string_sounding_s)), sounding_s=sounding, sounding_fraction=sounding / duration_s,
+        string_sounding_s=tuple(x + y for x, y in zip(a.string_sounding_s, b.string_sounding_s)), sounding_s=sounding,
+        sounding_fraction=sounding / duration_s,
         contact_fraction=min(a.contact_fraction, b.contact_fraction),
         first_sounding_s=min(firsts, default=None), last_sounding_s=max(lasts, default=None),
         force_n=spread(a.force_n, b.force_n), bow_speed_m_s=spread(a.bow_speed_m_s, b.bow_speed_m_s),
