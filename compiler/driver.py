@@ -279,15 +279,16 @@ def crossing_floors_s(planner: Planner, pairs) -> dict[tuple[String, String], fl
     places between the samples."""
     lim = planner.rig.limits
     places = np.linspace(0.0, 1.0, FLOOR_PLACES)
-    seated: dict[String, np.ndarray] = {}
-    for st in {x for pair in pairs for x in pair}:
+    seated: dict = {}
+    for x in {x for pair in pairs for x in pair}:  # a string, or (string, a double stop's second string or None)
+        st, partner = x if isinstance(x, tuple) else (x, None)
         qs = []
         for u in places:
             try:
-                qs.append(planner.q_at(planner.pose_on(st, float(u)), planner.q_ref(st), "tempo floor"))
+                qs.append(planner.q_at(planner.pose_on(st, float(u), partner), planner.q_ref(st), "tempo floor"))
             except CelloccError:  # a place the bow cannot reach is one no plan uses
                 continue
-        seated[st] = np.array(qs).reshape(-1, 6)
+        seated[x] = np.array(qs).reshape(-1, 6)
     floors = {}
     for a, b in pairs:
         if not (len(seated[a]) and len(seated[b])):
@@ -315,16 +316,19 @@ def tempo_ceiling(perf: Performance, planner: Planner) -> TempoCeiling | None:
     onset before it, less the part of that note that must sound, is shorter than the crossing."""
     rig = planner.rig
     crossings = [t for t in perf.transitions if t.kind is TransitionKind.CROSSING]
-    floors = crossing_floors_s(planner, {(t.from_string, t.to_string) for t in crossings})
+    def ends(t):  # what the bow leaves and lands on: a string, with a double stop's second string
+        return (t.from_string, t.from_double_stop), (t.to_string, t.to_double_stop)
+
+    floors = crossing_floors_s(planner, {ends(t) for t in crossings})
     fmin = rig.bowing.min_sounding_fraction
     best: TempoCeiling | None = None
     for tr in crossings:
-        if (tr.from_string, tr.to_string) not in floors:
+        if floors.get(ends(tr), 0.0) <= 0.0:  # unreachable, or (a double stop's roll) no floor above 0
             continue
         nxt, prv = perf.score.notes[tr.before_note], perf.score.notes[tr.before_note - 1]
         # two ticks of slack for the onsets' rounding to the tick grid
         gap = nxt.onset_s - prv.onset_s - fmin * prv.duration_s + 2 * rig.limits.control_period_s
-        floor = floors[(tr.from_string, tr.to_string)]
+        floor = floors[ends(tr)]
         scale = perf.score.tempo_scale * max(gap, 0.0) / floor
         if best is None or scale < best.scale:
             best = TempoCeiling(scale, nxt, gap, floor)
@@ -486,7 +490,9 @@ def _note_rows(perf: Performance, prog: MotionProgram) -> list[list[str]]:
     planned = _onsets_s(prog)
     return [[str(pn.note.index), str(pn.note.pitch), note_name(pn.note.pitch), pn.string.value,
              pn.strokes[0].bow.value, f"{pn.note.onset_s:.6f}", f"{pn.note.duration_s:.6f}", str(pn.note.bar),
-             f(pn.note.beat, 4), f"{planned[pn.note.index]:.6f}"] for pn in perf.notes]
+             f(pn.note.beat, 4), f"{planned[pn.note.index]:.6f}"]
+            + ([] if pn.double_stop is None else [pn.double_stop.value])
+            for pn in perf.notes]
 
 
 def _header(score_path, score, rig: Rig, perf: Performance, prog: MotionProgram, opts: CompileOptions):
@@ -582,17 +588,17 @@ def build_report(score_path, score, rig: Rig, perf: Performance, prog: MotionPro
 def _stroke_moves(perf: Performance, planner: Planner) -> tuple[int, float]:
     """(extra moves, largest |penetration - planned| [m]) over the straight moves every stroke is
     lowered to (lowering.stroke_places; BowPlan.chord_errors_m at each move's samples)."""
-    chords: dict[String, list[tuple[float, float]]] = {}
+    chords: dict[tuple[String, String | None], list[tuple[float, float]]] = {}
     splits = 0
     for pn in perf.notes:
         for st in pn.strokes:
             places = [st.u_start] + stroke_places(planner, pn, st)
             splits += len(places) - 2
-            chords.setdefault(pn.string, []).extend(zip(places, places[1:]))
+            chords.setdefault((pn.string, pn.double_stop), []).extend(zip(places, places[1:]))
     worst = 0.0
-    for s, pairs in chords.items():
+    for (s, partner), pairs in chords.items():
         a = np.array(pairs)
-        worst = max(worst, float(planner.bow_plan.chord_errors_m(s, a[:, 0], a[:, 1]).max()))
+        worst = max(worst, float(planner.bow_plan.chord_errors_m(s, a[:, 0], a[:, 1], partner).max()))
     return splits, worst
 
 
