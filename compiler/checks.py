@@ -3,7 +3,10 @@
 The check runs on the motion program (what becomes the script), through the
 controller's own profile (compiler.motion_model): peak joint speed, joint
 acceleration and TCP speed of every move, and the IK branch along every
-straight tool move. Joint moves and straight tool moves (strokes among them: chords of the
+straight tool move. A trajectory (continuous motion, docs/continuous_motion.md) is checked
+for its exact peaks of joint speed, acceleration and jerk and its joint positions (the
+quintics' extrema, motion_model.quintic_extrema), its TCP speed and torques (sampled), and its
+clearance to the cello's solids (bounded between samples, `trajectory_clearance`). Joint moves and straight tool moves (strokes among them: chords of the
 bow-coordinate curve, `compiler.bow_plan`) are sampled in one batch each. The sizing pass
 estimates a stroke's shortest time from the joint-space derivatives along its string's
 bow-coordinate curve, computed once per string (`stroke_min_durations_s`).
@@ -16,12 +19,15 @@ import numpy as np
 
 from compiler.errors import KinematicsError, TimingError, Where
 from compiler.ir.common import String
-from compiler.ir.motion import Mark, MotionProgram, Move, MoveKind
+from compiler.ir.motion import MotionProgram, Move, MoveKind, Trajectory
 from compiler.ir.performance import Performance
 from compiler.kinematics.pose import interpolate_frames, pose_to_matrix
-from compiler.motion_model import MoveProfile, move_profile, move_profiles, movel_distance, stack_profiles
+from compiler.kinematics.ur5e_urdf import JOINT_NAMES
+from compiler.motion_model import (MoveProfile, SplineExtrema, move_profile, move_profiles, movel_distance,
+                                   quintic_extrema, stack_profiles)
 from compiler.planning import PLAN_MARGIN, STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S, Planner
-from compiler.solids import joint_line, paths_clearance
+from compiler.solids import (JOINT_REACH_M, REFINE, SAMPLE_STEP_M, BodyModel, PathClearance,
+                             joint_line, paths_clearance)
 from compiler.rig import Rig
 
 # Samples of one non-stroke move when it is checked (enough to resolve the
@@ -51,6 +57,11 @@ class MotionCheck:
     # closest approach of the arm and bow to the cello's solids, the stand and the floor [m], at
     # most compiler.solids.CUTOFF_M (nothing nearer); None when the checks are off
     min_body_clearance_m: float | None = None
+    # the trajectories' peak |jerk| [rad/s^3] (moves have steps of acceleration: no finite jerk);
+    # None when the program has no trajectory
+    max_joint_jerk_rad_s3: float | None = None
+    trajectories: int = 0
+    trajectory_s: float = 0.0  # their total duration
 
 
 @dataclass(frozen=True, slots=True)
@@ -195,7 +206,24 @@ def _starts(prog: MotionProgram, pl: Planner) -> dict[int, tuple[np.ndarray, np.
             out[i] = (q, pose)
             q = ins.q_target_rad
             pose = ins.pose_target if ins.pose_target is not None else pl.model.fk(q)
+        elif isinstance(ins, Trajectory):
+            q = ins.q_rad[-1]
+            pose = pl.model.fk(q)
     return out
+
+
+def _note_at(prog: MotionProgram):
+    """tick -> the note index of the last mark at or before it (-1 before the first): the note a
+    move starting at that tick, or a trajectory's instant in that tick, belongs to."""
+    marks = list(prog.marks())
+    ticks = np.array([m.tick for m in marks], dtype=np.int64)
+    notes = [m.note_index for m in marks]
+
+    def at(tick: int) -> int:
+        k = int(np.searchsorted(ticks, tick, side="right")) - 1
+        return notes[k] if k >= 0 else -1
+
+    return at
 
 
 def _joint_move_peaks(prog: MotionProgram, pl: Planner, period_s: float,
@@ -292,13 +320,18 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig) 
     peak_qdd = np.zeros(6)
     peak_tcp = 0.0
     peak_tau = 0.0
-    note = -1
+    note_at = _note_at(prog)
+    trajectories = [ins for ins in prog.instrs if isinstance(ins, Trajectory)]
+    peak_jerk = np.zeros(6)
+    for tr in trajectories:
+        p = check_trajectory(tr, prog.period_s, pl, rig, note_at, perf)
+        peak_qd, peak_qdd = np.maximum(peak_qd, p.qd), np.maximum(peak_qdd, p.qdd)
+        peak_jerk = np.maximum(peak_jerk, p.jerk)
+        peak_tcp, peak_tau = max(peak_tcp, p.tcp_m_s), max(peak_tau, p.torque_fraction)
     for i, ins in enumerate(prog.instrs):
-        if isinstance(ins, Mark):
-            note = ins.note_index
-            continue
         if not isinstance(ins, Move):
             continue
+        note = note_at(ins.start_tick)
         T = ins.duration_ticks * lim.control_period_s
         if i in joint_moves:
             qd_m, qdd_m, tcp, tau = joint_moves[i]
@@ -331,7 +364,9 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig) 
     body = check_collisions(prog, perf, pl, starts)
     # a flip anywhere raised above: a script that is written has none
     return MotionCheck(float(peak_qd.max()), float(peak_qdd.max()), peak_tcp, 0,
-                       min(clearances) if clearances else None, peak_tau, body)
+                       min(clearances) if clearances else None, peak_tau, body,
+                       float(peak_jerk.max()) if trajectories else None, len(trajectories),
+                       sum(tr.duration_ticks for tr in trajectories) * prog.period_s)
 
 
 def check_collisions(prog: MotionProgram, perf: Performance, pl: Planner, starts: dict) -> float:
@@ -349,13 +384,18 @@ def check_collisions(prog: MotionProgram, perf: Performance, pl: Planner, starts
             raise KinematicsError(exc.message, path=perf.score.source_path,
                                   where=_where(perf, t.before_note)) from None
     closest = min((pl.body_clearance(t).min_m for t in perf.transitions), default=np.inf)
-    note, others = -1, []
+    note_at, others = _note_at(prog), []
+    for tr in (ins for ins in prog.instrs if isinstance(ins, Trajectory)):
+        c, at_s = trajectory_clearance(pl.body, tr, prog.period_s)
+        closest = min(closest, c.min_m)
+        if c.lower_m < 0.0:
+            raise KinematicsError(f"{tr.label}, {at_s:.3f} s into it: {pl.contact_text(c)}",
+                                  path=perf.score.source_path,
+                                  where=_where(perf, note_at(tr.start_tick + int(at_s / prog.period_s))))
     for i, ins in enumerate(prog.instrs):
-        if isinstance(ins, Mark):
-            note = ins.note_index
-            continue
         if not isinstance(ins, Move) or ins.label.startswith(("crossing ", "retake ")):
             continue
+        note = note_at(ins.start_tick)
         q0, pose0 = starts[i]
         # a straight tool move's IK path is found below, with the others' in one batch
         path = None if ins.kind is MoveKind.MOVEL else joint_line(q0, ins.q_target_rad)
@@ -388,3 +428,157 @@ def _where(perf: Performance, note: int) -> Where | None:
     return None
 
 
+
+
+# -- trajectories: continuous motion (docs/continuous_motion.md) ---------------------------------
+# A trajectory's TCP speed and torques are sampled every this many ticks, and at every segment's
+# peaks of joint speed and acceleration (per joint), where they are largest.
+TRAJECTORY_SAMPLE_TICKS = 2
+# Samples of a trajectory evaluated at once (bounds the temporaries: Trajectory.sample holds each
+# sample's segment coefficients).
+_TRAJECTORY_CHUNK = 20_000
+# Rounds of refining a trajectory's collision samples where the bound between two clear samples
+# is not (each REFINE times finer).
+_CLEARANCE_ROUNDS = 3
+# Rounding of the exact peaks (the roots and the polynomials in floating point) [fraction of a limit].
+_PEAK_SLACK = 1e-9
+
+
+@dataclass(frozen=True, slots=True)
+class TrajectoryPeaks:
+    """A trajectory's peaks per joint (6,): |qd| [rad/s], |qdd| [rad/s^2] and |jerk| [rad/s^3], exact
+    (the quintics' extrema); the TCP speed [m/s] and the largest |tau| / tau_max, sampled."""
+
+    qd: np.ndarray
+    qdd: np.ndarray
+    jerk: np.ndarray
+    tcp_m_s: float
+    torque_fraction: float
+
+
+def _sampled(tr: Trajectory, t_s: np.ndarray, period_s: float):
+    """Trajectory.sample in chunks of _TRAJECTORY_CHUNK: q, qd, qdd (m, 6)."""
+    parts = [tr.sample(t_s[i:i + _TRAJECTORY_CHUNK], period_s) for i in range(0, len(t_s), _TRAJECTORY_CHUNK)]
+    return tuple(np.concatenate(x) for x in zip(*parts)) if parts else (np.zeros((0, 6)),) * 3
+
+
+def trajectory_extrema(tr: Trajectory, period_s: float) -> SplineExtrema:
+    return quintic_extrema(tr.coefficients(period_s), np.diff(tr.knot_ticks) * period_s)
+
+
+def check_trajectory(tr: Trajectory, period_s: float, pl: Planner, rig: Rig, note_at, perf: Performance,
+                     ext: SplineExtrema | None = None) -> TrajectoryPeaks:
+    """Check one trajectory against the rig's limits, as the moves are (the same limits, no margin):
+    joint positions, speeds, accelerations and jerks at the quintics' exact extrema
+    (motion_model.quintic_extrema), which bound what the controller is commanded (per tick it
+    ramps to qd at the tick's end: its speeds are the quintic's at the ticks, its accelerations
+    the mean over a tick, its jerks a mean of the quintic's), then the TCP speed (FK) and the
+    torques (RNEA, with the payload) sampled every TRAJECTORY_SAMPLE_TICKS ticks and at every
+    segment's joint-speed and acceleration peaks. Raises at the worst violation, naming the note
+    (the last mark at or before it, `note_at`), the joint, the value and the limit."""
+    lim = rig.limits
+    ext = trajectory_extrema(tr, period_s) if ext is None else ext
+    seg_s = tr.knot_ticks[:-1] * period_s
+    path = perf.score.source_path
+
+    def where(t_s: float) -> Where | None:
+        return _where(perf, note_at(tr.start_tick + int(np.floor(t_s / period_s + 1e-9))))
+
+    lo, hi = lim.joint_position_min_rad, lim.joint_position_max_rad
+    out = (ext.q_min_rad < lo - 1e-9) | (ext.q_max_rad > hi + 1e-9)
+    if out.any():
+        k, j = (int(x) for x in np.argwhere(out)[0])  # the first segment
+        value = ext.q_min_rad[k, j] if ext.q_min_rad[k, j] < lo[j] else ext.q_max_rad[k, j]
+        raise KinematicsError(f"{tr.label}: joint {j + 1} ({JOINT_NAMES[j]}) reaches {value:.3f} rad in its segment "
+                              f"from {seg_s[k]:.3f} s, outside its limits [{lo[j]:g}, {hi[j]:g}]",
+                              path=path, where=where(seg_s[k]))
+    for what, peak, at, cap, unit in (
+            ("speed", ext.qd_peak, ext.qd_at_s, lim.joint_speed_max_rad_s, "rad/s"),
+            ("acceleration", ext.qdd_peak, ext.qdd_at_s, lim.joint_accel_max_rad_s2, "rad/s^2"),
+            ("jerk", ext.jerk_peak, ext.jerk_at_s, lim.joint_jerk_max_rad_s3, "rad/s^3")):
+        ratio = peak / cap
+        if ratio.max() > 1.0 + _PEAK_SLACK:
+            k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+            t = seg_s[k] + at[k, j]
+            raise TimingError(f"{tr.label} exceeds the rig's limits {t:.3f} s into it: joint {j + 1} "
+                              f"({JOINT_NAMES[j]}) {what} {peak[k, j]:.2f} {unit} (max {cap[j]:g})",
+                              path=path, where=where(t))
+    end_s = tr.duration_ticks * period_s
+    t = np.unique(np.concatenate([np.arange(0, tr.duration_ticks, TRAJECTORY_SAMPLE_TICKS) * period_s, [end_s],
+                                  (seg_s[:, None] + ext.qd_at_s).ravel(), (seg_s[:, None] + ext.qdd_at_s).ravel()]))
+    tcp = np.zeros(len(t))
+    tau = np.zeros((len(t), 6))
+    for i in range(0, len(t), _TRAJECTORY_CHUNK):
+        q, qd, qdd = tr.sample(t[i:i + _TRAJECTORY_CHUNK], period_s)
+        tcp[i:i + len(q)] = np.linalg.norm(pl.model.tcp_velocity_batch(q, qd), axis=1)
+        tau[i:i + len(q)] = np.abs(pl.model.rnea_batch(q, qd, qdd))
+    k = int(np.argmax(tcp))
+    if tcp[k] > lim.tcp_speed_max_m_s * (1.0 + _PEAK_SLACK):
+        raise TimingError(f"{tr.label} exceeds the rig's limits {t[k]:.3f} s into it: TCP {tcp[k]:.3f} m/s "
+                          f"(max {lim.tcp_speed_max_m_s:g})", path=path, where=where(t[k]))
+    frac = tau / lim.joint_torque_max_n_m
+    k, j = np.unravel_index(int(np.argmax(frac)), frac.shape)
+    if frac[k, j] > 1.0:
+        raise TimingError(f"{tr.label} needs {tau[k, j]:.0f} N m on joint {j + 1} ({JOINT_NAMES[j]}) {t[k]:.3f} s "
+                          f"into it (max {lim.joint_torque_max_n_m[j]:g})", path=path, where=where(t[k]))
+    return TrajectoryPeaks(ext.qd_peak.max(axis=0), ext.qdd_peak.max(axis=0), ext.jerk_peak.max(axis=0),
+                           float(tcp.max()), float(frac.max()))
+
+
+def trajectory_clearance(body: BodyModel, tr: Trajectory, period_s: float, need_m: float = 0.0,
+                         ext: SplineExtrema | None = None) -> tuple[PathClearance, float]:
+    """The trajectory's PathClearance to the cello's solids, the stand and the floor, bounded between
+    its samples, and the time [s] into it of the least bound.
+
+    Samples: every knot, every instant where a joint stops (the roots of qd: between samples every
+    joint then moves one way), and between them enough that the joints' displacements weigh at
+    most about SAMPLE_STEP_M by JOINT_REACH_M. No point of the arm or bow is farther than
+    JOINT_REACH_M[j] from joint j's axis, so between two samples each point travels at most
+    L = sum_j JOINT_REACH_M[j] |dq_j| along the spline (not only along the chord), and the distance
+    there is at least (d_k + d_k+1 - L) / 2. Intervals whose bound is below need_m [m] while both
+    ends are not are sampled REFINE times finer, up to _CLEARANCE_ROUNDS times."""
+    ext = trajectory_extrema(tr, period_s) if ext is None else ext
+    seg_s = tr.knot_ticks[:-1] * period_s
+    turns = (seg_s[:, None, None] + ext.turns_s).ravel()
+    t = np.unique(np.concatenate([seg_s, [tr.duration_ticks * period_s], turns[np.isfinite(turns)]]))
+    q = _sampled(tr, t, period_s)[0]
+    step = np.abs(np.diff(q, axis=0)) @ JOINT_REACH_M
+    more = np.maximum(np.ceil(step / SAMPLE_STEP_M).astype(int) - 1, 0)
+    t = _split(t, more)
+    q = _sampled(tr, t, period_s)[0]
+    c, _ = body.clearance(q)
+    d, pair = c.distance_m, c.pair
+    for _ in range(_CLEARANCE_ROUNDS):
+        lb = (d[:-1] + d[1:] - np.abs(np.diff(q, axis=0)) @ JOINT_REACH_M) / 2
+        vague = (lb < need_m) & (np.minimum(d[:-1], d[1:]) >= need_m)
+        if not vague.any():
+            break
+        more = np.where(vague, REFINE - 1, 0)
+        t_new = _split(t, more)
+        fresh = ~np.isin(t_new, t)
+        q_new = np.empty((len(t_new), 6))
+        d_new, pair_new = np.empty(len(t_new)), np.empty(len(t_new), dtype=np.int64)
+        keep = ~fresh
+        q_new[keep], d_new[keep], pair_new[keep] = q, d, pair
+        q_new[fresh] = _sampled(tr, t_new[fresh], period_s)[0]
+        cf, _ = body.clearance(q_new[fresh])
+        d_new[fresh], pair_new[fresh] = cf.distance_m, cf.pair
+        t, q, d, pair = t_new, q_new, d_new, pair_new
+    lb = (d[:-1] + d[1:] - np.abs(np.diff(q, axis=0)) @ JOINT_REACH_M) / 2 if len(t) > 1 else d.copy()
+    k = int(np.argmin(d))
+    low = min(float(lb.min()), float(d.min()))
+    if lb.min() < d.min():  # the least bound is between samples: its nearer end names the pair
+        i = int(np.argmin(lb))
+        at = i + int(d[i + 1] < d[i])
+    else:
+        at = k
+    return PathClearance(float(d[k]), low, int(pair[at])), float(t[at])
+
+
+def _split(t: np.ndarray, more: np.ndarray) -> np.ndarray:
+    """Times t (m,) with more[k] (m - 1,) evenly spaced times added inside each interval k."""
+    if not more.any():
+        return t
+    k = np.repeat(np.arange(len(more)), more)
+    frac = np.concatenate([np.arange(1, n + 1) / (n + 1) for n in more[more > 0]])
+    return np.sort(np.concatenate([t, t[k] + frac * (t[k + 1] - t[k])]))

@@ -27,7 +27,7 @@ from compiler.frontend.midi import MIN_TEMPO_SCALE
 from compiler.frontend.score_file import read_score
 from compiler.ir.common import String, note_name
 from compiler.ir.dump import dump
-from compiler.ir.motion import Mark, MotionProgram
+from compiler.ir.motion import MotionProgram
 from compiler.ir.performance import Performance, Stage, TransitionKind
 from compiler.ir.score import Score, ScoreNote
 from compiler.passes.bowing import AssignBowing
@@ -493,7 +493,7 @@ def _header(score_path, score, rig: Rig, perf: Performance, prog: MotionProgram,
 def _onsets_s(prog: MotionProgram) -> dict[int, float]:
     """Program-clock onset of each note relative to score time 0, from its note-start mark."""
     return {m.note_index: (m.tick - prog.program_start_tick) * prog.period_s
-            for m in prog.instrs if isinstance(m, Mark) and m.event in contract.NOTE_START_CODES}
+            for m in prog.marks() if m.event in contract.NOTE_START_CODES}
 
 
 def build_report(score_path, score, rig: Rig, perf: Performance, prog: MotionProgram, check: MotionCheck,

@@ -175,3 +175,112 @@ def tick_times(duration_s: float, period_s: float) -> NDArray[np.float64]:
     """
     n = n_ticks(duration_s, period_s)
     return np.minimum(np.arange(1, n + 1) * period_s, duration_s)
+
+
+# -- continuous motion: exact extrema of piecewise quintic joint splines ---------------------------
+# Bisection steps per root of a derivative (to 2^-20 of the segment; a last secant step then
+# takes a simple root to about 2^-40): a peak at a root is off by the square of that fraction.
+_BISECTIONS = 20
+
+
+@dataclass(frozen=True, slots=True)
+class SplineExtrema:
+    """Exact extrema, per segment and joint (n, 6), of piecewise quintic joint splines
+    (`quintic_extrema`): positions [rad], and the peaks of |qd| [rad/s], |qdd| [rad/s^2] and
+    |jerk| [rad/s^3] with their times [s] from the segment's start; `turns_s` (n, 6, 4) are the
+    instants inside the segment where a joint stops and may turn (roots of qd), NaN where none:
+    between them every joint moves one way, so the path of any point is bounded by the joints'
+    displacements (compiler.checks)."""
+
+    q_min_rad: NDArray[np.float64]
+    q_max_rad: NDArray[np.float64]
+    qd_peak: NDArray[np.float64]
+    qd_at_s: NDArray[np.float64]
+    qdd_peak: NDArray[np.float64]
+    qdd_at_s: NDArray[np.float64]
+    jerk_peak: NDArray[np.float64]
+    jerk_at_s: NDArray[np.float64]
+    turns_s: NDArray[np.float64]
+
+
+def _roots_between(c: NDArray[np.float64], crit: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Roots in [0, 1] of the polynomials sum_k c[k] u^k (c (d + 1, N), degree d), (d, N), NaN where
+    none, given the roots in [0, 1] of their derivatives, crit (d - 1, N), NaN where none. Between
+    consecutive roots of its derivative a polynomial is monotone, so each such bracket holds at
+    most one root, found by bisection where the ends differ in sign: no complex arithmetic, no
+    root missed."""
+    edges = np.sort(np.nan_to_num(crit, nan=1.0), axis=0)
+    edges = np.concatenate([np.zeros((1, c.shape[1])), edges, np.ones((1, c.shape[1]))])
+    lo, hi = edges[:-1].copy(), edges[1:].copy()
+    f_lo, f_hi = _horner(c, lo), _horner(c, hi)
+    has = ((f_lo * f_hi <= 0.0) & (hi > lo)) | (f_lo == 0.0)
+    for _ in range(_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        f_mid = _horner(c, mid)
+        left = f_lo * f_mid <= 0.0  # a root in [lo, mid]
+        np.copyto(hi, mid, where=left)
+        np.copyto(f_hi, f_mid, where=left)
+        right = ~left
+        np.copyto(lo, mid, where=right)
+        np.copyto(f_lo, f_mid, where=right)
+    gap = f_lo - f_hi
+    secant = np.clip(lo + f_lo * (hi - lo) / np.where(gap != 0.0, gap, 1.0), lo, hi)
+    return np.where(has, np.where(gap != 0.0, secant, 0.5 * (lo + hi)), np.nan)
+
+
+def _horner(c: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.float64]:
+    """sum_k c[k] u^k for c (d + 1, N) and u (m, N): (m, N)."""
+    out = np.empty_like(u)
+    out[...] = c[-1]
+    for k in range(c.shape[0] - 2, -1, -1):
+        out *= u
+        out += c[k]
+    return out
+
+
+def _peak(c: NDArray[np.float64], roots: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """max |p| over [0, 1] of the polynomials c (d + 1, N), from the ends and the derivative's roots
+    (k, N): (peak (N,), u of the peak (N,))."""
+    n = c.shape[1]
+    u = np.concatenate([np.zeros((1, n)), np.ones((1, n)), np.nan_to_num(roots, nan=0.0)])
+    v = np.abs(_horner(c, u))
+    k = np.argmax(v, axis=0)
+    cols = np.arange(n)
+    return v[k, cols], u[k, cols]
+
+
+def quintic_extrema(coefficients: ArrayLike, duration_s: ArrayLike) -> SplineExtrema:
+    """SplineExtrema of quintic segments q(t) = sum c_k t^k, t in [0, T], from their coefficients
+    (n, 6, 6) (Trajectory.coefficients) and durations T (n,) [s]. Each derivative is a polynomial,
+    so its extrema are at the segment's ends or at the roots of the next derivative: exact, not
+    sampled (to the roots' rounding)."""
+    c = np.asarray(coefficients, dtype=float)
+    n = len(c)
+    T = np.asarray(duration_s, dtype=float)
+    Tj = np.repeat(T, 6)
+    # in u = t / T on [0, 1], coefficients first: (6, n * 6) for joint j of segment i at column 6 i + j
+    a = (c * T[:, None, None] ** np.arange(6)).reshape(-1, 6).T.copy()
+    k = np.arange(1, 6)[:, None]
+    d1 = a[1:] * k  # dq/du, quartic
+    d2 = d1[1:] * k[:-1]  # cubic
+    d3 = d2[1:] * k[:-2]  # quadratic
+    d4 = d3[1:] * k[:-3]  # linear
+    # the roots of each derivative, from the next one's: linear, then by bisection in brackets
+    slope = np.where(d4[1] != 0.0, d4[1], 1.0)
+    r4 = np.where(d4[1] != 0.0, -d4[0] / slope, np.nan)[None]
+    r4 = np.where((r4 >= 0.0) & (r4 <= 1.0), r4, np.nan)
+    r3 = _roots_between(d3, r4)
+    r2 = _roots_between(d2, r3)
+    turns = _roots_between(d1, r2)
+    q = _horner(a, np.concatenate([np.zeros((1, 6 * n)), np.ones((1, 6 * n)), np.nan_to_num(turns, nan=0.0)]))
+    qd, qd_u = _peak(d1, r2)
+    qdd, qdd_u = _peak(d2, r3)
+    jerk, jerk_u = _peak(d3, r4)
+    inside = (turns > 0.0) & (turns < 1.0)
+
+    def per(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        return x.reshape(n, 6)
+
+    return SplineExtrema(per(q.min(axis=0)), per(q.max(axis=0)), per(qd / Tj), per(qd_u * Tj), per(qdd / Tj ** 2),
+                         per(qdd_u * Tj), per(jerk / Tj ** 3), per(jerk_u * Tj),
+                         np.where(inside, turns * Tj, np.nan).T.reshape(n, 6, 4))

@@ -146,6 +146,7 @@ SCHEMA = Section({
         "joint_position_max_rad": _vec(6),
         "joint_speed_max_rad_s": _vec(6, positive=True),
         "joint_accel_max_rad_s2": _vec(6, positive=True),
+        "joint_jerk_max_rad_s3": _vec(6, positive=True, required=False),
         "joint_torque_max_n_m": _vec(6, positive=True),
         "tcp_speed_max_m_s": _num(lo=1e-3),
         "control_period_s": _num(choices=CONTROL_PERIODS_S),
@@ -406,6 +407,11 @@ class StringLine:
         return d / np.linalg.norm(d)
 
 
+# UR publishes no joint jerk, and neither URCL (its spline forwarding checks nothing) nor ur_rtde
+# (speed and acceleration only) limits one. Without `robot.joint_jerk_max_rad_s3` a rig's
+# trajectories may reach each joint's acceleration cap in this time [s] from zero: 5 ticks, so a
+# tick's speedj changes the acceleration by at most a fifth of the cap (targets/ur5e_cello.yaml).
+DEFAULT_JERK_RAMP_S = 0.010
 # A sample may exceed the speed and acceleration limits by this factor of numerical noise: the
 # interpreter's movel speeds are finite differences of IK solutions (verify, re-check, emulator).
 LIMIT_SLACK = 1.0 + 1e-6
@@ -422,6 +428,9 @@ class RobotLimits:
     control_period_s: float
     approach_speed_rad_s: float
     approach_accel_rad_s2: float
+    # trajectories only (moves step their acceleration): robot.joint_jerk_max_rad_s3, or
+    # joint_accel_max_rad_s2 / DEFAULT_JERK_RAMP_S
+    joint_jerk_max_rad_s3: np.ndarray
 
 
 @dataclass(frozen=True, slots=True)
@@ -590,6 +599,8 @@ def rig_from_dict(data: Mapping[str, Any], *, path: str = "<rig>", sha256: str =
         control_period_s=num("robot.control_period_s"),
         approach_speed_rad_s=num("robot.approach_speed_rad_s"),
         approach_accel_rad_s2=num("robot.approach_accel_rad_s2"),
+        joint_jerk_max_rad_s3=_ro(vec("robot.joint_jerk_max_rad_s3") if _get(data, "robot.joint_jerk_max_rad_s3")
+                                  is not None else vec("robot.joint_accel_max_rad_s2") / DEFAULT_JERK_RAMP_S),
     )
     tool = Tool(
         tcp_pose=_ro(vec("tool.tcp_pose")),

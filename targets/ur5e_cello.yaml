@@ -20,6 +20,14 @@ robot:
   # wrists, stay below ur_rtde's 40 rad/s^2 input check, and every planned
   # crossing is also checked against the joint torques (below) through RNEA.
   joint_accel_max_rad_s2: [15.0, 15.0, 30.0, 30.0, 30.0, 30.0]
+  # Jerk caps for continuous trajectories (moves step their acceleration and are
+  # not jerk-checked). UR publishes none, and URCL and ur_rtde check none. These
+  # reach each acceleration cap in 10 ms (5 ticks: a speedj changes the
+  # acceleration by at most a fifth of the cap per tick), the default when the
+  # key is absent. The reference arm's own RTDE log of Twinkle, under the paper's
+  # trapezoidal moves, shows jerk p99s of 300-1,900 rad/s^3 (Savitzky-Golay,
+  # cubic, 120 ms window) and 900-7,200 (72 ms): filter-bound, not a capability.
+  joint_jerk_max_rad_s3: [1500.0, 1500.0, 3000.0, 3000.0, 3000.0, 3000.0]
   # UR5e user manual v5.8 (ROS2 description): 150 N m base..elbow, 28 N m wrists
   joint_torque_max_n_m: [150.0, 150.0, 150.0, 28.0, 28.0, 28.0]
   tcp_speed_max_m_s: 1.0

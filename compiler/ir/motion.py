@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
+from collections.abc import Iterator
 from typing import Union
 
 import numpy as np
@@ -206,6 +207,16 @@ class MotionProgram:
     @property
     def moves(self) -> tuple[Move, ...]:
         return tuple(i for i in self.instrs if isinstance(i, Move))
+
+    def marks(self) -> Iterator[Mark]:
+        """Every mark of the program in tick order: the ordinary ones and those inside trajectories
+        (where two share a tick, in the order the script writes them). Whatever reads marks reads
+        them here."""
+        for ins in self.instrs:
+            if isinstance(ins, Mark):
+                yield ins
+            elif isinstance(ins, Trajectory):
+                yield from ins.marks
 
     def verify(self) -> None:
         """Timed instructions are back to back from tick 0, marks sit on the timeline, and a trajectory

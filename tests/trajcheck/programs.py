@@ -1,0 +1,108 @@
+"""Compiled programs with trajectories put in by hand (lowering does not emit them yet): a stroke
+replayed as a spline along its own straight line, or a TOPP-RA trajectory (tests/spline) inserted
+where the arm stands still, with the later instructions moved on."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from compiler.backend import urscript
+from compiler.driver import CompileResult, _header
+from compiler.ir.motion import Mark, MotionProgram, Move, MoveKind, Trajectory, Wait
+from compiler.kinematics.pose import interpolate_frames, pose_to_matrix
+from compiler.kinematics.ur5e import UR5eModel
+
+KNOT_EVERY_TICKS = 10
+
+
+def _smoothstep(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """s, ds/dtau, d2s/dtau2 of the rest-to-rest quintic 10 t^3 - 15 t^4 + 6 t^5."""
+    return (tau ** 3 * (10 - 15 * tau + 6 * tau ** 2), 30 * tau ** 2 * (1 - tau) ** 2,
+            60 * tau * (1 - tau) * (1 - 2 * tau))
+
+
+def where_arm_is(prog: MotionProgram, model: UR5eModel, i: int) -> tuple[np.ndarray, np.ndarray]:
+    """(joints, TCP pose) where instruction i starts."""
+    q = np.asarray(prog.q_start_rad, dtype=float)
+    pose = model.fk(q)
+    for ins in prog.instrs[:i]:
+        if isinstance(ins, Move):
+            q = ins.q_target_rad
+            pose = ins.pose_target if ins.pose_target is not None else model.fk(q)
+        elif isinstance(ins, Trajectory):
+            q = ins.q_rad[-1]
+            pose = model.fk(q)
+    return q, pose
+
+
+def stroke_as_trajectory(prog: MotionProgram, model: UR5eModel, i: int, speed_up: float = 1.0,
+                         knot_every: int = KNOT_EVERY_TICKS) -> MotionProgram:
+    """prog with its straight tool move instrs[i] replaced by a Trajectory along the same line (IK at
+    the knots), rest to rest on a quintic time law, in the move's own ticks (speed_up > 1: that
+    many times faster, the rest of the program moved earlier); the marks at its start tick (the
+    note's start) move inside it."""
+    ins = prog.instrs[i]
+    assert isinstance(ins, Move) and ins.kind is MoveKind.MOVEL
+    q0, pose0 = where_arm_is(prog, model, i)
+    ticks_n = max(2, int(round(ins.duration_ticks / speed_up)))
+    ticks = np.unique(np.r_[np.arange(0, ticks_n, knot_every), ticks_n])
+    D = ticks_n * prog.period_s
+    s, s1, s2 = _smoothstep(ticks / ticks_n)
+    A, B = pose_to_matrix(np.asarray(pose0))[None], pose_to_matrix(ins.pose_target)[None]
+    q = model.ik_path(interpolate_frames(A, B, s)[0], q0).q.copy()
+    dense_u = np.linspace(0.0, 1.0, 801)
+    dense = model.ik_path(interpolate_frames(A, B, dense_u)[0], q0).q
+    d1 = np.gradient(dense, dense_u, axis=0)
+    d2 = np.gradient(d1, dense_u, axis=0)
+    dq = np.stack([np.interp(s, dense_u, d1[:, j]) for j in range(6)], axis=1)
+    ddq = np.stack([np.interp(s, dense_u, d2[:, j]) for j in range(6)], axis=1)
+    qd = dq * (s1 / D)[:, None]
+    qdd = ddq * (s1 / D)[:, None] ** 2 + dq * (s2 / D ** 2)[:, None]
+    q[0], q[-1] = q0, ins.q_target_rad
+    qd[[0, -1]] = qdd[[0, -1]] = 0.0
+    before = list(prog.instrs[:i])
+    inside = []
+    while before and isinstance(before[-1], Mark) and before[-1].tick == ins.start_tick:
+        inside.insert(0, before.pop())
+    tr = Trajectory(ins.start_tick, ticks, q, qd, qdd, tuple(inside), f"{ins.label} as a trajectory")
+    return _spliced(prog, before, tr, i + 1, ticks_n - ins.duration_ticks)
+
+
+def insert_trajectory(prog: MotionProgram, i: int, tr: Trajectory) -> MotionProgram:
+    """prog with tr (which must start and end where the arm is before instrs[i]: a loop) inserted
+    before instrs[i], its ticks moved to start there, every later instruction moved on."""
+    tick = prog.instrs[i].start_tick if hasattr(prog.instrs[i], "start_tick") else prog.instrs[i].tick
+    shift = tick - tr.start_tick
+    tr = replace(tr, start_tick=tick, marks=tuple(replace(m, tick=m.tick + shift) for m in tr.marks))
+    return _spliced(prog, list(prog.instrs[:i]), tr, i, tr.duration_ticks)
+
+
+def _spliced(prog: MotionProgram, before: list, tr: Trajectory, rest_from: int, shift: int) -> MotionProgram:
+    """before + [tr] + prog.instrs[rest_from:] with every tick of the rest moved by shift."""
+    rest = []
+    for ins in prog.instrs[rest_from:]:
+        if isinstance(ins, (Move, Wait)):
+            ins = replace(ins, start_tick=ins.start_tick + shift)
+        elif isinstance(ins, Mark):
+            ins = replace(ins, tick=ins.tick + shift)
+        elif isinstance(ins, Trajectory):
+            ins = replace(ins, start_tick=ins.start_tick + shift,
+                          marks=tuple(replace(m, tick=m.tick + shift) for m in ins.marks))
+        rest.append(ins)
+    out = replace(prog, instrs=tuple(before + [tr] + rest))
+    out.verify()
+    return out
+
+
+def stroke_index(prog: MotionProgram, note: int) -> int:
+    """The instruction index of note's first stroke move."""
+    return next(i for i, ins in enumerate(prog.instrs)
+                if isinstance(ins, Move) and ins.label == f"note {note} stroke 0")
+
+
+def script(res: CompileResult, prog: MotionProgram, score_path, rig, opts) -> str:
+    """The script of prog with the compile's header and note table (planned onsets from prog's marks)."""
+    header, notes = _header(score_path, res.performance.score, rig, res.performance, prog, opts)
+    return urscript.render(prog, header, urscript.event_lines(), notes, [])
+
