@@ -542,6 +542,9 @@ def build_report(score_path, score, rig: Rig, perf: Performance, prog: MotionPro
         "max_joint_speed_rad_s": _r(check.max_joint_speed_rad_s),
         "max_joint_accel_rad_s2": _r(check.max_joint_accel_rad_s2),
         "max_tcp_speed_m_s": _r(check.max_tcp_speed_m_s),
+        # continuous trajectories (their peaks are in the maxima above too): jerk only they have
+        "trajectories": {"count": check.trajectories, "duration_s": round(check.trajectory_s, 6),
+                         "max_joint_jerk_rad_s3": _r(check.max_joint_jerk_rad_s3)},
         "ik_branch_flips": check.ik_branch_flips,
         "max_torque_fraction": _r(check.max_torque_fraction),
         "min_manipulability_m3": {s.value: round(m, 6) for s, m in
