@@ -55,7 +55,7 @@ def test_the_shipped_rig_loads_and_the_schema_bounds_the_nesting():
     rig = load_rig(RIG)
     assert rig.name == "ur5e_cello_reference"
     assert MAX_DEPTH == 5  # root, cello, strings, A, bowing_point_m
-    assert MAX_NODES == 4 * 543  # 479 before the contact section, 541 before score_limits.fermata_factor
+    assert MAX_NODES == 4 * 551  # 479 before the contact section, 541 before fermata_factor, 543 before jerk
     assert set(DATA) <= set(SCHEMA.fields)
 
 
@@ -127,7 +127,7 @@ def test_a_long_list_is_quoted_in_200_characters(tmp_path):
 def test_more_values_than_a_rig_holds_are_not_composed(tmp_path):
     text = TEXT.replace("payload_cog_m: [0.050, -0.008, 0.024]",
                         "payload_cog_m: [" + ", ".join(["0.5"] * 40_000) + "]", 1)
-    refused(write(tmp_path, text), rf"line 35, column \d+: more than {MAX_NODES} keys and values; this file has far "
+    refused(write(tmp_path, text), rf"line 43, column \d+: more than {MAX_NODES} keys and values; this file has far "
                                    rf"fewer")
 
 
