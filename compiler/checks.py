@@ -6,14 +6,14 @@ acceleration and TCP speed of every move, and the IK branch along every
 straight tool move. A trajectory (continuous motion, docs/continuous_motion.md) is checked
 for its exact peaks of joint speed, acceleration and jerk and its joint positions (the
 quintics' extrema, motion_model.quintic_extrema), its TCP speed and torques (sampled), and its
-clearance to the cello's solids (bounded between samples, `trajectory_clearance`). Joint moves and straight tool moves (strokes among them: chords of the
+clearance to the cello's solids (bounded between samples, `trajectories_clearance`). Joint moves and straight tool moves (strokes among them: chords of the
 bow-coordinate curve, `compiler.bow_plan`) are sampled in one batch each. The sizing pass
 estimates a stroke's shortest time from the joint-space derivatives along its string's
 bow-coordinate curve, computed once per string (`stroke_min_durations_s`).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -26,7 +26,7 @@ from compiler.kinematics.ur5e_urdf import JOINT_NAMES
 from compiler.motion_model import (MoveProfile, SplineExtrema, move_profile, move_profiles, movel_distance,
                                    quintic_extrema, stack_profiles)
 from compiler.planning import PLAN_MARGIN, STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S, Planner
-from compiler.solids import (JOINT_REACH_M, REFINE, SAMPLE_STEP_M, BodyModel, PathClearance,
+from compiler.solids import (JOINT_REACH_M, REFINE, BodyModel, PathClearance,
                              joint_line, paths_clearance)
 from compiler.rig import Rig
 
@@ -322,9 +322,9 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig) 
     peak_tau = 0.0
     note_at = _note_at(prog)
     trajectories = [ins for ins in prog.instrs if isinstance(ins, Trajectory)]
+    exts = trajectories_extrema(trajectories, prog.period_s)
     peak_jerk = np.zeros(6)
-    for tr in trajectories:
-        p = check_trajectory(tr, prog.period_s, pl, rig, note_at, perf)
+    for p in check_trajectories(trajectories, prog.period_s, pl, rig, note_at, perf, exts):
         peak_qd, peak_qdd = np.maximum(peak_qd, p.qd), np.maximum(peak_qdd, p.qdd)
         peak_jerk = np.maximum(peak_jerk, p.jerk)
         peak_tcp, peak_tau = max(peak_tcp, p.tcp_m_s), max(peak_tau, p.torque_fraction)
@@ -361,7 +361,7 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig) 
         peak_qdd = np.maximum(peak_qdd, qdd_m)
         peak_tcp = max(peak_tcp, tcp)
     clearances = [c for c in (pl.checked(t).min_clearance_m for t in perf.transitions) if c is not None]
-    body = check_collisions(prog, perf, pl, starts)
+    body = check_collisions(prog, perf, pl, starts, exts)
     # a flip anywhere raised above: a script that is written has none
     return MotionCheck(float(peak_qd.max()), float(peak_qdd.max()), peak_tcp, 0,
                        min(clearances) if clearances else None, peak_tau, body,
@@ -369,14 +369,16 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig) 
                        sum(tr.duration_ticks for tr in trajectories) * prog.period_s)
 
 
-def check_collisions(prog: MotionProgram, perf: Performance, pl: Planner, starts: dict) -> float:
+def check_collisions(prog: MotionProgram, perf: Performance, pl: Planner, starts: dict,
+                     exts: list[SplineExtrema] | None = None) -> float:
     """The closest approach [m] of the arm and the bow to the cello's solids, the stand and the floor
     over every move of the program (compiler.solids, the geometry verify's scene is built from);
     raises KinematicsError at the first move that could touch, with its note.
 
     Each transition's moves were measured, and re-planned where too near, by the planner
     (Planner.body_clearance); every other move (approach, seat, strokes, rest lifts, lift off,
-    retreat) is measured here along its path, all in one batch."""
+    retreat) is measured here along its path, all in one batch, and every trajectory along its
+    spline (`trajectories_clearance`, another batch)."""
     for t in perf.transitions:
         try:
             pl.body_clearance(t)
@@ -385,8 +387,8 @@ def check_collisions(prog: MotionProgram, perf: Performance, pl: Planner, starts
                                   where=_where(perf, t.before_note)) from None
     closest = min((pl.body_clearance(t).min_m for t in perf.transitions), default=np.inf)
     note_at, others = _note_at(prog), []
-    for tr in (ins for ins in prog.instrs if isinstance(ins, Trajectory)):
-        c, at_s = trajectory_clearance(pl.body, tr, prog.period_s)
+    trs = [ins for ins in prog.instrs if isinstance(ins, Trajectory)]
+    for tr, (c, at_s) in zip(trs, trajectories_clearance(pl.body, trs, prog.period_s, exts=exts)):
         closest = min(closest, c.min_m)
         if c.lower_m < 0.0:
             raise KinematicsError(f"{tr.label}, {at_s:.3f} s into it: {pl.contact_text(c)}",
@@ -431,12 +433,18 @@ def _where(perf: Performance, note: int) -> Where | None:
 
 
 # -- trajectories: continuous motion (docs/continuous_motion.md) ---------------------------------
-# A trajectory's TCP speed and torques are sampled every this many ticks, and at every segment's
-# peaks of joint speed and acceleration (per joint), where they are largest.
-TRAJECTORY_SAMPLE_TICKS = 2
+# A trajectory's TCP speed and torques are sampled every this many ticks (10 ms), and in every
+# segment where its leading joint (by the fraction of its limit) peaks in speed and in acceleration.
+TRAJECTORY_SAMPLE_TICKS = 5
 # Samples of a trajectory evaluated at once (bounds the temporaries: Trajectory.sample holds each
 # sample's segment coefficients).
 _TRAJECTORY_CHUNK = 20_000
+# A trajectory's collision samples start this many ticks apart (24 ms: a 0.5 s stroke gets about
+# the 21 samples a straight move gets), and are refined where the bound needs it.
+TRAJECTORY_BODY_TICKS = 12
+# No point of the arm or bow is farther than this from any joint's origin [m] (the UR5e reaches
+# 0.85 m, the bow is about 0.75 m long): for the bound on the points' accelerations.
+POINT_REACH_M = 2.5
 # Rounds of refining a trajectory's collision samples where the bound between two clear samples
 # is not (each REFINE times finer).
 _CLEARANCE_ROUNDS = 3
@@ -462,117 +470,195 @@ def _sampled(tr: Trajectory, t_s: np.ndarray, period_s: float):
     return tuple(np.concatenate(x) for x in zip(*parts)) if parts else (np.zeros((0, 6)),) * 3
 
 
-def trajectory_extrema(tr: Trajectory, period_s: float) -> SplineExtrema:
-    return quintic_extrema(tr.coefficients(period_s), np.diff(tr.knot_ticks) * period_s)
+def trajectories_extrema(trs: list[Trajectory], period_s: float) -> list[SplineExtrema]:
+    """quintic_extrema of every segment of trs, in one batch, per trajectory."""
+    if not trs:
+        return []
+    ext = quintic_extrema(np.concatenate([tr.coefficients(period_s) for tr in trs]),
+                          np.concatenate([np.diff(tr.knot_ticks) * period_s for tr in trs]))
+    cuts = np.cumsum([tr.n_segments for tr in trs])[:-1]
+    parts = [np.split(getattr(ext, f.name), cuts) for f in fields(SplineExtrema)]
+    return [SplineExtrema(*x) for x in zip(*parts)]
 
 
-def check_trajectory(tr: Trajectory, period_s: float, pl: Planner, rig: Rig, note_at, perf: Performance,
-                     ext: SplineExtrema | None = None) -> TrajectoryPeaks:
-    """Check one trajectory against the rig's limits, as the moves are (the same limits, no margin):
+def check_trajectories(trs: list[Trajectory], period_s: float, pl: Planner, rig: Rig, note_at, perf: Performance,
+                       exts: list[SplineExtrema] | None = None) -> list[TrajectoryPeaks]:
+    """Check trajectories against the rig's limits, as the moves are (the same limits, no margin):
     joint positions, speeds, accelerations and jerks at the quintics' exact extrema
     (motion_model.quintic_extrema), which bound what the controller is commanded (per tick it
     ramps to qd at the tick's end: its speeds are the quintic's at the ticks, its accelerations
     the mean over a tick, its jerks a mean of the quintic's), then the TCP speed (FK) and the
-    torques (RNEA, with the payload) sampled every TRAJECTORY_SAMPLE_TICKS ticks and at every
-    segment's joint-speed and acceleration peaks. Raises at the worst violation, naming the note
-    (the last mark at or before it, `note_at`), the joint, the value and the limit."""
+    torques (RNEA, with the payload) sampled every TRAJECTORY_SAMPLE_TICKS ticks and where each
+    segment's leading joint peaks in speed and in acceleration (all trajectories in one batch). Raises at a
+    trajectory's worst violation, naming the note (the last mark at or before it, `note_at`), the
+    joint, the value and the limit."""
     lim = rig.limits
-    ext = trajectory_extrema(tr, period_s) if ext is None else ext
-    seg_s = tr.knot_ticks[:-1] * period_s
+    exts = trajectories_extrema(trs, period_s) if exts is None else exts
     path = perf.score.source_path
 
-    def where(t_s: float) -> Where | None:
+    def where(tr: Trajectory, t_s: float) -> Where | None:
         return _where(perf, note_at(tr.start_tick + int(np.floor(t_s / period_s + 1e-9))))
 
-    lo, hi = lim.joint_position_min_rad, lim.joint_position_max_rad
-    out = (ext.q_min_rad < lo - 1e-9) | (ext.q_max_rad > hi + 1e-9)
-    if out.any():
-        k, j = (int(x) for x in np.argwhere(out)[0])  # the first segment
-        value = ext.q_min_rad[k, j] if ext.q_min_rad[k, j] < lo[j] else ext.q_max_rad[k, j]
-        raise KinematicsError(f"{tr.label}: joint {j + 1} ({JOINT_NAMES[j]}) reaches {value:.3f} rad in its segment "
-                              f"from {seg_s[k]:.3f} s, outside its limits [{lo[j]:g}, {hi[j]:g}]",
-                              path=path, where=where(seg_s[k]))
-    for what, peak, at, cap, unit in (
-            ("speed", ext.qd_peak, ext.qd_at_s, lim.joint_speed_max_rad_s, "rad/s"),
-            ("acceleration", ext.qdd_peak, ext.qdd_at_s, lim.joint_accel_max_rad_s2, "rad/s^2"),
-            ("jerk", ext.jerk_peak, ext.jerk_at_s, lim.joint_jerk_max_rad_s3, "rad/s^3")):
-        ratio = peak / cap
-        if ratio.max() > 1.0 + _PEAK_SLACK:
-            k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
-            t = seg_s[k] + at[k, j]
-            raise TimingError(f"{tr.label} exceeds the rig's limits {t:.3f} s into it: joint {j + 1} "
-                              f"({JOINT_NAMES[j]}) {what} {peak[k, j]:.2f} {unit} (max {cap[j]:g})",
-                              path=path, where=where(t))
-    end_s = tr.duration_ticks * period_s
-    t = np.unique(np.concatenate([np.arange(0, tr.duration_ticks, TRAJECTORY_SAMPLE_TICKS) * period_s, [end_s],
-                                  (seg_s[:, None] + ext.qd_at_s).ravel(), (seg_s[:, None] + ext.qdd_at_s).ravel()]))
-    tcp = np.zeros(len(t))
-    tau = np.zeros((len(t), 6))
-    for i in range(0, len(t), _TRAJECTORY_CHUNK):
-        q, qd, qdd = tr.sample(t[i:i + _TRAJECTORY_CHUNK], period_s)
-        tcp[i:i + len(q)] = np.linalg.norm(pl.model.tcp_velocity_batch(q, qd), axis=1)
-        tau[i:i + len(q)] = np.abs(pl.model.rnea_batch(q, qd, qdd))
-    k = int(np.argmax(tcp))
-    if tcp[k] > lim.tcp_speed_max_m_s * (1.0 + _PEAK_SLACK):
-        raise TimingError(f"{tr.label} exceeds the rig's limits {t[k]:.3f} s into it: TCP {tcp[k]:.3f} m/s "
-                          f"(max {lim.tcp_speed_max_m_s:g})", path=path, where=where(t[k]))
+    times = []
+    for tr, ext in zip(trs, exts):
+        seg_s = tr.knot_ticks[:-1] * period_s
+        lo, hi = lim.joint_position_min_rad, lim.joint_position_max_rad
+        out = (ext.q_min_rad < lo - 1e-9) | (ext.q_max_rad > hi + 1e-9)
+        if out.any():
+            k, j = (int(x) for x in np.argwhere(out)[0])  # the first segment
+            value = ext.q_min_rad[k, j] if ext.q_min_rad[k, j] < lo[j] else ext.q_max_rad[k, j]
+            raise KinematicsError(f"{tr.label}: joint {j + 1} ({JOINT_NAMES[j]}) reaches {value:.3f} rad in its "
+                                  f"segment from {seg_s[k]:.3f} s, outside its limits [{lo[j]:g}, {hi[j]:g}]",
+                                  path=path, where=where(tr, seg_s[k]))
+        for what, peak, at, cap, unit in (
+                ("speed", ext.qd_peak, ext.qd_at_s, lim.joint_speed_max_rad_s, "rad/s"),
+                ("acceleration", ext.qdd_peak, ext.qdd_at_s, lim.joint_accel_max_rad_s2, "rad/s^2"),
+                ("jerk", ext.jerk_peak, ext.jerk_at_s, lim.joint_jerk_max_rad_s3, "rad/s^3")):
+            ratio = peak / cap
+            if ratio.max() > 1.0 + _PEAK_SLACK:
+                k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+                t = seg_s[k] + at[k, j]
+                raise TimingError(f"{tr.label} exceeds the rig's limits {t:.3f} s into it: joint {j + 1} "
+                                  f"({JOINT_NAMES[j]}) {what} {peak[k, j]:.2f} {unit} (max {cap[j]:g})",
+                                  path=path, where=where(tr, t))
+        grid = np.arange(0, tr.duration_ticks, TRAJECTORY_SAMPLE_TICKS) * period_s
+        rows = np.arange(len(seg_s))
+        fastest = np.argmax(ext.qd_peak / lim.joint_speed_max_rad_s, axis=1)  # per segment, its leading joint's
+        hardest = np.argmax(ext.qdd_peak / lim.joint_accel_max_rad_s2, axis=1)
+        times.append(np.unique(np.concatenate([grid, [tr.duration_ticks * period_s],
+                                               seg_s + ext.qd_at_s[rows, fastest],
+                                               seg_s + ext.qdd_at_s[rows, hardest]])))
+    if not trs:
+        return []
+    q, qd, qdd = (np.concatenate(x) for x in zip(*(_sampled(tr, t, period_s) for tr, t in zip(trs, times))))
+    tcp = np.zeros(len(q))
+    tau = np.zeros((len(q), 6))
+    for i in range(0, len(q), _TRAJECTORY_CHUNK):
+        c = slice(i, i + _TRAJECTORY_CHUNK)
+        tcp[c] = np.linalg.norm(pl.model.tcp_velocity_batch(q[c], qd[c]), axis=1)
+        tau[c] = np.abs(pl.model.rnea_batch(q[c], qd[c], qdd[c]))
     frac = tau / lim.joint_torque_max_n_m
-    k, j = np.unravel_index(int(np.argmax(frac)), frac.shape)
-    if frac[k, j] > 1.0:
-        raise TimingError(f"{tr.label} needs {tau[k, j]:.0f} N m on joint {j + 1} ({JOINT_NAMES[j]}) {t[k]:.3f} s "
-                          f"into it (max {lim.joint_torque_max_n_m[j]:g})", path=path, where=where(t[k]))
-    return TrajectoryPeaks(ext.qd_peak.max(axis=0), ext.qdd_peak.max(axis=0), ext.jerk_peak.max(axis=0),
-                           float(tcp.max()), float(frac.max()))
+    peaks = []
+    start = 0
+    for tr, ext, t in zip(trs, exts, times):
+        rows = slice(start, start + len(t))
+        start += len(t)
+        v, f = tcp[rows], frac[rows]
+        k = int(np.argmax(v))
+        if v[k] > lim.tcp_speed_max_m_s * (1.0 + _PEAK_SLACK):
+            raise TimingError(f"{tr.label} exceeds the rig's limits {t[k]:.3f} s into it: TCP {v[k]:.3f} m/s "
+                              f"(max {lim.tcp_speed_max_m_s:g})", path=path, where=where(tr, t[k]))
+        k, j = np.unravel_index(int(np.argmax(f)), f.shape)
+        if f[k, j] > 1.0:
+            raise TimingError(f"{tr.label} needs {tau[rows][k, j]:.0f} N m on joint {j + 1} ({JOINT_NAMES[j]}) "
+                              f"{t[k]:.3f} s into it (max {lim.joint_torque_max_n_m[j]:g})", path=path,
+                              where=where(tr, t[k]))
+        peaks.append(TrajectoryPeaks(ext.qd_peak.max(axis=0), ext.qdd_peak.max(axis=0), ext.jerk_peak.max(axis=0),
+                                     float(v.max()), float(f.max())))
+    return peaks
 
 
-def trajectory_clearance(body: BodyModel, tr: Trajectory, period_s: float, need_m: float = 0.0,
-                         ext: SplineExtrema | None = None) -> tuple[PathClearance, float]:
-    """The trajectory's PathClearance to the cello's solids, the stand and the floor, bounded between
-    its samples, and the time [s] into it of the least bound.
+def check_trajectory(tr: Trajectory, period_s: float, pl: Planner, rig: Rig, note_at,
+                     perf: Performance) -> TrajectoryPeaks:
+    """check_trajectories of one."""
+    return check_trajectories([tr], period_s, pl, rig, note_at, perf)[0]
 
-    Samples: every knot, every instant where a joint stops (the roots of qd: between samples every
-    joint then moves one way), and between them enough that the joints' displacements weigh at
-    most about SAMPLE_STEP_M by JOINT_REACH_M. No point of the arm or bow is farther than
-    JOINT_REACH_M[j] from joint j's axis, so between two samples each point travels at most
-    L = sum_j JOINT_REACH_M[j] |dq_j| along the spline (not only along the chord), and the distance
-    there is at least (d_k + d_k+1 - L) / 2. Intervals whose bound is below need_m [m] while both
-    ends are not are sampled REFINE times finer, up to _CLEARANCE_ROUNDS times."""
-    ext = trajectory_extrema(tr, period_s) if ext is None else ext
-    seg_s = tr.knot_ticks[:-1] * period_s
-    turns = (seg_s[:, None, None] + ext.turns_s).ravel()
-    t = np.unique(np.concatenate([seg_s, [tr.duration_ticks * period_s], turns[np.isfinite(turns)]]))
-    q = _sampled(tr, t, period_s)[0]
-    step = np.abs(np.diff(q, axis=0)) @ JOINT_REACH_M
-    more = np.maximum(np.ceil(step / SAMPLE_STEP_M).astype(int) - 1, 0)
-    t = _split(t, more)
-    q = _sampled(tr, t, period_s)[0]
-    c, _ = body.clearance(q)
-    d, pair = c.distance_m, c.pair
+
+def _point_accel_bound(ext: SplineExtrema) -> np.ndarray:
+    """Per segment (n,): a bound [m/s^2] on the acceleration of any point of the arm or bow,
+    sum_j R_j |qdd_j| + 3 (sum_j |qd_j|) (sum_j POINT_REACH_M |qd_j|) from the segment's peaks
+    (R_j = JOINT_REACH_M: a point's distance to joint j's axis; the second term bounds the turning
+    of the axes and of the points' offsets, each at most sum |qd| rad/s)."""
+    qd, qdd = ext.qd_peak, ext.qdd_peak
+    return qdd @ JOINT_REACH_M + 3.0 * qd.sum(axis=1) * qd.sum(axis=1) * POINT_REACH_M
+
+
+def _bound_between(tr: Trajectory, t: np.ndarray, d: np.ndarray, moved: np.ndarray, accel: np.ndarray,
+                   period_s: float) -> np.ndarray:
+    """Per interval between samples t (m,): a lower bound [m] on the clearance along the spline,
+    (d_k + d_k+1 - moved_k+1) / 2 - h^2 / 8 * A: every point is within h^2 / 8 * A of the chord
+    between its places at the samples (A: `_point_accel_bound` over the segments the interval
+    touches), and along that chord the distance is 1-Lipschitz (moved: BodyModel.clearance's bound
+    on how far any point moved from sample to sample, the one the moves are checked with)."""
+    knots = tr.knot_ticks * period_s
+    last = len(knots) - 2
+    a = np.clip(np.searchsorted(knots, t[:-1], side="right") - 1, 0, last)
+    b = np.clip(np.searchsorted(knots, t[1:], side="left") - 1, 0, last)
+    A = np.maximum(accel[a], accel[b])
+    for k in np.flatnonzero(b - a > 1):  # an interval over several segments (rare: they are short)
+        A[k] = accel[a[k]:b[k] + 1].max()
+    h = np.diff(t)
+    return (d[:-1] + d[1:] - moved[1:]) / 2 - h * h / 8 * A
+
+
+def trajectories_clearance(body: BodyModel, trs: list[Trajectory], period_s: float, need_m: float = 0.0,
+                           exts: list[SplineExtrema] | None = None) -> list[tuple[PathClearance, float]]:
+    """Per trajectory, its PathClearance to the cello's solids, the stand and the floor, bounded
+    between its samples (`_bound_between`: the moves' bound, plus how far the spline may bow away
+    from the chord), and the time [s] into it of the least bound; all measured in one batch.
+
+    Samples every TRAJECTORY_BODY_TICKS ticks and at both ends; intervals whose bound is below
+    need_m [m] while both ends are not are sampled REFINE times finer (only they are measured
+    again), up to _CLEARANCE_ROUNDS times."""
+    exts = trajectories_extrema(trs, period_s) if exts is None else exts
+    accel = [_point_accel_bound(ext) for ext in exts]
+    ts = [np.unique(np.r_[np.arange(0, tr.duration_ticks, TRAJECTORY_BODY_TICKS), tr.duration_ticks]) * period_s
+          for tr in trs]
+    qs = [_sampled(tr, t, period_s)[0] for tr, t in zip(trs, ts)]
+    ds, pairs, moves = _measured(body, qs)
     for _ in range(_CLEARANCE_ROUNDS):
-        lb = (d[:-1] + d[1:] - np.abs(np.diff(q, axis=0)) @ JOINT_REACH_M) / 2
-        vague = (lb < need_m) & (np.minimum(d[:-1], d[1:]) >= need_m)
-        if not vague.any():
+        fine, vagues = [], []
+        for k, (tr, t, d, mv) in enumerate(zip(trs, ts, ds, moves)):
+            lb = _bound_between(tr, t, d, mv, accel[k], period_s)
+            v = np.flatnonzero((lb < need_m) & (np.minimum(d[:-1], d[1:]) >= need_m))
+            if v.size:  # each such interval again, REFINE times finer, with its ends (for the travel)
+                f = t[v, None] + np.linspace(0.0, 1.0, REFINE + 1) * (t[v + 1] - t[v])[:, None]
+                fine.append(_sampled(tr, f.ravel(), period_s)[0])
+                vagues.append((k, v, f))
+        if not fine:
             break
-        more = np.where(vague, REFINE - 1, 0)
-        t_new = _split(t, more)
-        fresh = ~np.isin(t_new, t)
-        q_new = np.empty((len(t_new), 6))
-        d_new, pair_new = np.empty(len(t_new)), np.empty(len(t_new), dtype=np.int64)
-        keep = ~fresh
-        q_new[keep], d_new[keep], pair_new[keep] = q, d, pair
-        q_new[fresh] = _sampled(tr, t_new[fresh], period_s)[0]
-        cf, _ = body.clearance(q_new[fresh])
-        d_new[fresh], pair_new[fresh] = cf.distance_m, cf.pair
-        t, q, d, pair = t_new, q_new, d_new, pair_new
-    lb = (d[:-1] + d[1:] - np.abs(np.diff(q, axis=0)) @ JOINT_REACH_M) / 2 if len(t) > 1 else d.copy()
-    k = int(np.argmin(d))
-    low = min(float(lb.min()), float(d.min()))
-    if lb.min() < d.min():  # the least bound is between samples: its nearer end names the pair
-        i = int(np.argmin(lb))
-        at = i + int(d[i + 1] < d[i])
-    else:
+        for (k, v, f), q_f, d_f, p_f, m_f in zip(vagues, fine, *_measured(body, fine, REFINE + 1)):
+            shape = f.shape
+            d_f, p_f, m_f, q_f = d_f.reshape(shape), p_f.reshape(shape), m_f.reshape(shape), q_f.reshape(shape + (6,))
+            mv = moves[k].copy()
+            mv[v + 1] = m_f[:, -1]  # the old right ends are now reached from the last fine sample
+            t_all = np.concatenate([ts[k], f[:, 1:-1].ravel()])
+            order = np.argsort(t_all, kind="stable")
+            ts[k] = t_all[order]
+            qs[k] = np.concatenate([qs[k], q_f[:, 1:-1].reshape(-1, 6)])[order]
+            ds[k] = np.concatenate([ds[k], d_f[:, 1:-1].ravel()])[order]
+            pairs[k] = np.concatenate([pairs[k], p_f[:, 1:-1].ravel()])[order]
+            moves[k] = np.concatenate([mv, m_f[:, 1:-1].ravel()])[order]
+    out = []
+    for tr, t, d, pair, mv, A in zip(trs, ts, ds, pairs, moves, accel):
+        lb = _bound_between(tr, t, d, mv, A, period_s) if len(t) > 1 else d.copy()
+        k = int(np.argmin(d))
         at = k
-    return PathClearance(float(d[k]), low, int(pair[at])), float(t[at])
+        if lb.min() < d.min():  # the least bound is between samples: its nearer end names the pair
+            i = int(np.argmin(lb))
+            at = i + int(d[i + 1] < d[i])
+        out.append((PathClearance(float(d[k]), min(float(lb.min()), float(d.min())), int(pair[at])), float(t[at])))
+    return out
+
+
+def trajectory_clearance(body: BodyModel, tr: Trajectory, period_s: float,
+                         need_m: float = 0.0) -> tuple[PathClearance, float]:
+    """trajectories_clearance of one."""
+    return trajectories_clearance(body, [tr], period_s, need_m)[0]
+
+
+def _measured(body: BodyModel, qs: list[np.ndarray], chain: int = 0):
+    """BodyModel.clearance of joint samples qs (each (m_i, 6)) in one call: per path, its distances,
+    pairs and travel bounds from sample to sample; the first of each path, or of each run of
+    `chain` samples, is 0 (not from a sample of another run)."""
+    if not qs:
+        return [], [], []
+    c, moved = body.clearance(np.concatenate(qs))
+    cuts = np.cumsum([len(q) for q in qs])[:-1]
+    moved = np.split(moved, cuts)
+    for m in moved:
+        m[::chain or len(m)] = 0.0
+    return np.split(c.distance_m, cuts), np.split(c.pair, cuts), moved
 
 
 def _split(t: np.ndarray, more: np.ndarray) -> np.ndarray:

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 import yaml
 
-from compiler.checks import (_note_at, _starts, check_motion, check_trajectory, trajectory_clearance)
+from compiler.checks import (TRAJECTORY_BODY_TICKS, _note_at, _starts, check_motion, check_trajectory,
+                             trajectory_clearance)
 from compiler.driver import CompileOptions, build_report
 from compiler.errors import KinematicsError, TimingError
 from compiler.ir.motion import Move, Trajectory, quintic_coefficients
@@ -199,6 +200,22 @@ def test_the_bound_between_samples_is_below_every_ticks_clearance(planner, twink
         assert c.lower_m <= dense.min() + 1e-12
         assert c.min_m >= dense.min() - 1e-3  # the samples do find the near places
         assert 0.0 <= at_s <= tr.duration_ticks * PERIOD_S
+
+
+def test_a_dip_between_two_samples_is_found(shipped_rig, planner, twinkle):
+    """Into the cello and back within one sampling interval (24 ms): both samples are the same pose,
+    so the chord bound the moves use sees no motion; the spline's bow away from the chord does."""
+    prog = twinkle.motion
+    i = stroke_index(prog, 3)
+    q0 = next(ins.q_target_rad for ins in reversed(prog.instrs[:i]) if hasattr(ins, "q_target_rad"))
+    tr = there_and_back(planner.model, q0, -0.05 * shipped_rig.crossing.lift_direction, TRAJECTORY_BODY_TICKS // 2,
+                        PERIOD_S, "dip")
+    assert tr.duration_ticks == TRAJECTORY_BODY_TICKS and np.allclose(tr.q_rad[0], tr.q_rad[-1])
+    ends = planner.body.clearance(tr.q_rad[[0, -1]])[0].distance_m
+    assert (ends > 0).all()
+    c, at_s = trajectory_clearance(planner.body, tr, PERIOD_S)
+    assert c.lower_m < 0.0 and c.min_m < 0.0  # refined until a sample is inside
+    assert 0.0 < at_s < tr.duration_ticks * PERIOD_S
 
 
 # -- a good one ---------------------------------------------------------------------------------------
