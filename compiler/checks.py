@@ -310,7 +310,8 @@ def _tool_move_peaks(prog: MotionProgram, pl: Planner, period_s: float,
 
 
 def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig) -> MotionCheck:
-    """Peak joint speed/acceleration and TCP speed of every move; raises at the first violation."""
+    """Peak joint speed/acceleration and TCP speed of every move, and every trajectory's limits
+    (`check_trajectories`); raises at the first violation."""
     lim = rig.limits
     qd_max, qdd_max = lim.joint_speed_max_rad_s, lim.joint_accel_max_rad_s2
     starts = _starts(prog, pl)

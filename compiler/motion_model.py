@@ -20,6 +20,10 @@ cruise speed (docs/interpreter.md, tests/motion_model/test_reference_log.py).
 
 Time is on the move's clock: 0 at the start, `duration_s` at the end. The
 controller samples a move on its 2 ms grid, see `tick_times`.
+
+Continuous trajectories (piecewise quintic joint splines, compiler.ir.motion.Trajectory) are
+followed per tick with speedj (docs/continuous_motion.md); `quintic_extrema` gives their exact
+per-segment peaks, which bound what that following commands.
 """
 from __future__ import annotations
 
