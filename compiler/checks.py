@@ -23,10 +23,11 @@ from compiler.ir.motion import MotionProgram, Move, MoveKind, Trajectory
 from compiler.ir.performance import Performance
 from compiler.kinematics.pose import interpolate_frames, pose_to_matrix
 from compiler.kinematics.ur5e_urdf import JOINT_NAMES
+from compiler.kinematics.ur_ik import UR5E_DH
 from compiler.motion_model import (MoveProfile, SplineExtrema, move_profile, move_profiles, movel_distance,
                                    quintic_extrema, stack_profiles)
 from compiler.planning import PLAN_MARGIN, STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S, Planner
-from compiler.solids import (JOINT_REACH_M, REFINE, BodyModel, PathClearance,
+from compiler.solids import (REFINE, BodyModel, PathClearance,
                              joint_line, paths_clearance)
 from compiler.rig import Rig
 
@@ -443,9 +444,6 @@ _TRAJECTORY_CHUNK = 20_000
 # A trajectory's collision samples start this many ticks apart (24 ms: a 0.5 s stroke gets about
 # the 21 samples a straight move gets), and are refined where the bound needs it.
 TRAJECTORY_BODY_TICKS = 12
-# No point of the arm or bow is farther than this from any joint's origin [m] (the UR5e reaches
-# 0.85 m, the bow is about 0.75 m long): for the bound on the points' accelerations.
-POINT_REACH_M = 2.5
 # Rounds of refining a trajectory's collision samples where the bound between two clear samples
 # is not (each REFINE times finer).
 _CLEARANCE_ROUNDS = 3
@@ -565,13 +563,31 @@ def check_trajectory(tr: Trajectory, period_s: float, pl: Planner, rig: Rig, not
     return check_trajectories([tr], period_s, pl, rig, note_at, perf)[0]
 
 
-def _point_accel_bound(ext: SplineExtrema) -> np.ndarray:
+def reach_bounds_m(body: BodyModel) -> np.ndarray:
+    """Per joint (6,): a bound [m] on how far any point of the arm or bow can be from joint j's
+    origin, and so from its axis, in any configuration: by the triangle inequality along the DH
+    chain, the offsets of the frames from joint j's on (|(a_k, d_k)|) plus the farthest piece end
+    (with its radius) from its own frame's origin. (solids.JOINT_REACH_M, which spaces the moves'
+    samples, is not such a bound: on the shipped rig points reach 1.49 m from the shoulder's axis,
+    against its 1.4.)"""
+    offset = np.hypot(np.array(UR5E_DH.a_m), np.array(UR5E_DH.d_m))  # frame k+1's origin from frame k's
+    frames = np.r_[body._frame, body._frame]
+    ends = np.r_[np.linalg.norm(body._a, axis=1), np.linalg.norm(body._b, axis=1)] + np.r_[body._r, body._r]
+    out = np.zeros(6)
+    for j in range(6):  # joint j + 1 moves the pieces of DH frames j + 1 .. 6 (indices j .. 5)
+        moved = frames >= j
+        out[j] = np.max(np.cumsum(offset)[frames[moved]] - (np.cumsum(offset)[j - 1] if j else 0.0) + ends[moved])
+    return out
+
+
+def _point_accel_bound(ext: SplineExtrema, reach_m: np.ndarray) -> np.ndarray:
     """Per segment (n,): a bound [m/s^2] on the acceleration of any point of the arm or bow,
-    sum_j R_j |qdd_j| + 3 (sum_j |qd_j|) (sum_j POINT_REACH_M |qd_j|) from the segment's peaks
-    (R_j = JOINT_REACH_M: a point's distance to joint j's axis; the second term bounds the turning
-    of the axes and of the points' offsets, each at most sum |qd| rad/s)."""
+    sum_j R_j |qdd_j| + 3 R_max (sum_j |qd_j|)^2 from the segment's peaks, R = reach_bounds_m.
+    (A point's velocity is sum_j qd_j z_j x (x - o_j); differentiated, the first term is the
+    joints' accelerations, the others the turning of the axes and of x - o_j, each at most
+    R_max sum |qd| times sum |qd|.)"""
     qd, qdd = ext.qd_peak, ext.qdd_peak
-    return qdd @ JOINT_REACH_M + 3.0 * qd.sum(axis=1) * qd.sum(axis=1) * POINT_REACH_M
+    return qdd @ reach_m + 3.0 * reach_m.max() * qd.sum(axis=1) ** 2
 
 
 def _bound_between(tr: Trajectory, t: np.ndarray, d: np.ndarray, moved: np.ndarray, accel: np.ndarray,
@@ -602,7 +618,8 @@ def trajectories_clearance(body: BodyModel, trs: list[Trajectory], period_s: flo
     need_m [m] while both ends are not are sampled REFINE times finer (only they are measured
     again), up to _CLEARANCE_ROUNDS times."""
     exts = trajectories_extrema(trs, period_s) if exts is None else exts
-    accel = [_point_accel_bound(ext) for ext in exts]
+    reach = reach_bounds_m(body)
+    accel = [_point_accel_bound(ext, reach) for ext in exts]
     ts = [np.unique(np.r_[np.arange(0, tr.duration_ticks, TRAJECTORY_BODY_TICKS), tr.duration_ticks]) * period_s
           for tr in trs]
     qs = [_sampled(tr, t, period_s)[0] for tr, t in zip(trs, ts)]

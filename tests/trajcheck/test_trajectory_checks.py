@@ -13,7 +13,8 @@ import pytest
 import yaml
 
 from compiler.checks import (TRAJECTORY_BODY_TICKS, _note_at, _starts, check_motion, check_trajectory,
-                             trajectory_clearance)
+                             reach_bounds_m, trajectory_clearance)
+from compiler.solids import dh_frames
 from compiler.driver import CompileOptions, build_report
 from compiler.errors import KinematicsError, TimingError
 from compiler.ir.motion import Move, Trajectory, quintic_coefficients
@@ -200,6 +201,23 @@ def test_the_bound_between_samples_is_below_every_ticks_clearance(planner, twink
         assert c.lower_m <= dense.min() + 1e-12
         assert c.min_m >= dense.min() - 1e-3  # the samples do find the near places
         assert 0.0 <= at_s <= tr.duration_ticks * PERIOD_S
+
+
+def test_the_reach_bounds_hold_in_any_configuration(planner):
+    """reach_bounds_m bounds every piece end's distance (plus radius) from each joint's origin, and so
+    from its axis, over random configurations (the bound on the points' accelerations rests on it)."""
+    body = planner.body
+    bound = reach_bounds_m(body)
+    q = np.random.default_rng(3).uniform(-np.pi, np.pi, (3000, 6))
+    W = dh_frames(q)
+    far = np.zeros(6)
+    for f, e, r in zip(np.r_[body._frame, body._frame], np.r_[body._a, body._b], np.r_[body._r, body._r]):
+        p = np.einsum("nij,j->ni", W[f, :, :3, :3], e) + W[f, :, :3, 3]
+        for j in range(f + 1):
+            o = np.zeros(3) if j == 0 else W[j - 1, :, :3, 3]
+            far[j] = max(far[j], float((np.linalg.norm(p - o, axis=1) + r).max()))
+    assert np.all(far <= bound)
+    assert np.all(far >= 0.6 * bound)  # and not needlessly loose
 
 
 def test_a_dip_between_two_samples_is_found(shipped_rig, planner, twinkle):
