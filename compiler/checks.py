@@ -6,8 +6,9 @@ acceleration and TCP speed of every move, and the IK branch along every
 straight tool move. A trajectory (continuous motion, docs/continuous_motion.md) is checked
 for its exact peaks of joint speed, acceleration and jerk and its joint positions (the
 quintics' extrema, motion_model.quintic_extrema), its TCP speed and torques (sampled), and its
-clearance to the cello's solids (bounded between samples, `trajectories_clearance`). Joint moves and straight tool moves (strokes among them: chords of the
-bow-coordinate curve, `compiler.bow_plan`) are sampled in one batch each. The sizing pass
+clearance to the cello's solids (bounded between samples, `trajectories_clearance`). Joint
+moves and straight tool moves (strokes among them: chords of the bow-coordinate curve,
+`compiler.bow_plan`) are sampled in one batch each. The sizing pass
 estimates a stroke's shortest time from the joint-space derivatives along its string's
 bow-coordinate curve, computed once per string (`stroke_min_durations_s`).
 """

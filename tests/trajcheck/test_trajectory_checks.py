@@ -83,7 +83,8 @@ def test_quintic_extrema_bound_dense_sampling_and_are_reached():
         assert np.all(dense <= peak * (1 + 1e-12) + 1e-12)  # never below what the spline reaches
         assert np.all(peak <= dense * (1 + 1e-6) + 1e-9)  # and reached (the grid's resolution)
     q = deriv(0)
-    assert np.allclose(ext.q_max_rad, q.max(axis=-1), atol=1e-7) and np.allclose(ext.q_min_rad, q.min(axis=-1), atol=1e-7)
+    assert np.allclose(ext.q_max_rad, q.max(axis=-1), atol=1e-7)
+    assert np.allclose(ext.q_min_rad, q.min(axis=-1), atol=1e-7)
     turns = (np.diff(np.sign(deriv(1)), axis=-1) != 0).sum(axis=-1)
     assert np.array_equal(np.isfinite(ext.turns_s).sum(axis=-1), turns)
 
@@ -125,10 +126,12 @@ def test_too_fast_in_jerk_is_refused_naming_the_joint(shipped_rig, planner, twin
 def test_the_jerk_limit_is_the_rigs(waypoints, planner, twinkle):
     """robot.joint_jerk_max_rad_s3 is read; without it, the acceleration caps over DEFAULT_JERK_RAMP_S."""
     data = yaml.safe_load(open(default_target()))
-    assert data["robot"]["joint_jerk_max_rad_s3"] == [a / DEFAULT_JERK_RAMP_S for a in data["robot"]["joint_accel_max_rad_s2"]]
+    accel = data["robot"]["joint_accel_max_rad_s2"]
+    assert data["robot"]["joint_jerk_max_rad_s3"] == [a / DEFAULT_JERK_RAMP_S for a in accel]
     del data["robot"]["joint_jerk_max_rad_s3"]
     default = rig_from_dict(data)
-    assert np.allclose(default.limits.joint_jerk_max_rad_s3, default.limits.joint_accel_max_rad_s2 / DEFAULT_JERK_RAMP_S)
+    lim = default.limits
+    assert np.allclose(lim.joint_jerk_max_rad_s3, lim.joint_accel_max_rad_s2 / DEFAULT_JERK_RAMP_S)
     tr = toppra_trajectory(waypoints, 1.0, 4.0)
     note_at = _note_at(twinkle.motion)
     check_trajectory(tr, PERIOD_S, planner, default, note_at, twinkle.performance)  # within the default
@@ -178,8 +181,8 @@ def test_a_trajectory_through_the_cello_is_refused_naming_the_parts(shipped_rig,
     bad = insert_trajectory(prog, i, tr)
     with pytest.raises(KinematicsError) as err:
         check_motion(bad, twinkle.performance, planner, shipped_rig)
-    m = re.search(r"push into the cello, [\d.]+ s into it: the (\w+) (?:[\d.]+ mm inside|within [\d.]+ mm of) the (\w+)",
-                  err.value.message)
+    m = re.search(r"push into the cello, [\d.]+ s into it: "
+                  r"the (\w+) (?:[\d.]+ mm inside|within [\d.]+ mm of) the (\w+)", err.value.message)
     assert m, err.value.message
     # every tick, measured on its own: the named pair does touch
     t = np.arange(tr.duration_ticks + 1) * PERIOD_S
