@@ -3,25 +3,33 @@
 The check runs on the motion program (what becomes the script), through the
 controller's own profile (compiler.motion_model): peak joint speed, joint
 acceleration and TCP speed of every move, and the IK branch along every
-straight tool move. Joint moves and straight tool moves (strokes among them: chords of the
-bow-coordinate curve, `compiler.bow_plan`) are sampled in one batch each. The sizing pass
+straight tool move. A trajectory (continuous motion, docs/continuous_motion.md) is checked
+for its exact peaks of joint speed, acceleration and jerk and its joint positions (the
+quintics' extrema, motion_model.quintic_extrema), its TCP speed and torques (sampled), and its
+clearance to the cello's solids (bounded between samples, `trajectories_clearance`). Joint
+moves and straight tool moves (strokes among them: chords of the bow-coordinate curve,
+`compiler.bow_plan`) are sampled in one batch each. The sizing pass
 estimates a stroke's shortest time from the joint-space derivatives along its string's
 bow-coordinate curve, computed once per string (`stroke_min_durations_s`).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from compiler.errors import KinematicsError, TimingError, Where
 from compiler.ir.common import String
-from compiler.ir.motion import Mark, MotionProgram, Move, MoveKind
+from compiler.ir.motion import MotionProgram, Move, MoveKind, Trajectory
 from compiler.ir.performance import Performance
 from compiler.kinematics.pose import interpolate_frames, pose_to_matrix
-from compiler.motion_model import MoveProfile, move_profile, move_profiles, movel_distance, stack_profiles
+from compiler.kinematics.ur5e_urdf import JOINT_NAMES
+from compiler.kinematics.ur_ik import UR5E_DH
+from compiler.motion_model import (MoveProfile, SplineExtrema, move_profile, move_profiles, movel_distance,
+                                   quintic_extrema, stack_profiles)
 from compiler.planning import PLAN_MARGIN, STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S, Planner
-from compiler.solids import joint_line, paths_clearance
+from compiler.solids import (REFINE, BodyModel, PathClearance,
+                             joint_line, paths_clearance)
 from compiler.rig import Rig
 
 # Samples of one non-stroke move when it is checked (enough to resolve the
@@ -51,6 +59,11 @@ class MotionCheck:
     # closest approach of the arm and bow to the cello's solids, the stand and the floor [m], at
     # most compiler.solids.CUTOFF_M (nothing nearer); None when the checks are off
     min_body_clearance_m: float | None = None
+    # the trajectories' peak |jerk| [rad/s^3] (moves have steps of acceleration: no finite jerk);
+    # None when the program has no trajectory
+    max_joint_jerk_rad_s3: float | None = None
+    trajectories: int = 0
+    trajectory_s: float = 0.0  # their total duration
 
 
 @dataclass(frozen=True, slots=True)
@@ -195,7 +208,24 @@ def _starts(prog: MotionProgram, pl: Planner) -> dict[int, tuple[np.ndarray, np.
             out[i] = (q, pose)
             q = ins.q_target_rad
             pose = ins.pose_target if ins.pose_target is not None else pl.model.fk(q)
+        elif isinstance(ins, Trajectory):
+            q = ins.q_rad[-1]
+            pose = pl.model.fk(q)
     return out
+
+
+def _note_at(prog: MotionProgram):
+    """tick -> the note index of the last mark at or before it (-1 before the first): the note a
+    move starting at that tick, or a trajectory's instant in that tick, belongs to."""
+    marks = list(prog.marks())
+    ticks = np.array([m.tick for m in marks], dtype=np.int64)
+    notes = [m.note_index for m in marks]
+
+    def at(tick: int) -> int:
+        k = int(np.searchsorted(ticks, tick, side="right")) - 1
+        return notes[k] if k >= 0 else -1
+
+    return at
 
 
 def _joint_move_peaks(prog: MotionProgram, pl: Planner, period_s: float,
@@ -282,7 +312,8 @@ def _tool_move_peaks(prog: MotionProgram, pl: Planner, period_s: float,
 
 
 def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig) -> MotionCheck:
-    """Peak joint speed/acceleration and TCP speed of every move; raises at the first violation."""
+    """Peak joint speed/acceleration and TCP speed of every move, and every trajectory's limits
+    (`check_trajectories`); raises at the first violation."""
     lim = rig.limits
     qd_max, qdd_max = lim.joint_speed_max_rad_s, lim.joint_accel_max_rad_s2
     starts = _starts(prog, pl)
@@ -292,13 +323,18 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig) 
     peak_qdd = np.zeros(6)
     peak_tcp = 0.0
     peak_tau = 0.0
-    note = -1
+    note_at = _note_at(prog)
+    trajectories = [ins for ins in prog.instrs if isinstance(ins, Trajectory)]
+    exts = trajectories_extrema(trajectories, prog.period_s)
+    peak_jerk = np.zeros(6)
+    for p in check_trajectories(trajectories, prog.period_s, pl, rig, note_at, perf, exts):
+        peak_qd, peak_qdd = np.maximum(peak_qd, p.qd), np.maximum(peak_qdd, p.qdd)
+        peak_jerk = np.maximum(peak_jerk, p.jerk)
+        peak_tcp, peak_tau = max(peak_tcp, p.tcp_m_s), max(peak_tau, p.torque_fraction)
     for i, ins in enumerate(prog.instrs):
-        if isinstance(ins, Mark):
-            note = ins.note_index
-            continue
         if not isinstance(ins, Move):
             continue
+        note = note_at(ins.start_tick)
         T = ins.duration_ticks * lim.control_period_s
         if i in joint_moves:
             qd_m, qdd_m, tcp, tau = joint_moves[i]
@@ -328,20 +364,24 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig) 
         peak_qdd = np.maximum(peak_qdd, qdd_m)
         peak_tcp = max(peak_tcp, tcp)
     clearances = [c for c in (pl.checked(t).min_clearance_m for t in perf.transitions) if c is not None]
-    body = check_collisions(prog, perf, pl, starts)
+    body = check_collisions(prog, perf, pl, starts, exts)
     # a flip anywhere raised above: a script that is written has none
     return MotionCheck(float(peak_qd.max()), float(peak_qdd.max()), peak_tcp, 0,
-                       min(clearances) if clearances else None, peak_tau, body)
+                       min(clearances) if clearances else None, peak_tau, body,
+                       float(peak_jerk.max()) if trajectories else None, len(trajectories),
+                       sum(tr.duration_ticks for tr in trajectories) * prog.period_s)
 
 
-def check_collisions(prog: MotionProgram, perf: Performance, pl: Planner, starts: dict) -> float:
+def check_collisions(prog: MotionProgram, perf: Performance, pl: Planner, starts: dict,
+                     exts: list[SplineExtrema] | None = None) -> float:
     """The closest approach [m] of the arm and the bow to the cello's solids, the stand and the floor
     over every move of the program (compiler.solids, the geometry verify's scene is built from);
     raises KinematicsError at the first move that could touch, with its note.
 
     Each transition's moves were measured, and re-planned where too near, by the planner
     (Planner.body_clearance); every other move (approach, seat, strokes, rest lifts, lift off,
-    retreat) is measured here along its path, all in one batch."""
+    retreat) is measured here along its path, all in one batch, and every trajectory along its
+    spline (`trajectories_clearance`, another batch)."""
     for t in perf.transitions:
         try:
             pl.body_clearance(t)
@@ -349,13 +389,18 @@ def check_collisions(prog: MotionProgram, perf: Performance, pl: Planner, starts
             raise KinematicsError(exc.message, path=perf.score.source_path,
                                   where=_where(perf, t.before_note)) from None
     closest = min((pl.body_clearance(t).min_m for t in perf.transitions), default=np.inf)
-    note, others = -1, []
+    note_at, others = _note_at(prog), []
+    trs = [ins for ins in prog.instrs if isinstance(ins, Trajectory)]
+    for tr, (c, at_s) in zip(trs, trajectories_clearance(pl.body, trs, prog.period_s, exts=exts)):
+        closest = min(closest, c.min_m)
+        if c.lower_m < 0.0:
+            raise KinematicsError(f"{tr.label}, {at_s:.3f} s into it: {pl.contact_text(c)}",
+                                  path=perf.score.source_path,
+                                  where=_where(perf, note_at(tr.start_tick + int(at_s / prog.period_s))))
     for i, ins in enumerate(prog.instrs):
-        if isinstance(ins, Mark):
-            note = ins.note_index
-            continue
         if not isinstance(ins, Move) or ins.label.startswith(("crossing ", "retake ")):
             continue
+        note = note_at(ins.start_tick)
         q0, pose0 = starts[i]
         # a straight tool move's IK path is found below, with the others' in one batch
         path = None if ins.kind is MoveKind.MOVEL else joint_line(q0, ins.q_target_rad)
@@ -388,3 +433,257 @@ def _where(perf: Performance, note: int) -> Where | None:
     return None
 
 
+
+
+# -- trajectories: continuous motion (docs/continuous_motion.md) ---------------------------------
+# A trajectory's TCP speed and torques are sampled every this many ticks (10 ms), and in every
+# segment where its leading joint (by the fraction of its limit) peaks in speed and in acceleration.
+TRAJECTORY_SAMPLE_TICKS = 5
+# Samples of a trajectory evaluated at once (bounds the temporaries: Trajectory.sample holds each
+# sample's segment coefficients).
+_TRAJECTORY_CHUNK = 20_000
+# A trajectory's collision samples start this many ticks apart (24 ms: a 0.5 s stroke gets about
+# the 21 samples a straight move gets), and are refined where the bound needs it.
+TRAJECTORY_BODY_TICKS = 12
+# Rounds of refining a trajectory's collision samples where the bound between two clear samples
+# is not (each REFINE times finer).
+_CLEARANCE_ROUNDS = 3
+# Rounding of the exact peaks (the roots and the polynomials in floating point) [fraction of a limit].
+_PEAK_SLACK = 1e-9
+
+
+@dataclass(frozen=True, slots=True)
+class TrajectoryPeaks:
+    """A trajectory's peaks per joint (6,): |qd| [rad/s], |qdd| [rad/s^2] and |jerk| [rad/s^3], exact
+    (the quintics' extrema); the TCP speed [m/s] and the largest |tau| / tau_max, sampled."""
+
+    qd: np.ndarray
+    qdd: np.ndarray
+    jerk: np.ndarray
+    tcp_m_s: float
+    torque_fraction: float
+
+
+def _sampled(tr: Trajectory, t_s: np.ndarray, period_s: float):
+    """Trajectory.sample in chunks of _TRAJECTORY_CHUNK: q, qd, qdd (m, 6)."""
+    parts = [tr.sample(t_s[i:i + _TRAJECTORY_CHUNK], period_s) for i in range(0, len(t_s), _TRAJECTORY_CHUNK)]
+    return tuple(np.concatenate(x) for x in zip(*parts)) if parts else (np.zeros((0, 6)),) * 3
+
+
+def trajectories_extrema(trs: list[Trajectory], period_s: float) -> list[SplineExtrema]:
+    """quintic_extrema of every segment of trs, in one batch, per trajectory."""
+    if not trs:
+        return []
+    ext = quintic_extrema(np.concatenate([tr.coefficients(period_s) for tr in trs]),
+                          np.concatenate([np.diff(tr.knot_ticks) * period_s for tr in trs]))
+    cuts = np.cumsum([tr.n_segments for tr in trs])[:-1]
+    parts = [np.split(getattr(ext, f.name), cuts) for f in fields(SplineExtrema)]
+    return [SplineExtrema(*x) for x in zip(*parts)]
+
+
+def check_trajectories(trs: list[Trajectory], period_s: float, pl: Planner, rig: Rig, note_at, perf: Performance,
+                       exts: list[SplineExtrema] | None = None) -> list[TrajectoryPeaks]:
+    """Check trajectories against the rig's limits, as the moves are (the same limits, no margin):
+    joint positions, speeds, accelerations and jerks at the quintics' exact extrema
+    (motion_model.quintic_extrema), which bound what the controller is commanded (per tick it
+    ramps to qd at the tick's end: its speeds are the quintic's at the ticks, its accelerations
+    the mean over a tick, its jerks a mean of the quintic's), then the TCP speed (FK) and the
+    torques (RNEA, with the payload) sampled every TRAJECTORY_SAMPLE_TICKS ticks and where each
+    segment's leading joint peaks in speed and in acceleration (all trajectories in one batch). Raises at a
+    trajectory's worst violation, naming the note (the last mark at or before it, `note_at`), the
+    joint, the value and the limit."""
+    lim = rig.limits
+    exts = trajectories_extrema(trs, period_s) if exts is None else exts
+    path = perf.score.source_path
+
+    def where(tr: Trajectory, t_s: float) -> Where | None:
+        return _where(perf, note_at(tr.start_tick + int(np.floor(t_s / period_s + 1e-9))))
+
+    times = []
+    for tr, ext in zip(trs, exts):
+        seg_s = tr.knot_ticks[:-1] * period_s
+        lo, hi = lim.joint_position_min_rad, lim.joint_position_max_rad
+        out = (ext.q_min_rad < lo - 1e-9) | (ext.q_max_rad > hi + 1e-9)
+        if out.any():
+            k, j = (int(x) for x in np.argwhere(out)[0])  # the first segment
+            value = ext.q_min_rad[k, j] if ext.q_min_rad[k, j] < lo[j] else ext.q_max_rad[k, j]
+            raise KinematicsError(f"{tr.label}: joint {j + 1} ({JOINT_NAMES[j]}) reaches {value:.3f} rad in its "
+                                  f"segment from {seg_s[k]:.3f} s, outside its limits [{lo[j]:g}, {hi[j]:g}]",
+                                  path=path, where=where(tr, seg_s[k]))
+        for what, peak, at, cap, unit in (
+                ("speed", ext.qd_peak, ext.qd_at_s, lim.joint_speed_max_rad_s, "rad/s"),
+                ("acceleration", ext.qdd_peak, ext.qdd_at_s, lim.joint_accel_max_rad_s2, "rad/s^2"),
+                ("jerk", ext.jerk_peak, ext.jerk_at_s, lim.joint_jerk_max_rad_s3, "rad/s^3")):
+            ratio = peak / cap
+            if ratio.max() > 1.0 + _PEAK_SLACK:
+                k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+                t = seg_s[k] + at[k, j]
+                raise TimingError(f"{tr.label} exceeds the rig's limits {t:.3f} s into it: joint {j + 1} "
+                                  f"({JOINT_NAMES[j]}) {what} {peak[k, j]:.2f} {unit} (max {cap[j]:g})",
+                                  path=path, where=where(tr, t))
+        grid = np.arange(0, tr.duration_ticks, TRAJECTORY_SAMPLE_TICKS) * period_s
+        rows = np.arange(len(seg_s))
+        fastest = np.argmax(ext.qd_peak / lim.joint_speed_max_rad_s, axis=1)  # per segment, its leading joint's
+        hardest = np.argmax(ext.qdd_peak / lim.joint_accel_max_rad_s2, axis=1)
+        times.append(np.unique(np.concatenate([grid, [tr.duration_ticks * period_s],
+                                               seg_s + ext.qd_at_s[rows, fastest],
+                                               seg_s + ext.qdd_at_s[rows, hardest]])))
+    if not trs:
+        return []
+    q, qd, qdd = (np.concatenate(x) for x in zip(*(_sampled(tr, t, period_s) for tr, t in zip(trs, times))))
+    tcp = np.zeros(len(q))
+    tau = np.zeros((len(q), 6))
+    for i in range(0, len(q), _TRAJECTORY_CHUNK):
+        c = slice(i, i + _TRAJECTORY_CHUNK)
+        tcp[c] = np.linalg.norm(pl.model.tcp_velocity_batch(q[c], qd[c]), axis=1)
+        tau[c] = np.abs(pl.model.rnea_batch(q[c], qd[c], qdd[c]))
+    frac = tau / lim.joint_torque_max_n_m
+    peaks = []
+    start = 0
+    for tr, ext, t in zip(trs, exts, times):
+        rows = slice(start, start + len(t))
+        start += len(t)
+        v, f = tcp[rows], frac[rows]
+        k = int(np.argmax(v))
+        if v[k] > lim.tcp_speed_max_m_s * (1.0 + _PEAK_SLACK):
+            raise TimingError(f"{tr.label} exceeds the rig's limits {t[k]:.3f} s into it: TCP {v[k]:.3f} m/s "
+                              f"(max {lim.tcp_speed_max_m_s:g})", path=path, where=where(tr, t[k]))
+        k, j = np.unravel_index(int(np.argmax(f)), f.shape)
+        if f[k, j] > 1.0:
+            raise TimingError(f"{tr.label} needs {tau[rows][k, j]:.0f} N m on joint {j + 1} ({JOINT_NAMES[j]}) "
+                              f"{t[k]:.3f} s into it (max {lim.joint_torque_max_n_m[j]:g})", path=path,
+                              where=where(tr, t[k]))
+        peaks.append(TrajectoryPeaks(ext.qd_peak.max(axis=0), ext.qdd_peak.max(axis=0), ext.jerk_peak.max(axis=0),
+                                     float(v.max()), float(f.max())))
+    return peaks
+
+
+def check_trajectory(tr: Trajectory, period_s: float, pl: Planner, rig: Rig, note_at,
+                     perf: Performance) -> TrajectoryPeaks:
+    """check_trajectories of one."""
+    return check_trajectories([tr], period_s, pl, rig, note_at, perf)[0]
+
+
+def reach_bounds_m(body: BodyModel) -> np.ndarray:
+    """Per joint (6,): a bound [m] on how far any point of the arm or bow can be from joint j's
+    origin, and so from its axis, in any configuration: by the triangle inequality along the DH
+    chain, the offsets of the frames from joint j's on (|(a_k, d_k)|) plus the farthest piece end
+    (with its radius) from its own frame's origin. (solids.JOINT_REACH_M, which spaces the moves'
+    samples, is not such a bound: on the shipped rig points reach 1.49 m from the shoulder's axis,
+    against its 1.4.)"""
+    offset = np.hypot(np.array(UR5E_DH.a_m), np.array(UR5E_DH.d_m))  # frame k+1's origin from frame k's
+    frames = np.r_[body._frame, body._frame]
+    ends = np.r_[np.linalg.norm(body._a, axis=1), np.linalg.norm(body._b, axis=1)] + np.r_[body._r, body._r]
+    out = np.zeros(6)
+    for j in range(6):  # joint j + 1 moves the pieces of DH frames j + 1 .. 6 (indices j .. 5)
+        moved = frames >= j
+        out[j] = np.max(np.cumsum(offset)[frames[moved]] - (np.cumsum(offset)[j - 1] if j else 0.0) + ends[moved])
+    return out
+
+
+def _point_accel_bound(ext: SplineExtrema, reach_m: np.ndarray) -> np.ndarray:
+    """Per segment (n,): a bound [m/s^2] on the acceleration of any point of the arm or bow,
+    sum_j R_j |qdd_j| + 3 R_max (sum_j |qd_j|)^2 from the segment's peaks, R = reach_bounds_m.
+    (A point's velocity is sum_j qd_j z_j x (x - o_j); differentiated, the first term is the
+    joints' accelerations, the others the turning of the axes and of x - o_j, each at most
+    R_max sum |qd| times sum |qd|.)"""
+    qd, qdd = ext.qd_peak, ext.qdd_peak
+    return qdd @ reach_m + 3.0 * reach_m.max() * qd.sum(axis=1) ** 2
+
+
+def _bound_between(tr: Trajectory, t: np.ndarray, d: np.ndarray, moved: np.ndarray, accel: np.ndarray,
+                   period_s: float) -> np.ndarray:
+    """Per interval between samples t (m,): a lower bound [m] on the clearance along the spline,
+    (d_k + d_k+1 - moved_k+1) / 2 - h^2 / 8 * A: every point is within h^2 / 8 * A of the chord
+    between its places at the samples (A: `_point_accel_bound` over the segments the interval
+    touches), and along that chord the distance is 1-Lipschitz (moved: BodyModel.clearance's bound
+    on how far any point moved from sample to sample, the one the moves are checked with)."""
+    knots = tr.knot_ticks * period_s
+    last = len(knots) - 2
+    a = np.clip(np.searchsorted(knots, t[:-1], side="right") - 1, 0, last)
+    b = np.clip(np.searchsorted(knots, t[1:], side="left") - 1, 0, last)
+    A = np.maximum(accel[a], accel[b])
+    for k in np.flatnonzero(b - a > 1):  # an interval over several segments (rare: they are short)
+        A[k] = accel[a[k]:b[k] + 1].max()
+    h = np.diff(t)
+    return (d[:-1] + d[1:] - moved[1:]) / 2 - h * h / 8 * A
+
+
+def trajectories_clearance(body: BodyModel, trs: list[Trajectory], period_s: float, need_m: float = 0.0,
+                           exts: list[SplineExtrema] | None = None) -> list[tuple[PathClearance, float]]:
+    """Per trajectory, its PathClearance to the cello's solids, the stand and the floor, bounded
+    between its samples (`_bound_between`: the moves' bound, plus how far the spline may bow away
+    from the chord), and the time [s] into it of the least bound; all measured in one batch.
+
+    Samples every TRAJECTORY_BODY_TICKS ticks and at both ends; intervals whose bound is below
+    need_m [m] while both ends are not are sampled REFINE times finer (only they are measured
+    again), up to _CLEARANCE_ROUNDS times."""
+    exts = trajectories_extrema(trs, period_s) if exts is None else exts
+    reach = reach_bounds_m(body)
+    accel = [_point_accel_bound(ext, reach) for ext in exts]
+    ts = [np.unique(np.r_[np.arange(0, tr.duration_ticks, TRAJECTORY_BODY_TICKS), tr.duration_ticks]) * period_s
+          for tr in trs]
+    qs = [_sampled(tr, t, period_s)[0] for tr, t in zip(trs, ts)]
+    ds, pairs, moves = _measured(body, qs)
+    for _ in range(_CLEARANCE_ROUNDS):
+        fine, vagues = [], []
+        for k, (tr, t, d, mv) in enumerate(zip(trs, ts, ds, moves)):
+            lb = _bound_between(tr, t, d, mv, accel[k], period_s)
+            v = np.flatnonzero((lb < need_m) & (np.minimum(d[:-1], d[1:]) >= need_m))
+            if v.size:  # each such interval again, REFINE times finer, with its ends (for the travel)
+                f = t[v, None] + np.linspace(0.0, 1.0, REFINE + 1) * (t[v + 1] - t[v])[:, None]
+                fine.append(_sampled(tr, f.ravel(), period_s)[0])
+                vagues.append((k, v, f))
+        if not fine:
+            break
+        for (k, v, f), q_f, d_f, p_f, m_f in zip(vagues, fine, *_measured(body, fine, REFINE + 1)):
+            shape = f.shape
+            d_f, p_f, m_f, q_f = d_f.reshape(shape), p_f.reshape(shape), m_f.reshape(shape), q_f.reshape(shape + (6,))
+            mv = moves[k].copy()
+            mv[v + 1] = m_f[:, -1]  # the old right ends are now reached from the last fine sample
+            t_all = np.concatenate([ts[k], f[:, 1:-1].ravel()])
+            order = np.argsort(t_all, kind="stable")
+            ts[k] = t_all[order]
+            qs[k] = np.concatenate([qs[k], q_f[:, 1:-1].reshape(-1, 6)])[order]
+            ds[k] = np.concatenate([ds[k], d_f[:, 1:-1].ravel()])[order]
+            pairs[k] = np.concatenate([pairs[k], p_f[:, 1:-1].ravel()])[order]
+            moves[k] = np.concatenate([mv, m_f[:, 1:-1].ravel()])[order]
+    out = []
+    for tr, t, d, pair, mv, A in zip(trs, ts, ds, pairs, moves, accel):
+        lb = _bound_between(tr, t, d, mv, A, period_s) if len(t) > 1 else d.copy()
+        k = int(np.argmin(d))
+        at = k
+        if lb.min() < d.min():  # the least bound is between samples: its nearer end names the pair
+            i = int(np.argmin(lb))
+            at = i + int(d[i + 1] < d[i])
+        out.append((PathClearance(float(d[k]), min(float(lb.min()), float(d.min())), int(pair[at])), float(t[at])))
+    return out
+
+
+def trajectory_clearance(body: BodyModel, tr: Trajectory, period_s: float,
+                         need_m: float = 0.0) -> tuple[PathClearance, float]:
+    """trajectories_clearance of one."""
+    return trajectories_clearance(body, [tr], period_s, need_m)[0]
+
+
+def _measured(body: BodyModel, qs: list[np.ndarray], chain: int = 0):
+    """BodyModel.clearance of joint samples qs (each (m_i, 6)) in one call: per path, its distances,
+    pairs and travel bounds from sample to sample; the first of each path, or of each run of
+    `chain` samples, is 0 (not from a sample of another run)."""
+    if not qs:
+        return [], [], []
+    c, moved = body.clearance(np.concatenate(qs))
+    cuts = np.cumsum([len(q) for q in qs])[:-1]
+    moved = np.split(moved, cuts)
+    for m in moved:
+        m[::chain or len(m)] = 0.0
+    return np.split(c.distance_m, cuts), np.split(c.pair, cuts), moved
+
+
+def _split(t: np.ndarray, more: np.ndarray) -> np.ndarray:
+    """Times t (m,) with more[k] (m - 1,) evenly spaced times added inside each interval k."""
+    if not more.any():
+        return t
+    k = np.repeat(np.arange(len(more)), more)
+    frac = np.concatenate([np.arange(1, n + 1) / (n + 1) for n in more[more > 0]])
+    return np.sort(np.concatenate([t, t[k] + frac * (t[k + 1] - t[k])]))

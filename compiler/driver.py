@@ -27,7 +27,7 @@ from compiler.frontend.midi import MIN_TEMPO_SCALE
 from compiler.frontend.score_file import read_score
 from compiler.ir.common import String, note_name
 from compiler.ir.dump import dump
-from compiler.ir.motion import Mark, MotionProgram
+from compiler.ir.motion import MotionProgram
 from compiler.ir.performance import Performance, Stage, TransitionKind
 from compiler.ir.score import Score, ScoreNote
 from compiler.passes.bowing import AssignBowing, searches
@@ -524,7 +524,7 @@ def _header(score_path, score, rig: Rig, perf: Performance, prog: MotionProgram,
 def _onsets_s(prog: MotionProgram) -> dict[int, float]:
     """Program-clock onset of each note relative to score time 0, from its note-start mark."""
     return {m.note_index: (m.tick - prog.program_start_tick) * prog.period_s
-            for m in prog.instrs if isinstance(m, Mark) and m.event in contract.NOTE_START_CODES}
+            for m in prog.marks() if m.event in contract.NOTE_START_CODES}
 
 
 def build_report(score_path, score, rig: Rig, perf: Performance, prog: MotionProgram, check: MotionCheck,
@@ -575,6 +575,9 @@ def build_report(score_path, score, rig: Rig, perf: Performance, prog: MotionPro
         "max_joint_speed_rad_s": _r(check.max_joint_speed_rad_s),
         "max_joint_accel_rad_s2": _r(check.max_joint_accel_rad_s2),
         "max_tcp_speed_m_s": _r(check.max_tcp_speed_m_s),
+        # continuous trajectories (their peaks are in the maxima above too): jerk only they have
+        "trajectories": {"count": check.trajectories, "duration_s": round(check.trajectory_s, 6),
+                         "max_joint_jerk_rad_s3": _r(check.max_joint_jerk_rad_s3)},
         "ik_branch_flips": check.ik_branch_flips,
         "max_torque_fraction": _r(check.max_torque_fraction),
         "min_manipulability_m3": {s.value: round(m, 6) for s, m in
