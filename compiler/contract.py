@@ -123,7 +123,7 @@ def register_field(register: int) -> str:
 # What the run follower and the logger read, besides the two registers.
 FOLLOW_FIELDS = ("timestamp", "actual_q", "actual_qd", "actual_TCP_pose", "actual_TCP_force", "runtime_state",
                  "safety_mode", "speed_scaling")
-RTDE_FIELDS = ("timestamp", "target_q", "actual_q", "actual_qd", "actual_TCP_pose", "actual_TCP_speed",
+RTDE_FIELDS = ("timestamp", "target_q", "target_qd", "actual_q", "actual_qd", "actual_TCP_pose", "actual_TCP_speed",
                "actual_TCP_force", "runtime_state", "robot_mode", "safety_mode", "speed_scaling",
                register_field(REGISTER_NOTE_INDEX), register_field(REGISTER_EVENT))
 
@@ -147,4 +147,9 @@ PAPER_COLUMNS = (
 # As the group's real-robot logs carry them after q_wrist3: RTDE actual_TCP_force [N, N m].
 FORCE_COLUMNS = tuple(f"TCP_force_{p}" for p in POSE_NAMES)
 EXTRA_COLUMNS = (*(f"qd_{j}" for j in JOINT_NAMES), "note_index", "speed_scaling")
-LOG_COLUMNS = PAPER_COLUMNS + FORCE_COLUMNS + EXTRA_COLUMNS
+# What `cellocc rig fit-motion` reads: the controller's target and the arm, as RTDE names them, one
+# column a joint (target_q_0..5, ...). actual_q/actual_qd repeat q_*/qd_* under UR's names. A header
+# without target_q/target_qd (a script compiled before they were added) logs those columns empty.
+MOTION_FIELDS = ("target_q", "actual_q", "target_qd", "actual_qd")
+MOTION_COLUMNS = tuple(f"{f}_{j}" for f in MOTION_FIELDS for j in range(len(JOINT_NAMES)))
+LOG_COLUMNS = PAPER_COLUMNS + FORCE_COLUMNS + EXTRA_COLUMNS + MOTION_COLUMNS

@@ -146,6 +146,10 @@ class RobotError(CelloccError):
     """Talking to a robot controller (or the emulator) failed."""
 
 
+class LogError(CelloccError):
+    """A run log (`upload --log`) cannot be read or lacks what a command needs from it."""
+
+
 class Level(enum.Enum):
     INFO = "info"
     WARNING = "warning"

@@ -200,6 +200,16 @@ SCHEMA = Section({
             "sounding_point_m": _num(0.005, 0.3, required=False),
         }, required=False) for s in String}, required=False),
     }, required=False),
+    # The controller's speed-mode model (compiler/sim/urscript/speed_control.py, SpeedControlModel): an
+    # absent key is the model's default. Written by `cellocc rig fit-motion` (compiler/sim/motion_fit.py).
+    "controller": Section({
+        "speedj_dead_time_ticks": Field(Kind.INTEGER, lo=0, hi=100, required=False),
+        "fitted_by": Field(Kind.TEXT, required=False),
+        # What the fit reports about itself; read by no consumer.
+        "fit": Section({"residual_rms_rad": _num(required=False), "residual_max_rad": _num(required=False),
+                        "dead_time_s": _num(required=False), "rows": Field(Kind.INTEGER, required=False)},
+                       required=False),
+    }, required=False),
     # Fitted by compiler/sim/rigfit.py; the planner and verify refuse a rig without it. Shapes
     # here, values in compiler/sim/cello_geometry.py (hair, stick, strings) and below (T_base_cello).
     "cello": Section({
@@ -474,6 +484,8 @@ class Rig:
     raw: Mapping[str, Any]  # the parsed YAML, for consumers with sections of their own (sim: `cello`)
     score_limits: ScoreLimits
     contact: ContactModel  # the force model of the `contact:` section (its defaults without one)
+    # `controller.speedj_dead_time_ticks`; None: the model's default (SpeedControlModel.of_rig builds the model)
+    speedj_dead_time_ticks: int | None = None
 
     def line(self, s: String) -> StringLine:
         return self.strings[s]
@@ -646,4 +658,5 @@ def rig_from_dict(data: Mapping[str, Any], *, path: str = "<rig>", sha256: str =
         _check_rigid(vec("cello.T_base_cello"), "cello.T_base_cello", path)
     return Rig(path=path, sha256=sha256, name=_get(data, "name"), limits=limits, tool=tool, strings=strings,
                bowing=bowing, rests=rests, crossing=crossing, safe_joints_rad=_ro(safe), raw=data,
-               score_limits=read_score_limits(data), contact=_contact(data, path))
+               score_limits=read_score_limits(data), contact=_contact(data, path),
+               speedj_dead_time_ticks=_get(data, "controller.speedj_dead_time_ticks"))

@@ -111,6 +111,7 @@ class RobotState:
     q: list[float] = field(default_factory=lambda: [0.0] * _JOINTS)
     qd: list[float] = field(default_factory=lambda: [0.0] * _JOINTS)
     target_q: list[float] = field(default_factory=lambda: [0.0] * _JOINTS)
+    target_qd: list[float] = field(default_factory=lambda: [0.0] * _JOINTS)
     tcp_pose: list[float] = field(default_factory=lambda: [0.0] * _JOINTS)
     tcp_speed: list[float] = field(default_factory=lambda: [0.0] * _JOINTS)
     tcp_offset: list[float] = field(default_factory=lambda: [0.0] * _JOINTS)
@@ -142,7 +143,7 @@ OUTPUTS: dict[str, tuple[str, Callable[[RobotState], object]]] = {
     "actual_q": ("VECTOR6D", _vector("q")),
     "actual_qd": ("VECTOR6D", _vector("qd")),
     "target_q": ("VECTOR6D", _vector("target_q")),
-    "target_qd": ("VECTOR6D", _vector("qd")),
+    "target_qd": ("VECTOR6D", _vector("target_qd")),
     "actual_TCP_pose": ("VECTOR6D", _vector("tcp_pose")),
     "actual_TCP_speed": ("VECTOR6D", _vector("tcp_speed")),
     "actual_TCP_force": ("VECTOR6D", _vector("tcp_force")),
@@ -298,7 +299,7 @@ class Emulator:
             if self._engine is not None:
                 raise RobotError("cannot move the arm by hand while a program is running")
             self.state.q, self.state.target_q, self.state.tcp_pose = list(q), list(q), list(pose)
-            self.state.qd = [0.0] * _JOINTS
+            self.state.qd, self.state.target_qd = [0.0] * _JOINTS, [0.0] * _JOINTS
             self.state.tcp_speed = [0.0] * _JOINTS
 
     # --- the clock ------------------------------------------------------------
@@ -402,7 +403,7 @@ class Emulator:
         # Speed scaling < 1 runs the program's frames on only that fraction of controller frames.
         self._scaling_credit += self.state.speed_scaling
         if self._scaling_credit < 1.0:
-            self.state.qd = [0.0] * _JOINTS
+            self.state.qd, self.state.target_qd = [0.0] * _JOINTS, [0.0] * _JOINTS
             self.state.tcp_speed = [0.0] * _JOINTS
             return []
         self._scaling_credit -= 1.0
@@ -417,7 +418,7 @@ class Emulator:
             alive = False
             notices.append((f"internal error running {self._program_name}: {exc!r}", rp.MessageLevel.EXCEPTION))
         s = self.state
-        s.q, s.qd, s.target_q = list(engine.q), list(engine.qd), list(engine.target_q)
+        s.q, s.qd, s.target_q, s.target_qd = list(engine.q), list(engine.qd), list(engine.target_q), list(engine.target_qd)
         s.tcp_pose, s.tcp_speed, s.tcp_offset = list(engine.tcp_pose), list(engine.tcp_speed), list(engine.tcp_offset)
         s.int_registers = [int(v) for v in engine.int_registers]
         s.double_registers = [float(v) for v in engine.double_registers]
@@ -443,7 +444,7 @@ class Emulator:
         self._engine = None
         self._program_name = name
         self.state.runtime_state = RuntimeState.STOPPED
-        self.state.qd = [0.0] * _JOINTS
+        self.state.qd, self.state.target_qd = [0.0] * _JOINTS, [0.0] * _JOINTS
         self.state.tcp_speed = [0.0] * _JOINTS
 
     def broadcast(self, message: str, level: rp.MessageLevel) -> None:

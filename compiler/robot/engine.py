@@ -16,7 +16,7 @@ from compiler.errors import ScriptError
 from compiler.kinematics.ur5e import UR5eModel
 from compiler.rig import Rig, RobotLimits
 from compiler.robot.contact_wrench import ContactWrench
-from compiler.sim.urscript import Controller, parse_program
+from compiler.sim.urscript import Controller, SpeedControlModel, parse_program
 
 CONTROL_PERIOD_S = 0.002
 N_REGISTERS = 48
@@ -29,7 +29,8 @@ class Engine(Protocol):
     q: Sequence[float]  # [rad]
     qd: Sequence[float]  # [rad/s]
     qdd: Sequence[float]  # [rad/s^2]
-    target_q: Sequence[float]  # [rad]
+    target_q: Sequence[float]  # [rad] the controller's target (RTDE target_q); the arm trails it in speed mode
+    target_qd: Sequence[float]  # [rad/s] its speed (RTDE target_qd)
     tcp_pose: Sequence[float]  # base-frame TCP pose [m, rad axis-angle]
     tcp_speed: Sequence[float]  # [m/s, rad/s]
     tcp_offset: Sequence[float]  # active flange->TCP pose (set_tcp) [m, rad]
@@ -72,11 +73,13 @@ class UrscriptEngineFactory:
         self.tcp_offset = tuple(float(v) for v in rig.tool.tcp_pose)
         self._model = UR5eModel.from_rig(rig.tool.tcp_pose, rig.tool.payload_kg, rig.tool.payload_cog_m)
         self._contact = ContactWrench.from_rig(rig)  # None: no cello to press
+        self._speed_model = SpeedControlModel.of_rig(rig)
 
     def load(self, text: str, q_init: Sequence[float]) -> Engine:
         program = parse_program(text, "<port 30002>")
         return Controller(program, kinematics=self._model, q_init=list(q_init), period_s=CONTROL_PERIOD_S,
-                          payload_kg=self._tool.payload_kg, payload_cog_m=self._tool.payload_cog_m)
+                          payload_kg=self._tool.payload_kg, payload_cog_m=self._tool.payload_cog_m,
+                          speed_model=self._speed_model)
 
     def tcp_pose_at(self, q: Sequence[float]) -> tuple[float, ...]:
         return tuple(float(v) for v in self._model.fk(q))

@@ -5,7 +5,9 @@ robot clock) joined with the script's note table; nothing is timed on the PC.
 Program time of a sample is `timestamp - t0`, t0 being the timestamp of the
 program's first sample (see compiler.robot.onsets for the exact definition).
 Columns (compiler.contract.LOG_COLUMNS): the paper's released-dataset fields in
-their order, then TCP_force_x..rz as in the group's real-robot logs, then cellocc's.
+their order, then TCP_force_x..rz as in the group's real-robot logs, then cellocc's,
+then the motion `cellocc rig fit-motion` fits (target_q_0..5, actual_q_0..5,
+target_qd_0..5, actual_qd_0..5).
 """
 from __future__ import annotations
 
@@ -35,6 +37,11 @@ def check_recipe(header: ScriptHeader, path: str) -> None:
                           f"got {header.rtde_frequency_hz:g}", path=path)
 
 
+def missing_motion_fields(header: ScriptHeader) -> list[str]:
+    """The motion fields (contract.MOTION_FIELDS) the header's recipe lacks: their log columns stay empty."""
+    return [f for f in contract.MOTION_FIELDS if f not in header.rtde_fields]
+
+
 @dataclass(frozen=True, slots=True)
 class Sample:
     """One RTDE data package, reduced to what the log and the follower use."""
@@ -49,12 +56,15 @@ class Sample:
     speed_scaling: float
     note_index: int
     event_code: int
+    target_q_rad: tuple[float, ...] | None  # None: not in the recipe (an older script's header)
+    target_qd_rad_s: tuple[float, ...] | None
 
     @classmethod
     def from_values(cls, values: dict[str, object], note_field: str, event_field: str) -> "Sample":
         return cls(values["timestamp"], values["actual_q"], values["actual_qd"], values["actual_TCP_pose"],  # type: ignore[arg-type]
                    values["actual_TCP_force"], values["runtime_state"], values["safety_mode"],  # type: ignore[arg-type]
-                   values["speed_scaling"], values[note_field], values[event_field])  # type: ignore[arg-type]
+                   values["speed_scaling"], values[note_field], values[event_field],  # type: ignore[arg-type]
+                   values.get("target_q"), values.get("target_qd"))  # type: ignore[arg-type]
 
     @property
     def playing(self) -> bool:
@@ -99,6 +109,7 @@ class Labeller:
             number, name, string, bowing, remaining,
             *map(f6, s.tcp_pose), *map(f6, s.q_rad), *map(f6, s.tcp_force), *map(f6, s.qd_rad_s),
             str(s.note_index) if labelled else "", f6(s.speed_scaling),
+            *_joints(s.target_q_rad), *map(f6, s.q_rad), *_joints(s.target_qd_rad_s), *map(f6, s.qd_rad_s),
         ]
 
 
@@ -119,3 +130,7 @@ class CsvLog:
 
 def _f6(v: float) -> str:
     return f"{v:.6f}"
+
+
+def _joints(v: tuple[float, ...] | None) -> list[str]:
+    return [""] * len(contract.JOINT_NAMES) if v is None else [f"{x:.6f}" for x in v]

@@ -25,7 +25,7 @@ from compiler.robot.net import is_loopback
 from compiler.robot.pendant import SftpLogin, copy_to_pendant
 from compiler.robot.recheck import Recheck, recheck_script
 from compiler.robot.rtde_client import DataPackage, RTDEClient
-from compiler.robot.run_log import CsvLog, check_recipe
+from compiler.robot.run_log import CsvLog, check_recipe, missing_motion_fields
 from compiler.robot.script_check import CheckedScript, check_script, describe
 from compiler.robot.secondary import send_program
 
@@ -70,6 +70,11 @@ def upload(args, stdin: TextIO, stdout: TextIO, stderr: TextIO, *,
         raise ScriptError("a script without a cellocc header cannot be followed or logged; add --no-wait", path=path)
     if script.header is not None:
         check_recipe(script.header, path)
+        missing = missing_motion_fields(script.header)
+        if args.log and missing:
+            print(f"warning: {path}: the header's rtde-fields lack {', '.join(missing)}: the log's "
+                  f"{'/'.join(missing)} columns stay empty and `cellocc rig fit-motion` cannot use it "
+                  "(recompile the score)", file=stderr)
     robot = Robot(args.host, args.port, args.rtde_port, args.dashboard_port, args.connect_timeout_s)
     for line in describe(script):
         print(line, file=stdout)

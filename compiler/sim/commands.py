@@ -58,6 +58,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     pc.add_argument("--no-logs", action="store_true", help="fit and check against the taught strokes only")
     pc.add_argument("--report", metavar="PATH", help="write spacing, arc radius and residuals as JSON")
     pc.set_defaults(run=run_rig_check)
+    pf = rsub.add_parser("fit-motion", help="fit the controller model (speedj dead time) to a run logged by "
+                         "`cellocc upload --log`")
+    pf.add_argument("log", help="the run log (CSV with target_q_0..5, actual_q_0..5, target_qd_0..5, actual_qd_0..5)")
+    pf.add_argument("--target", metavar="PATH", help="the rig to refit (default: the shipped reference UR5e rig)")
+    pf.add_argument("-o", "--output", metavar="PATH", help="write the rig with the fitted `controller:` section here "
+                    "(may be the --target file itself)")
+    pf.add_argument("--report", metavar="PATH", help="write the fit as JSON")
+    pf.set_defaults(run=run_rig_fit_motion)
     pr.set_defaults(run=lambda args: _rig_usage(pr))
 
 
@@ -126,6 +134,28 @@ def run_rig_check(args) -> int:
     if getattr(args, "report", None):
         write_atomic(args.report, json.dumps(check.report(), indent=2) + "\n")
     return EXIT_OK if check.ok else EXIT_FAILED
+
+
+def run_rig_fit_motion(args) -> int:
+    from compiler.fsutil import check_writable
+    from compiler.rig import load_rig
+    from compiler.sim.motion_fit import fit_motion, read_motion_log, write_controller_section
+
+    path = _target(args)
+    rig = load_rig(path)
+    for out in (args.output, args.report):  # before the fit, so a typo costs nothing
+        if out:
+            check_writable(out)
+    fit = fit_motion(read_motion_log(args.log), rig.limits.control_period_s)
+    for line in fit.lines():
+        print(line)
+    if args.output:
+        write_controller_section(args.output, path, fit)
+        print(f"cellocc: wrote {args.output}: controller.speedj_dead_time_ticks = {fit.dead_time_ticks}",
+              file=sys.stderr)
+    if args.report:
+        write_atomic(args.report, json.dumps(fit.report(), indent=2) + "\n")
+    return EXIT_OK
 
 
 def run_verify(args) -> int:

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from compiler.backend.header import ScriptHeader
 from compiler.errors import ScriptError
 from compiler.kinematics.ur5e import UR5eModel
-from compiler.sim.urscript import Controller, URScriptRuntimeError, URScriptSyntaxError, parse_program
+from compiler.sim.urscript import Controller, SpeedControlModel, URScriptRuntimeError, URScriptSyntaxError, parse_program
 
 # The replay gives up this long [s] after the program's planned end.
 OVERRUN_ALLOWANCE_S = 60.0
@@ -62,13 +62,14 @@ class Replay:
 
     def __init__(self, text: str, path: str, header: ScriptHeader, model: UR5eModel,
                  q_init_rad: NDArray[np.float64], period_s: float, payload_kg: float,
-                 payload_cog_m: NDArray[np.float64], chunk_samples: int = CHUNK_SAMPLES):
+                 payload_cog_m: NDArray[np.float64], chunk_samples: int = CHUNK_SAMPLES,
+                 speed_model: SpeedControlModel = SpeedControlModel()):
         try:
             prog = parse_program(text, path)
         except URScriptSyntaxError as exc:
             raise ScriptError(exc.detail, path=f"{path}:line {exc.line} col {exc.col}") from None
         self._ctl = Controller(prog, kinematics=model, q_init=q_init_rad, period_s=period_s,
-                               payload_kg=payload_kg, payload_cog_m=payload_cog_m)
+                               payload_kg=payload_kg, payload_cog_m=payload_cog_m, speed_model=speed_model)
         self._path = path
         self._header = header
         self._chunk = int(chunk_samples)

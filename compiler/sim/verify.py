@@ -57,7 +57,7 @@ from compiler.sim.cello_geometry import STRING_NAMES, CelloGeometry
 from compiler.sim.collisions import CollisionChecker, dh_frames
 from compiler.sim.replay import CHUNK_SAMPLES, Replay, Trace
 from compiler.sim.scene import JOINT_NAMES, scene_xml
-from compiler.sim.urscript import URScriptRuntimeError
+from compiler.sim.urscript import SpeedControlModel, URScriptRuntimeError
 from compiler.sounding import sounding_samples
 
 CROSSING_CLEARANCE_M = 0.005
@@ -588,7 +588,8 @@ class Verifier:
     def _replay(self, text: str, path: str, header: ScriptHeader, chunk_samples: int) -> Replay:
         lim = self.rig.limits
         return Replay(text, path, header, self.model, self.rig.safe_joints_rad, lim.control_period_s,
-                      self.rig.tool.payload_kg, self.rig.tool.payload_cog_m, chunk_samples)
+                      self.rig.tool.payload_kg, self.rig.tool.payload_cog_m, chunk_samples,
+                      SpeedControlModel.of_rig(self.rig))
 
     def _measure(self, text: str, header: ScriptHeader, chunks: Iterator[Trace],
                  error: Callable[[], URScriptRuntimeError | None], sinks: Iterable[ChunkSink],

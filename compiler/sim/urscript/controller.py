@@ -41,8 +41,8 @@ MAX_STATEMENTS_PER_TICK = 100_000
 class Controller:
     """Runs `program` on an arm model `kinematics` starting at joints q_init (6,) [rad].
 
-    State after each tick (arrays (6,), read-only): time_s, q, qd, qdd, target_q
-    [rad, rad/s, rad/s²], tcp_pose [m, rad] and tcp_speed [m/s, rad/s] of the
+    State after each tick (arrays (6,), read-only): time_s, q, qd, qdd, target_q, target_qd
+    [rad, rad/s, rad/s², rad, rad/s], tcp_pose [m, rad] and tcp_speed [m/s, rad/s] of the
     active TCP in the base frame; int/double/bool output registers; tcp_offset
     (flange->TCP pose set by set_tcp, initially the model's TCP), payload_kg,
     payload_cog_m (3,); messages [(time_s, text)] from textmsg and popup;
@@ -92,7 +92,7 @@ class Controller:
         self._zero = _frozen(np.zeros(6))
         self.q = _frozen(q0)
         self.target_q = self.q
-        self.qd = self.qdd = self.tcp_speed = self._zero
+        self.qd = self.qdd = self.tcp_speed = self.target_qd = self._zero
         self.tcp_pose = self._pose_of(self.q)
         self._motion: Motion | None = None
         self._motion_tcp_pose: NDArray[np.float64] | None = None  # (n, 6), once step() shows the move
@@ -174,13 +174,14 @@ class Controller:
             self.q = m.q[k]
             self.target_q = m.q[k] if m.target_q is None else m.target_q[k]
             self.qd, self.qdd = m.qd[k], m.qdd[k]
+            self.target_qd = m.qd[k] if m.target_qd is None else m.target_qd[k]
             self.tcp_pose, self.tcp_speed = self._motion_tcp_pose[k], m.tcp_speed[k]
             self.current_move = m.info
             self._k = k + 1
             if self._k == m.n_ticks:
                 self._motion = None
         else:
-            self.qd = self.qdd = self.tcp_speed = self._zero
+            self.qd = self.qdd = self.tcp_speed = self.target_qd = self._zero
             self.current_move = None
             if self._hold_ticks:
                 self._hold_ticks -= 1
@@ -203,12 +204,13 @@ class Controller:
             self.q = m.q[-1]
             self.target_q = m.q[-1] if m.target_q is None else m.target_q[-1]
             self.qd, self.qdd = m.qd[-1], m.qdd[-1]
+            self.target_qd = m.qd[-1] if m.target_qd is None else m.target_qd[-1]
             self.tcp_pose, self.tcp_speed = self._poses_of(m.q[-1:])[0], m.tcp_speed[-1]
             self.current_move = m.info
             self._motion = None
         else:
             n = max(1, self._hold_ticks)
-            self.qd = self.qdd = self.tcp_speed = self._zero
+            self.qd = self.qdd = self.tcp_speed = self.target_qd = self._zero
             self.current_move = None
             still = np.broadcast_to(self.q, (n, 6))
             zero = np.broadcast_to(self._zero, (n, 6))

@@ -83,9 +83,10 @@ class Motion(Wait):
     tcp_speed: NDArray[np.float64]
     stop: LimitStop | None = None  # the move was cut short at a joint limit
     target_q: NDArray[np.float64] | None = None  # (n, 6) the controller's target where it differs from q (speedj)
+    target_qd: NDArray[np.float64] | None = None  # (n, 6) its speed [rad/s], with target_q
 
     def __post_init__(self) -> None:
-        for a in (self.q, self.qd, self.qdd, self.tcp_speed, self.target_q):
+        for a in (self.q, self.qd, self.qdd, self.tcp_speed, self.target_q, self.target_qd):
             if a is not None:
                 a.flags.writeable = False
 
@@ -138,7 +139,7 @@ def _cut_at_joint_limits(kin: Kinematics, m: Motion, q_end: NDArray[np.float64] 
                      f"{what}: joint {j} at {value:.4f} rad is outside its limits [{lo[j]:.4f}, {hi[j]:.4f}]")
     k = min(k, m.n_ticks)
     return Motion(m.info, m.q[:k], m.qd[:k], m.qdd[:k], m.tcp_speed[:k], stop,
-                  None if m.target_q is None else m.target_q[:k])
+                  None if m.target_q is None else m.target_q[:k], None if m.target_qd is None else m.target_qd[:k])
 
 
 def plan_movej(
@@ -216,7 +217,7 @@ def plan_speedj(kin: Kinematics, C: NDArray[np.float64], frames: "Frames", qd_cm
     q, qd = frames.q, frames.qd
     T = kin.fk_batch(np.concatenate([q - DIFF_STEP_S * qd, q + DIFF_STEP_S * qd])) @ C
     speed = tcp_twist(T[:len(q)], T[len(q):], DIFF_STEP_S)
-    m = Motion(info, q, qd, frames.qdd, speed, None, frames.target_q)
+    m = Motion(info, q, qd, frames.qdd, speed, None, frames.target_q, frames.target_qd)
     return _cut_at_joint_limits(kin, m, None, "speedj")
 
 

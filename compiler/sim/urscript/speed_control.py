@@ -11,9 +11,13 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from compiler.rig import Rig
 
 # A speed below this [rad/s] on every joint is rest: a move or sleep may follow.
 REST_SPEED_RAD_S = 1e-6
@@ -43,6 +47,12 @@ class SpeedControlModel:
         if not (0.0 < self.speed_scaling <= 1.0):
             raise ValueError(f"speed_scaling must be in (0, 1], got {self.speed_scaling!r}")
 
+    @classmethod
+    def of_rig(cls, rig: "Rig") -> "SpeedControlModel":
+        """The model of the rig's `controller:` section (an absent key: the default above). Speed scaling
+        is the run's (the pendant's slider), never the rig's."""
+        return cls() if rig.speedj_dead_time_ticks is None else cls(dead_time_ticks=rig.speedj_dead_time_ticks)
+
 
 @dataclass(slots=True)
 class SpeedState:
@@ -66,12 +76,13 @@ class SpeedState:
 @dataclass(frozen=True, slots=True)
 class Frames:
     """n frames of speed mode, each array (n, 6): the arm's q, qd, qdd (after the dead time) and the
-    controller's target_q."""
+    controller's target_q, target_qd (RTDE's fields of those names; qd per real second)."""
 
     q: NDArray[np.float64]
     qd: NDArray[np.float64]
     qdd: NDArray[np.float64]
     target_q: NDArray[np.float64]
+    target_qd: NDArray[np.float64]
 
 
 def speedj_frames(state: SpeedState, model: SpeedControlModel, qd_cmd: NDArray[np.float64], a: float,
@@ -84,7 +95,7 @@ def speedj_frames(state: SpeedState, model: SpeedControlModel, qd_cmd: NDArray[n
         lead = float(np.abs(qd_cmd - state.v_rad_s).max())
         t_s = max(lead / a, h)
     n = max(1, math.ceil(t_s / h - 1e-9))
-    out_q, out_qd, out_qdd, out_tq = (np.empty((n, 6)) for _ in range(4))
+    out_q, out_qd, out_qdd, out_tq, out_tqd = (np.empty((n, 6)) for _ in range(5))
     remaining = t_s
     for k in range(n):
         hk = min(h, remaining) if k < n - 1 else remaining
@@ -105,5 +116,5 @@ def speedj_frames(state: SpeedState, model: SpeedControlModel, qd_cmd: NDArray[n
         f = hk / period_s
         state.pending.append((state.q_rad, f * v1, f * (v1 - v0) / period_s))
         q, qd, qdd = state.pending.popleft()
-        out_q[k], out_qd[k], out_qdd[k], out_tq[k] = q, qd, qdd, state.q_rad
-    return Frames(out_q, out_qd, out_qdd, out_tq)
+        out_q[k], out_qd[k], out_qdd[k], out_tq[k], out_tqd[k] = q, qd, qdd, state.q_rad, f * v1
+    return Frames(out_q, out_qd, out_qdd, out_tq, out_tqd)

@@ -1,0 +1,2 @@
+"""The robot tests' in-process `cellocc ARGV` runner."""
+from robot.conftest import run  # noqa: F401  (a fixture)
