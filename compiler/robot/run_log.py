@@ -56,8 +56,8 @@ class Sample:
     speed_scaling: float
     note_index: int
     event_code: int
-    target_q_rad: tuple[float, ...] | None  # None: not in the recipe (an older script's header)
-    target_qd_rad_s: tuple[float, ...] | None
+    target_q_rad: tuple[float, ...] | None = None  # None: not in the recipe (an older script's header)
+    target_qd_rad_s: tuple[float, ...] | None = None
 
     @classmethod
     def from_values(cls, values: dict[str, object], note_field: str, event_field: str) -> "Sample":

@@ -34,6 +34,9 @@ MAX_DEAD_TIME_S = 0.1  # the delays tried: 50 ticks, beyond any servo lag worth 
 MOVING_RAD_S = 1e-3  # a row whose target moves faster on some joint [rad/s] is fitted
 MIN_MOVING_ROWS = 50
 MAX_LAG_S = 0.05
+LAG_FIT_MAX_ROWS = 60_000  # the lag fit's rows (2 min at 500 Hz): a diagnostic, kept cheap on long logs
+# The log's 6 decimals: below this rms [rad] a residual is rounding, and a better lag fit means nothing.
+LOG_ROUNDING_RMS_RAD = 5e-6
 HOW_TO_LOG = "log a run with `cellocc upload SCRIPT --log run.csv` (a script compiled by this cellocc)"
 _J = len(contract.JOINT_NAMES)
 
@@ -171,7 +174,7 @@ class MotionFit:
                f"actual_qd against target_qd delayed alike: rms {self.qd_residual_rms_rad_s * ms:.4f} mrad/s"]
         if self.speed_scaling_min is not None and self.speed_scaling_min < 1.0:
             out.append(f"speed scaling dropped to {self.speed_scaling_min:.2f} in this run")
-        if self.lag_residual_rms_rad < 0.5 * self.residual_rms_rad:
+        if self.residual_rms_rad > LOG_ROUNDING_RMS_RAD and self.lag_residual_rms_rad < 0.5 * self.residual_rms_rad:
             out.append("warning: a first-order lag explains the log at least twice as well as the dead time "
                        "alone: the model lacks it (docs/continuous_motion.md)")
         return out
@@ -237,35 +240,60 @@ def _residual_pair(log: MotionLog, rows: NDArray[np.bool_], j: int):
     return act[ok] - a[ok], a[ok] - b[ok]
 
 
+def _first_order(x: NDArray[np.float64], lag_s: float, period_s: float) -> NDArray[np.float64]:
+    """x (n, 6) through a first-order lag, at rest on x[0] before: y_k = y_k-1 + a (x_k - y_k-1),
+    a = 1 - exp(-period / lag), as an FFT convolution with the exponential kernel (cut below 1e-12)."""
+    a = 1.0 - math.exp(-period_s / lag_s) if lag_s > 0 else 1.0
+    if a >= 1.0 - 1e-12:  # shorter than a row's 1e-12: no lag
+        return x
+    taps = min(len(x), int(math.ceil(math.log(1e-12) / math.log(1.0 - a))) + 1)
+    h = a * (1.0 - a) ** np.arange(taps)
+    pad = np.vstack([np.repeat(x[:1], taps, axis=0), x])
+    nfft = 1 << int(len(pad) + taps - 1).bit_length()
+    y = np.fft.irfft(np.fft.rfft(pad, nfft, axis=0) * np.fft.rfft(h, nfft)[:, None], nfft, axis=0)
+    return y[taps:len(pad)]
+
+
+def _golden_min(f, lo: float, hi: float, tol: float) -> tuple[float, float]:
+    """The minimum (x, f(x)) of a unimodal f on [lo, hi], within tol; the ends are tried too."""
+    g = (math.sqrt(5) - 1) / 2
+    a, b = lo, hi
+    c, d = b - g * (b - a), a + g * (b - a)
+    fc, fd = f(c), f(d)
+    while b - a > tol:
+        if fc < fd:
+            b, d, fd = d, c, fc
+            c = b - g * (b - a)
+            fc = f(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + g * (b - a)
+            fd = f(d)
+    return min(((lo, f(lo)), (c, fc), (d, fd), (hi, f(hi))), key=lambda t: t[1])
+
+
 def _lag_fit(log: MotionLog, rows: NDArray[np.bool_], shift: float) -> tuple[float, float, float]:
-    """A delay of whole rows followed by a first-order lag, least squares: (lag [s], delay [s], rms [rad])."""
-    from scipy.optimize import minimize_scalar
-    from scipy.signal import lfilter
-
+    """A delay of whole rows followed by a first-order lag, least squares over the fitted rows of the
+    first LAG_FIT_MAX_ROWS: (lag [s], delay [s], rms [rad])."""
     p = log.period_s
-    idx = np.arange(len(log.target_q))
-    have = np.isfinite(log.target_q).all(axis=1)
-    target = np.stack([np.interp(idx, idx[have], log.target_q[have, j]) for j in range(_J)], axis=1)
-
-    def lagged(d: int, lag_s: float) -> NDArray[np.float64]:
-        x = _shifted(target, d)
-        x[:d] = target[0]
-        if lag_s <= 0:
-            return x
-        a = 1.0 - math.exp(-p / lag_s)
-        y, _ = lfilter([a], [1.0, a - 1.0], x, axis=0, zi=((1.0 - a) * x[:1]))
-        return y
+    n = min(len(log.target_q), LAG_FIT_MAX_ROWS)
+    rows = rows[:n]
+    idx = np.arange(n)
+    have = np.isfinite(log.target_q[:n]).all(axis=1)
+    target = np.stack([np.interp(idx, idx[have], log.target_q[:n][have, j]) for j in range(_J)], axis=1)
+    actual = log.actual_q[:n][rows]
 
     def mse(d: int, lag_s: float) -> float:
-        r = log.actual_q[rows] - lagged(d, lag_s)[rows]
-        return _mse(r)
+        x = _shifted(target, d)
+        x[:d] = target[0]
+        return _mse(actual - _first_order(x, lag_s, p)[rows])
 
-    best = (0.0, float(round(shift)), mse(int(round(shift)), 0.0))
-    for d in range(max(0, int(round(shift)) - 8), int(round(shift)) + 1):
-        res = minimize_scalar(lambda lag: mse(d, lag), bounds=(0.0, MAX_LAG_S), method="bounded",
-                              options={"xatol": 1e-5})
-        if res.fun < best[2]:
-            best = (float(res.x), float(d), float(res.fun))
+    d0 = int(round(shift))
+    best = (0.0, float(d0), mse(d0, 0.0))
+    for d in range(max(0, d0 - 8), d0 + 1):
+        lag, m = _golden_min(lambda lag_s: mse(d, lag_s), 0.0, MAX_LAG_S, 1e-5)
+        if m < best[2]:
+            best = (lag, float(d), m)
     lag_s, d, m = best
     return lag_s, d * p, math.sqrt(m)
 

@@ -73,7 +73,7 @@ def test_the_dead_time_of_the_emulator_is_recovered_from_its_log(run, tmp_path, 
     assert fit.lag_s < 1e-4 and fit.ramp_residual_rms_rad < 2e-6 and fit.qd_residual_rms_rad_s < 2e-5
     assert fit.fitted_rows > 1000
     if ticks != SpeedControlModel().dead_time_ticks:  # the default explains it worse, by far
-        assert fit.default_residual_rms_rad > 100 * fit.residual_rms_rad
+        assert fit.default_residual_rms_rad > max(1e-4, 100 * fit.residual_rms_rad)
 
 
 def test_a_refit_replaces_the_section_and_keeps_the_rest(run, tmp_path, spline_script):
@@ -165,3 +165,21 @@ def test_the_fit_tracks_a_lag_the_model_lacks():
     assert fit.lag_s == pytest.approx(0.010, rel=0.05) and fit.lag_delay_s == pytest.approx(0.006, abs=1e-9)
     assert fit.lag_residual_rms_rad < 1e-3 * fit.residual_rms_rad
     assert any("lacks it" in line for line in fit.lines())
+
+
+def test_a_log_row_carries_the_motion_under_rtde_names():
+    from compiler.backend.header import parse_header
+    from compiler.robot.run_log import Labeller, Sample
+
+    from robot.handmade import handmade_script
+
+    labeller = Labeller(parse_header(handmade_script([("D", 0.3)])))
+    q, qd, tq, tqd = (0.1,) * 6, (0.2,) * 6, (0.3,) * 6, (0.4,) * 6
+    with_target = Sample(10.0, q, qd, (0.0,) * 6, (0.0,) * 6, 2, 1, 1.0, 0, 3, tq, tqd)
+    row = dict(zip(contract.LOG_COLUMNS, labeller.row(with_target, 9.0, 9.5)))
+    for field, v in (("target_q", "0.3"), ("actual_q", "0.1"), ("target_qd", "0.4"), ("actual_qd", "0.2")):
+        assert [row[f"{field}_{j}"] for j in range(6)] == [v + "00000"] * 6
+    assert row["q_base"] == row["actual_q_0"] and row["qd_wrist3"] == row["actual_qd_5"]
+    old = dict(zip(contract.LOG_COLUMNS, labeller.row(Sample(10.0, q, qd, (0.0,) * 6, (0.0,) * 6, 2, 1, 1.0, 0, 3),
+                                                       9.0, 9.5)))
+    assert all(old[f"target_q{d}_{j}"] == "" for d in ("", "d") for j in range(6)) and old["actual_q_0"] == "0.100000"
