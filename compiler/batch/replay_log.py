@@ -25,7 +25,7 @@ from compiler.backend.header import ScriptHeader
 from compiler.errors import ScriptError
 from compiler.kinematics.pose import matrix_to_pose
 from compiler.kinematics.ur5e import UR5eModel
-from compiler.robot.run_log import RUNTIME_PLAYING, SAFETY_NORMAL, CsvLog, Labeller, Sample
+from compiler.robot.run_log import RUNTIME_PLAYING, SAFETY_NORMAL, CsvLog, Labeller, Sample, missing_motion_fields
 from compiler.sim.replay import Trace
 
 # actual_TCP_force (n, 6) [N, N m] of TCP poses (n, 6) [m, rad], 2 ms apart
@@ -60,6 +60,7 @@ class ReplayLog:
             raise ScriptError(f"rtde-frequency-hz {header.rtde_frequency_hz:g} is not the control rate "
                               f"{1.0 / period_s:g} Hz divided by a whole number: the log cannot be sampled at it")
         self.labeller = Labeller(header)
+        self.unlogged = frozenset(missing_motion_fields(header))
         self.log = CsvLog(stream)
         self.t0_s = period_s  # the program's first sample
         self.model = model
@@ -78,9 +79,14 @@ class ReplayLog:
         forces = (self.wrench(P) if self.wrench is not None else np.zeros((len(idx), 6))).tolist()
         poses = P.tolist()
         q, qd = tr.q_rad[idx].tolist(), tr.qd_rad_s[idx].tolist()
+        # the target columns as upload logs them: empty where the header's recipe lacks the field
+        tq = None if tr.target_q_rad is None or "target_q" in self.unlogged else tr.target_q_rad[idx].tolist()
+        tqd = None if tr.target_qd_rad_s is None or "target_qd" in self.unlogged else tr.target_qd_rad_s[idx].tolist()
         t, note, event = tr.time_s[idx].tolist(), tr.note_index[idx].tolist(), tr.event[idx].tolist()
         row = self.labeller.row
         self.log.write([
             row(Sample(t[i], tuple(q[i]), tuple(qd[i]), tuple(poses[i]), tuple(forces[i]), RUNTIME_PLAYING,
-                       SAFETY_NORMAL, 1.0, int(note[i]), int(event[i])), self.t0_s, self.t0_s)
+                       SAFETY_NORMAL, 1.0, int(note[i]), int(event[i]),
+                       None if tq is None else tuple(tq[i]), None if tqd is None else tuple(tqd[i])),
+                self.t0_s, self.t0_s)
             for i in range(len(idx))])

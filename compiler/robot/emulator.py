@@ -418,7 +418,8 @@ class Emulator:
             alive = False
             notices.append((f"internal error running {self._program_name}: {exc!r}", rp.MessageLevel.EXCEPTION))
         s = self.state
-        s.q, s.qd, s.target_q, s.target_qd = list(engine.q), list(engine.qd), list(engine.target_q), list(engine.target_qd)
+        s.q, s.qd = list(engine.q), list(engine.qd)
+        s.target_q, s.target_qd = list(engine.target_q), list(engine.target_qd)
         s.tcp_pose, s.tcp_speed, s.tcp_offset = list(engine.tcp_pose), list(engine.tcp_speed), list(engine.tcp_offset)
         s.int_registers = [int(v) for v in engine.int_registers]
         s.double_registers = [float(v) for v in engine.double_registers]

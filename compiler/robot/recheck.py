@@ -57,8 +57,8 @@ def recheck_script(script: CheckedScript, rig: Rig, path: str, q_start_rad: Sequ
     model = UR5eModel.from_rig(rig.tool.tcp_pose, rig.tool.payload_kg, rig.tool.payload_cog_m)
     q0 = rig.safe_joints_rad if q_start_rad is None else np.asarray(q_start_rad, dtype=float)
     ctl = Controller(parse_program(script.text, path), kinematics=model, q_init=q0,
-                     period_s=lim.control_period_s, payload_kg=rig.tool.payload_kg, payload_cog_m=rig.tool.payload_cog_m,
-                     speed_model=SpeedControlModel.of_rig(rig))
+                     period_s=lim.control_period_s, payload_kg=rig.tool.payload_kg,
+                     payload_cog_m=rig.tool.payload_cog_m, speed_model=SpeedControlModel.of_rig(rig))
     if header is not None:
         planned_s = float(header.fields.get("program-duration-s", header.program_start_s + header.duration_s))
         max_s = planned_s + OVERRUN_ALLOWANCE_S

@@ -340,7 +340,8 @@ _CELLO_HEAD = "# --- fitted geometry"
 def controller_section(fit: MotionFit) -> dict[str, Any]:
     return {"speedj_dead_time_ticks": fit.dead_time_ticks,
             "fitted_by": f"cellocc rig fit-motion {fit.log}",
-            "fit": {"residual_rms_rad": round(fit.residual_rms_rad, 9), "residual_max_rad": round(fit.residual_max_rad, 9),
+            "fit": {"residual_rms_rad": round(fit.residual_rms_rad, 9),
+                    "residual_max_rad": round(fit.residual_max_rad, 9),
                     "dead_time_s": round(fit.dead_time_s, 6), "rows": fit.fitted_rows}}
 
 

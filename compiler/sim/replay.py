@@ -19,7 +19,8 @@ from numpy.typing import NDArray
 from compiler.backend.header import ScriptHeader
 from compiler.errors import ScriptError
 from compiler.kinematics.ur5e import UR5eModel
-from compiler.sim.urscript import Controller, SpeedControlModel, URScriptRuntimeError, URScriptSyntaxError, parse_program
+from compiler.sim.urscript import (Controller, SpeedControlModel, URScriptRuntimeError, URScriptSyntaxError,
+                                   parse_program)
 
 # The replay gives up this long [s] after the program's planned end.
 OVERRUN_ALLOWANCE_S = 60.0
@@ -47,6 +48,9 @@ class Trace:
     note_index: NDArray[np.int64]
     event: NDArray[np.int64]
     error: URScriptRuntimeError | None = None
+    # the controller's target and its speed (n, 6) (RTDE target_q, target_qd); None: not recorded
+    target_q_rad: NDArray[np.float64] | None = None
+    target_qd_rad_s: NDArray[np.float64] | None = None
 
     @property
     def n(self) -> int:
@@ -97,7 +101,8 @@ class Replay:
             while i < block.n:  # a long wait or move spans chunks
                 take = min(block.n - i, self._chunk - buffered)
                 sl = slice(i, i + take)
-                parts.append((block.q[sl], block.qd[sl], block.qdd[sl], block.tcp_speed[sl], note, event, take))
+                parts.append((block.q[sl], block.qd[sl], block.qdd[sl], block.tcp_speed[sl], note, event, take,
+                              block.target_q[sl], block.target_qd[sl]))
                 buffered += take
                 i += take
                 if buffered == self._chunk:
@@ -113,10 +118,11 @@ class Replay:
         k0 = self.samples
         n = sum(p[6] for p in parts)
         self.samples += n
-        q, qd, qdd, tw = (np.concatenate([p[j] for p in parts]) for j in range(4))
+        q, qd, qdd, tw, tq, tqd = (np.concatenate([p[j] for p in parts]) for j in (0, 1, 2, 3, 7, 8))
         note = np.repeat(np.array([p[4] for p in parts], dtype=np.int64), [p[6] for p in parts])
         event = np.repeat(np.array([p[5] for p in parts], dtype=np.int64), [p[6] for p in parts])
-        return Trace(self.period_s, k0, np.arange(k0 + 1, k0 + n + 1) * self.period_s, q, qd, qdd, tw, note, event)
+        return Trace(self.period_s, k0, np.arange(k0 + 1, k0 + n + 1) * self.period_s, q, qd, qdd, tw, note, event,
+                     target_q_rad=tq, target_qd_rad_s=tqd)
 
 
 def replay(text: str, path: str, header: ScriptHeader, model: UR5eModel, q_init_rad: NDArray[np.float64],
@@ -127,4 +133,5 @@ def replay(text: str, path: str, header: ScriptHeader, model: UR5eModel, q_init_
     chunks = list(run.chunks())
     cat = [np.concatenate([getattr(c, f) for c in chunks]) for f in
            ("time_s", "q_rad", "qd_rad_s", "qdd_rad_s2", "tcp_speed", "note_index", "event")]
-    return Trace(period_s, 0, *cat, error=run.error)
+    tq, tqd = (np.concatenate([getattr(c, f) for c in chunks]) for f in ("target_q_rad", "target_qd_rad_s"))
+    return Trace(period_s, 0, *cat, error=run.error, target_q_rad=tq, target_qd_rad_s=tqd)

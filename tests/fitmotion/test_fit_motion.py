@@ -183,3 +183,53 @@ def test_a_log_row_carries_the_motion_under_rtde_names():
     old = dict(zip(contract.LOG_COLUMNS, labeller.row(Sample(10.0, q, qd, (0.0,) * 6, (0.0,) * 6, 2, 1, 1.0, 0, 3),
                                                        9.0, 9.5)))
     assert all(old[f"target_q{d}_{j}"] == "" for d in ("", "d") for j in range(6)) and old["actual_q_0"] == "0.100000"
+
+
+def test_the_recipe_and_the_emulator_carry_the_motion_fields():
+    from compiler.robot.emulator import OUTPUTS
+
+    assert set(contract.MOTION_FIELDS) <= set(contract.RTDE_FIELDS)
+    assert set(contract.RTDE_FIELDS) <= set(OUTPUTS)
+
+
+def test_verify_replays_with_the_rigs_dead_time(tmp_path, spline_script):
+    """verify's replay (as batch logs it) of the spline on a rig with 4 ticks fits back to 4; the emulator's
+    engine takes the rig's model too."""
+    from compiler.backend.header import parse_header
+    from compiler.batch.replay_log import ReplayLog
+    from compiler.robot.engine import UrscriptEngineFactory
+    from compiler.sim.verify import Verifier
+
+    rig = load_rig(_rig_with_dead_time(tmp_path, 4))
+    text = spline_script.read_text()
+    assert UrscriptEngineFactory(rig).load(text, rig.safe_joints_rad).speed_model.dead_time_ticks == 4
+    verifier = Verifier(rig.raw, rig.path)
+    log = tmp_path / "replay.csv"
+    with open(log, "w", newline="") as f:
+        sink = ReplayLog(parse_header(text), 0.002, f, UR5eModel.from_rig(rig.tool.tcp_pose, rig.tool.payload_kg,
+                                                                          rig.tool.payload_cog_m))
+        verifier.verify(text, str(spline_script), [sink])
+    fit = fit_motion(read_motion_log(log), 0.002)
+    assert fit.dead_time_ticks == 4 and fit.residual_rms_rad < 2e-6
+
+
+def test_an_older_scripts_log_warns_and_is_refused_by_the_fit(run, tmp_path):
+    """A header whose recipe predates target_qd: upload warns, logs the column empty; the fit names it."""
+    from compiler.backend.header import seal
+
+    from robot.handmade import handmade_script
+
+    new = ",".join(contract.RTDE_FIELDS)
+    old = ",".join(f for f in contract.RTDE_FIELDS if f != "target_qd")
+    script = tmp_path / "old.script"
+    script.write_text(seal(handmade_script([("D", 0.3), ("A", 0.4)]).replace(new, old)))
+    log = tmp_path / "old.csv"
+    with spawn_emulator("--speed", "20") as ep:
+        rc, out, err = run(ep.upload_args(script, "--log", str(log)))
+    assert rc == 0, err
+    assert "lack target_qd: the log's target_qd columns stay empty" in err
+    with open(log, newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert all(r["target_qd_0"] == "" for r in rows) and rows[-1]["target_q_0"] != ""
+    rc, out, err = run(["rig", "fit-motion", str(log)])
+    assert rc == 2 and err.count("\n") == 1 and "target_qd_0..5 columns are empty" in err

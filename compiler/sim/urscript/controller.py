@@ -200,7 +200,9 @@ class Controller:
         m = self._motion
         if m is not None:
             k0, n = self._k, m.n_ticks - self._k
-            block = Block(n, m.q[k0:], m.qd[k0:], m.qdd[k0:], m.tcp_speed[k0:])
+            block = Block(n, m.q[k0:], m.qd[k0:], m.qdd[k0:], m.tcp_speed[k0:],
+                          (m.q if m.target_q is None else m.target_q)[k0:],
+                          (m.qd if m.target_qd is None else m.target_qd)[k0:])
             self.q = m.q[-1]
             self.target_q = m.q[-1] if m.target_q is None else m.target_q[-1]
             self.qd, self.qdd = m.qd[-1], m.qdd[-1]
@@ -214,7 +216,7 @@ class Controller:
             self.current_move = None
             still = np.broadcast_to(self.q, (n, 6))
             zero = np.broadcast_to(self._zero, (n, 6))
-            block = Block(n, still, zero, zero, zero)
+            block = Block(n, still, zero, zero, zero, still, zero)
             self._hold_ticks = 0
         self._tick += n
         self.time_s = self._tick * self.period_s
@@ -253,13 +255,15 @@ class Controller:
 
 @dataclass(frozen=True, slots=True)
 class Block:
-    """n ticks of a move or wait: q, qd, qdd, tcp_speed (n, 6) after each tick's frame."""
+    """n ticks of a move or wait: q, qd, qdd, tcp_speed, target_q, target_qd (n, 6) after each tick's frame."""
 
     n: int
     q: NDArray[np.float64]
     qd: NDArray[np.float64]
     qdd: NDArray[np.float64]
     tcp_speed: NDArray[np.float64]
+    target_q: NDArray[np.float64]
+    target_qd: NDArray[np.float64]
 
 
 def _frozen(a: NDArray[np.float64]) -> NDArray[np.float64]:

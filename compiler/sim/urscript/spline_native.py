@@ -89,7 +89,8 @@ class SplineNative:
         def flush() -> Generator:
             if not frames:
                 return
-            joined = Frames(*(np.concatenate([getattr(f, k) for f in frames]) for k in ("q", "qd", "qdd", "target_q", "target_qd")))
+            joined = Frames(*(np.concatenate([getattr(f, k) for f in frames])
+                              for k in ("q", "qd", "qdd", "target_q", "target_qd")))
             motion = plan_speedj(ctl.kinematics, ctl.tcp_correction, joined, cmds[-1], len(frames) * dt,
                                  ctl.frame_start_s, line)
             frames.clear()
