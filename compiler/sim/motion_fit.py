@@ -124,6 +124,9 @@ def _on_grid(path: str, data: NDArray[np.float64], speed_scaling_min: float | No
     if np.any(np.diff(k) < 1) or np.abs((t - t[0]) / period - k).max() > 0.25:
         raise LogError(f"{TIME_COLUMN} is not on a steady grid (median step {period * 1e3:.3f} ms)", path=path)
     n = int(k[-1]) + 1
+    if n > 2 * len(data):
+        raise LogError(f"more than half the rows are missing ({len(data)} of {n} at {period * 1e3:.3f} ms): "
+                       "too many dropped packages to fit", path=path)
     grid = np.full((n, data.shape[1] - 1), np.nan)
     grid[k] = data[:, 1:]
     parts = [grid[:, i * _J:(i + 1) * _J] for i in range(4)]

@@ -233,3 +233,12 @@ def test_an_older_scripts_log_warns_and_is_refused_by_the_fit(run, tmp_path):
     assert all(r["target_qd_0"] == "" for r in rows) and rows[-1]["target_q_0"] != ""
     rc, out, err = run(["rig", "fit-motion", str(log)])
     assert rc == 2 and err.count("\n") == 1 and "target_qd_0..5 columns are empty" in err
+
+
+def test_a_script_cut_after_an_open_call_is_a_syntax_error():
+    """The header grew by `target_qd`, and tests/sim's 9,000-character cut then ends in `sleep(`: the
+    parser read past its last token (an IndexError, verify's exit 3) instead of naming the place."""
+    from compiler.sim.urscript import URScriptSyntaxError, parse_program
+
+    with pytest.raises(URScriptSyntaxError, match="end of file"):
+        parse_program("def p():\n  sleep(", "cut.script")

@@ -435,7 +435,7 @@ class _Parser:
         if not self.at_op(")"):
             while True:
                 t = toks[self.i]
-                nxt = toks[self.i + 1]
+                nxt = toks[self.i + 1] if self.i + 1 < len(toks) else t  # t is EOF: the operand says so
                 if t.kind is Tok.NAME and nxt.kind is Tok.OP and nxt.text == "=":
                     self.i += 2
                     if any(k == t.text for k, _ in kwargs):
