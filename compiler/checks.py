@@ -16,7 +16,7 @@ import numpy as np
 
 from compiler.errors import KinematicsError, TimingError, Where
 from compiler.ir.common import String
-from compiler.ir.motion import Mark, MotionProgram, Move, MoveKind
+from compiler.ir.motion import Mark, MotionProgram, Move, MoveKind, Trajectory
 from compiler.ir.performance import Performance
 from compiler.kinematics.pose import interpolate_frames, pose_to_matrix
 from compiler.motion_model import MoveProfile, move_profile, move_profiles, movel_distance, stack_profiles
@@ -195,6 +195,9 @@ def _starts(prog: MotionProgram, pl: Planner) -> dict[int, tuple[np.ndarray, np.
             out[i] = (q, pose)
             q = ins.q_target_rad
             pose = ins.pose_target if ins.pose_target is not None else pl.model.fk(q)
+        elif isinstance(ins, Trajectory):  # the moves after it start where it ends
+            q = ins.q_rad[-1]
+            pose = pl.model.fk(q)
     return out
 
 
@@ -327,7 +330,7 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig) 
         peak_qd = np.maximum(peak_qd, qd_m)
         peak_qdd = np.maximum(peak_qdd, qdd_m)
         peak_tcp = max(peak_tcp, tcp)
-    clearances = [c for c in (pl.checked(t).min_clearance_m for t in perf.transitions) if c is not None]
+    clearances = [c for c in (pl.checked(t).min_clearance_m for t in perf.lifts) if c is not None]
     body = check_collisions(prog, perf, pl, starts)
     # a flip anywhere raised above: a script that is written has none
     return MotionCheck(float(peak_qd.max()), float(peak_qdd.max()), peak_tcp, 0,
@@ -342,13 +345,13 @@ def check_collisions(prog: MotionProgram, perf: Performance, pl: Planner, starts
     Each transition's moves were measured, and re-planned where too near, by the planner
     (Planner.body_clearance); every other move (approach, seat, strokes, rest lifts, lift off,
     retreat) is measured here along its path, all in one batch."""
-    for t in perf.transitions:
+    for t in perf.lifts:
         try:
             pl.body_clearance(t)
         except KinematicsError as exc:
             raise KinematicsError(exc.message, path=perf.score.source_path,
                                   where=_where(perf, t.before_note)) from None
-    closest = min((pl.body_clearance(t).min_m for t in perf.transitions), default=np.inf)
+    closest = min((pl.body_clearance(t).min_m for t in perf.lifts), default=np.inf)
     note, others = -1, []
     for i, ins in enumerate(prog.instrs):
         if isinstance(ins, Mark):

@@ -8,3 +8,10 @@ PROFILES = ("default", "paper")
 PASS_NAMES = ("frontend", "strings", "bowing", "strokes", "crossings", "timing", "lowering")
 TIMING_POLICIES = ("recover", "strict")
 CHORD_CHOICES = ("error", "top", "bottom")
+# --motion: legato = one continuous trajectory per phrase (compiler/legato); moves = rest-to-rest
+# movej/movel (the paper's robot). The default is here alone, so that it is flipped in one place.
+MOTION_CHOICES = ("legato", "moves")
+DEFAULT_MOTION = "moves"
+# --crossings: roll = adjacent strings in contact where the motion allows it; lift = always lifted.
+CROSSING_CHOICES = ("roll", "lift")
+DEFAULT_CROSSINGS = "roll"

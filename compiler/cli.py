@@ -14,7 +14,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from compiler import __version__
-from compiler.choices import CHORD_CHOICES, PASS_NAMES, PROFILES, TIMING_POLICIES
+from compiler.choices import (CHORD_CHOICES, CROSSING_CHOICES, DEFAULT_CROSSINGS, DEFAULT_MOTION, MOTION_CHOICES,
+                              PASS_NAMES, PROFILES, TIMING_POLICIES)
 from compiler.errors import CelloccError, Level, bounded_line, sanitise_line, summarise_repeats
 from compiler.fsutil import check_writable, write_atomic, write_atomic_many
 
@@ -56,6 +57,10 @@ def _add_compile_options(p: argparse.ArgumentParser) -> None:
                    help="recover: late onsets are caught up within the next notes; strict: refuse")
     p.add_argument("--tempo-scale", type=float, default=1.0, metavar="F",
                    help="play at F times the written tempo (0.8 = 80 %%), steady throughout")
+    p.add_argument("--motion", choices=MOTION_CHOICES, default=DEFAULT_MOTION,
+                   help=f"legato: one continuous motion per phrase; moves: rest-to-rest moves (default: {DEFAULT_MOTION})")
+    p.add_argument("--crossings", choices=CROSSING_CHOICES, default=DEFAULT_CROSSINGS,
+                   help="roll: adjacent strings in contact where the motion can (--motion legato); lift: always lift")
     p.add_argument("--dump-ir-after", choices=PASS_NAMES, metavar="PASS",
                    help=f"print the IR after a pass: {', '.join(PASS_NAMES)}")
     p.add_argument("--refuse-large", action="store_true", help="refuse programs too large for the controller")
@@ -69,7 +74,8 @@ def _options(args) -> CompileOptions:
 
     return CompileOptions(target=args.target, bowings=args.bowings, profile=args.profile, track=args.track,
                           part=args.part, chords=args.chords, timing=args.timing, tempo_scale=args.tempo_scale,
-                          dump_ir_after=args.dump_ir_after, refuse_large=args.refuse_large)
+                          dump_ir_after=args.dump_ir_after, refuse_large=args.refuse_large, motion=args.motion,
+                          crossings=args.crossings)
 
 
 def _print_diagnostics(result, args) -> int:

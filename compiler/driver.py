@@ -20,19 +20,21 @@ import numpy as np
 from compiler import __version__, contract
 from compiler.backend import urscript
 from compiler.checks import MotionCheck, check_motion
-from compiler.choices import PASS_NAMES, PROFILES
+from compiler.choices import (CROSSING_CHOICES, DEFAULT_CROSSINGS, DEFAULT_MOTION, MOTION_CHOICES, PASS_NAMES,
+                              PROFILES)
 from compiler.errors import CelloccError, Diagnostic, Level, TimingError
 from compiler.frontend.bowings import load_bowings
 from compiler.frontend.midi import MIN_TEMPO_SCALE
 from compiler.frontend.score_file import read_score
 from compiler.ir.common import String, note_name
 from compiler.ir.dump import dump
-from compiler.ir.motion import Mark, MotionProgram
+from compiler.ir.motion import Mark, MotionProgram, Trajectory
 from compiler.ir.performance import Performance, Stage, TransitionKind
 from compiler.ir.score import Score, ScoreNote
 from compiler.passes.bowing import AssignBowing
 from compiler.passes.crossings import InsertTransitions
-from compiler.passes.lowering import Lower, stroke_places
+from compiler.legato.rolls import RollGeometry, RollPolicy
+from compiler.passes.lowering import Lower, RollsTooFast, stroke_places
 from compiler.passes.stroke_sizing import SizeStrokes
 from compiler.passes.strings import AssignStrings
 from compiler.passes.timing import REPORT_THRESHOLD_S, ScheduleTiming, summarise
@@ -58,6 +60,8 @@ FLOOR_PLACES = 41
 FLOOR_MARGIN = 0.02
 # Up to this many late notes, the tempo diagnostic also offers to keep the tempo and let them be late.
 LOCAL_LATE_NOTES = 3
+# Plans with rolls lifted where a phrase's trajectory was too fast, at most (each lifts them all at once).
+MAX_ROLL_REPLANS = 4
 
 
 @dataclass(frozen=True)
@@ -73,6 +77,17 @@ class CompileOptions:
     dump_ir_after: str | None = None
     refuse_large: bool = False
     checks: bool = True  # False only for benchmarks: skips the motion, clearance and torque checks
+    motion: str = DEFAULT_MOTION  # legato: one Trajectory per phrase; moves: rest-to-rest moves
+    crossings: str = DEFAULT_CROSSINGS  # roll: adjacent strings in contact (with --motion legato); lift
+    # the compile's own: notes before which a roll was too fast for the arm and is lifted instead
+    no_roll_before: frozenset[int] = frozenset()
+
+
+def roll_policy(opts: CompileOptions) -> RollPolicy:
+    """Rolls where the motion can play them: --motion legato, --crossings roll, not profile paper
+    (the rest-to-rest rolls of --motion moves are the roll branch's)."""
+    return RollPolicy(enabled=opts.motion == "legato" and opts.crossings == "roll" and opts.profile != "paper",
+                      forbidden=opts.no_roll_before)
 
 
 @dataclass
@@ -111,6 +126,10 @@ def _compile(score_path: str | Path, opts: CompileOptions,
              on_dump: Callable[[str, str], None] | None) -> CompileResult:
     if opts.profile not in PROFILES:
         raise CelloccError(f"unknown profile {opts.profile!r}; valid: {', '.join(PROFILES)}")
+    if opts.motion not in MOTION_CHOICES:
+        raise CelloccError(f"unknown --motion {opts.motion!r}; valid: {', '.join(MOTION_CHOICES)}")
+    if opts.crossings not in CROSSING_CHOICES:
+        raise CelloccError(f"unknown --crossings {opts.crossings!r}; valid: {', '.join(CROSSING_CHOICES)}")
     if opts.dump_ir_after is not None and opts.dump_ir_after not in PASS_NAMES:
         raise CelloccError(f"--dump-ir-after {opts.dump_ir_after!r}: no such pass; valid: {', '.join(PASS_NAMES)}")
     diags: list[Diagnostic] = []
@@ -127,32 +146,47 @@ def _compile(score_path: str | Path, opts: CompileOptions,
     bowings = load_bowings(opts.bowings) if opts.bowings else None
 
     planner = Planner(rig, opts.profile, checks=opts.checks)
-    score, perf = _plan(score_path, opts, rig, bowings, planner, diags, after)
-    summary = summarise(perf, rig)
-    held_scale: float | None = opts.tempo_scale
-    search: TempoSearch | None = None
-    if summary.late_notes:
-        search = search_tempo_scale(score_path, opts, rig, bowings, planner, perf)
-        held_scale = search.scale
-        late = summary.late
-        hint = search.hint() + _local_alternative(late, opts.timing)
-        if opts.timing == "strict":
-            listing = ", ".join(f"note {pn.note.index} (bar {pn.note.bar} beat {pn.note.beat:g}) "
-                                f"{lat * 1000:.0f} ms late" for pn, lat in late[:8])
-            more = f" and {len(late) - 8} more" if len(late) > 8 else ""
-            raise TimingError(f"{len(late)} notes cannot start on time: {listing}{more}; {hint}",
-                              path=str(score_path), where=late[0][0].note.where)
-        diags.append(Diagnostic(Level.WARNING, "tempo",
-                                f"{len(late)} notes start late (at most {summary.max_lateness_s * 1000:.0f} ms"
-                                f"{', not recovered by the end' if summary.end_lateness_s > REPORT_THRESHOLD_S else ', each recovered'}"
-                                f"); {hint}"))
+    fallbacks: list[Diagnostic] = []
+    for attempt in range(MAX_ROLL_REPLANS + 1):
+        diags = list(fallbacks)
+        score, perf = _plan(score_path, opts, rig, bowings, planner, diags, after)
+        summary = summarise(perf, rig)
+        held_scale: float | None = opts.tempo_scale
+        search: TempoSearch | None = None
+        if summary.late_notes:
+            search = search_tempo_scale(score_path, opts, rig, bowings, planner, perf)
+            held_scale = search.scale
+            late = summary.late
+            hint = search.hint() + _local_alternative(late, opts.timing)
+            if opts.timing == "strict":
+                listing = ", ".join(f"note {pn.note.index} (bar {pn.note.bar} beat {pn.note.beat:g}) "
+                                    f"{lat * 1000:.0f} ms late" for pn, lat in late[:8])
+                more = f" and {len(late) - 8} more" if len(late) > 8 else ""
+                raise TimingError(f"{len(late)} notes cannot start on time: {listing}{more}; {hint}",
+                                  path=str(score_path), where=late[0][0].note.where)
+            diags.append(Diagnostic(Level.WARNING, "tempo",
+                                    f"{len(late)} notes start late (at most {summary.max_lateness_s * 1000:.0f} ms"
+                                    f"{', not recovered by the end' if summary.end_lateness_s > REPORT_THRESHOLD_S else ', each recovered'}"
+                                    f"); {hint}"))
 
-    t0 = time.perf_counter()
-    prog = Lower(planner).run(perf, rig, diags)
+        t0 = time.perf_counter()
+        try:
+            prog = Lower(planner, opts.motion).run(perf, rig, diags)
+        except RollsTooFast as exc:
+            if attempt == MAX_ROLL_REPLANS:
+                raise TimingError(f"{exc.message} even after {MAX_ROLL_REPLANS} plans lifting them",
+                                  path=str(score_path)) from None
+            for n in sorted(exc.before_notes):
+                fallbacks.append(Diagnostic(Level.INFO, "legato-fallback",
+                                            f"the roll to {score.notes[n].name} is lifted instead: {exc.why[n]}",
+                                            score.notes[n].where))
+            opts = replace(opts, no_roll_before=opts.no_roll_before | exc.before_notes)
+            continue
+        break
     prog = replace(prog, name=urscript.program_name(Path(score_path).stem))
     prog.verify()
     after("lowering", prog, t0)
-    diags += planner.lift_diagnostics(perf.transitions)  # only where the program lifts
+    diags += planner.lift_diagnostics(perf.lifts)  # only where the program lifts
 
     if opts.dump_ir_after is not None:
         text = dump(latest[opts.dump_ir_after])
@@ -178,7 +212,10 @@ def _size_and_time(bowed: Performance, bow_time, timer, rig: Rig, opts: CompileO
     """Strokes, transitions and timing; verify=False only for an estimated sizing round."""
     perf = bowed
     planner = timer.planner if isinstance(timer, EstimatingTimer) else timer
-    for p in (SizeStrokes(bow_time, planner), InsertTransitions(), ScheduleTiming(timer, opts.timing)):
+    rolls = roll_policy(opts)
+    geometry = RollGeometry(planner.bow_plan) if rolls.enabled else None
+    for p in (SizeStrokes(bow_time, planner, rolls, geometry), InsertTransitions(rolls, geometry),
+              ScheduleTiming(timer, opts.timing, geometry)):
         t0 = time.perf_counter()
         perf = p.run(perf, rig, diags)
         if verify:
@@ -492,8 +529,9 @@ def _header(score_path, score, rig: Rig, perf: Performance, prog: MotionProgram,
 
 def _onsets_s(prog: MotionProgram) -> dict[int, float]:
     """Program-clock onset of each note relative to score time 0, from its note-start mark."""
+    marks = (m for ins in prog.instrs for m in (ins.marks if isinstance(ins, Trajectory) else (ins,)))
     return {m.note_index: (m.tick - prog.program_start_tick) * prog.period_s
-            for m in prog.instrs if isinstance(m, Mark) and m.event in contract.NOTE_START_CODES}
+            for m in marks if isinstance(m, Mark) and m.event in contract.NOTE_START_CODES}
 
 
 def build_report(score_path, score, rig: Rig, perf: Performance, prog: MotionProgram, check: MotionCheck,
@@ -502,6 +540,7 @@ def build_report(score_path, score, rig: Rig, perf: Performance, prog: MotionPro
     onsets = _onsets_s(prog)
     errors = [abs(onsets[n.index] - n.onset_s) for n in score.notes]
     crossings = [t for t in perf.transitions if t.kind is TransitionKind.CROSSING]
+    rolls = [t for t in perf.transitions if t.kind is TransitionKind.ROLL]
     ctimes = [t.span.duration_s for t in crossings]
     adjacent = [t.span.duration_s for t in crossings if abs(t.from_string.order - t.to_string.order) == 1]
     bounds = [t.lower_bound_s for t in crossings if t.lower_bound_s is not None]
@@ -517,7 +556,10 @@ def build_report(score_path, score, rig: Rig, perf: Performance, prog: MotionPro
         "timing_policy": perf.timing_policy,
         "notes": len(score.notes),
         "fingered_notes": sum(pn.fingered for pn in perf.notes),
-        "crossings": len(crossings),
+        "crossings": len(crossings) + len(rolls),
+        "rolls": len(rolls),  # crossings in contact (zero time on the score's clock); the rest lift
+        "motion": opts.motion,
+        "trajectories": sum(isinstance(i, Trajectory) for i in prog.instrs),
         "retakes": sum(t.kind is TransitionKind.RETAKE for t in perf.transitions),
         "rests": len(perf.rests),
         "bows": len(strokes),

@@ -32,6 +32,8 @@ from compiler.kinematics.ur5e_urdf import (JOINT_NAMES, UR5E_Q_MAX_RAD, UR5E_Q_M
 
 # A stroke shorter than this cannot bow a note; the rig is surely mistaught.
 MIN_STROKE_LENGTH_M = 0.05
+# crossing.double_stop_tolerance_s where the rig has none (issue 12's 10 ms)
+DOUBLE_STOP_TOLERANCE_S = 0.010
 # Controller periods: e-Series (2 ms) and CB3 (8 ms).
 CONTROL_PERIODS_S = (0.002, 0.008)
 ORIENTATION_MODES = ("interpolate", "hold_frog")
@@ -177,6 +179,9 @@ SCHEMA = Section({
         "clearance_m": _num(0.002, 0.12),
         "paper_lift_m": _POINT,
         "reach_margin_m": _num(0.0, 0.5),
+        # A rolled crossing touches the new string at most this long before the next note's onset and
+        # leaves the old one at most this long after it [s] (issue 12: about 10 ms; the double stop heard).
+        "double_stop_tolerance_s": _num(0.001, 0.1, required=False),
     }),
     "safe_joints_rad": _vec(6),
     # Read by the frontend (longest note, longest program, most notes); each has a default.
@@ -455,6 +460,7 @@ class CrossingSettings:
     clearance_m: float
     paper_lift_m: np.ndarray  # (3,) the paper's Delta_out position part [m]
     reach_margin_m: float
+    double_stop_tolerance_s: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -637,6 +643,8 @@ def rig_from_dict(data: Mapping[str, Any], *, path: str = "<rig>", sha256: str =
         clearance_m=num("crossing.clearance_m"),
         paper_lift_m=_ro(vec("crossing.paper_lift_m")),
         reach_margin_m=num("crossing.reach_margin_m"),
+        double_stop_tolerance_s=(DOUBLE_STOP_TOLERANCE_S if _get(data, "crossing.double_stop_tolerance_s") is None
+                                 else num("crossing.double_stop_tolerance_s")),
     )
     safe = vec("safe_joints_rad")
     if np.any(safe < qmin) or np.any(safe > qmax):

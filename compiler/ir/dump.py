@@ -50,6 +50,10 @@ def dump_performance(perf: Performance) -> str:
         elif isinstance(it, Transition):
             span = f" {_f(it.span.start_s)}..{_f(it.span.end_s)}" if it.span else ""
             lb = f" lower_bound_s={_f(it.lower_bound_s)}" if it.lower_bound_s is not None else ""
+            if it.roll is not None:
+                r = it.roll
+                lb += (f" lead_s={_f(r.lead_s)} trail_s={_f(r.trail_s)} band {r.band_lo:.3f}..{r.band_hi:.3f}"
+                       f" rate={r.speed_per_s:.2f}/s")
             lines.append(f"  {it.kind.value} {it.from_string.value}->{it.to_string.value} "
                          f"u {it.u_from:.4f}->{it.u_to:.4f} before note {it.before_note}{span}{lb}")
         elif isinstance(it, PerfRest):

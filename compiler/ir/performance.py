@@ -104,13 +104,41 @@ class PerfNote:
 
 
 class TransitionKind(enum.Enum):
-    CROSSING = "crossing"  # to another string
+    CROSSING = "crossing"  # to another string, lifted
     RETAKE = "retake"  # same string, bow moved back in the air (a reset)
+    ROLL = "roll"  # to an adjacent string in contact, through the double stop: zero time on the score clock
+
+
+@dataclass(frozen=True, slots=True)
+class RollPlan:
+    """How a roll turns the bow about the strings around the next note's onset (compiler.legato.rolls).
+
+    The roll phase (compiler.roll: -1 on the string left at its planned inclination, 0 the double
+    stop, +1 on the string reached) starts lead_s before the onset and ends trail_s after it, in
+    the notes either side. It is 0 at the onset and crosses [band_lo, band_hi] (a band around 0
+    holding the phases where both strings are pressed) at the constant rate speed_per_s, so the
+    new string is touched at most the rig's double-stop tolerance before the onset and the old one
+    left at most that long after."""
+
+    lead_s: float
+    trail_s: float
+    band_lo: float
+    band_hi: float
+    speed_per_s: float  # phase units per second through the band
+
+    def __post_init__(self) -> None:
+        if not (self.lead_s > 0 and self.trail_s > 0 and self.speed_per_s > 0):
+            raise IRVerificationError(f"roll plan needs positive lead, trail and speed: {self}")
+        if not -1.0 < self.band_lo <= 0.0 <= self.band_hi < 1.0:
+            raise IRVerificationError(f"roll plan's double-stop band {self.band_lo}..{self.band_hi} "
+                                      "does not hold 0 inside (-1, 1)")
 
 
 @dataclass(frozen=True, slots=True)
 class Transition:
-    """The bow leaves the string, moves, and reseats before note `before_note`."""
+    """Before note `before_note`: the bow leaves the string, moves, and reseats (CROSSING, RETAKE),
+    or rolls to the adjacent string in contact (ROLL: its span has zero length, at the onset, and
+    `roll` says how the roll is shaped around it, in the notes either side)."""
 
     kind: TransitionKind
     from_string: String
@@ -120,14 +148,29 @@ class Transition:
     before_note: int
     span: Span | None = None  # planned, score clock
     lower_bound_s: float | None = None  # minimum time of the motion (timing pass)
+    roll: RollPlan | None = None  # ROLL only, after timing
 
     def __post_init__(self) -> None:
-        if (self.kind is TransitionKind.CROSSING) == (self.from_string is self.to_string):
+        if (self.kind is TransitionKind.RETAKE) != (self.from_string is self.to_string):
             raise IRVerificationError(f"{self.kind.value} from {self.from_string.value} to {self.to_string.value}")
+        if self.kind is TransitionKind.ROLL:
+            if abs(self.from_string.order - self.to_string.order) != 1:
+                raise IRVerificationError(f"roll from {self.from_string.value} to {self.to_string.value}: "
+                                          "only adjacent strings roll")
+            if self.span is not None and self.span.duration_s > _EPS:
+                raise IRVerificationError(f"roll to note {self.before_note} takes {self.span.duration_s} s of the "
+                                          "score clock: a roll's span has zero length")
+        elif self.roll is not None:
+            raise IRVerificationError(f"{self.kind.value} to note {self.before_note} carries a roll plan")
 
-    def timed(self, span: Span, lower_bound_s: float | None) -> Transition:
+    @property
+    def lifted(self) -> bool:
+        """The bow leaves the strings (the planner's motion, between notes)."""
+        return self.kind is not TransitionKind.ROLL
+
+    def timed(self, span: Span, lower_bound_s: float | None, roll: RollPlan | None = None) -> Transition:
         return Transition(self.kind, self.from_string, self.to_string, self.u_from, self.u_to, self.before_note,
-                          span, lower_bound_s)
+                          span, lower_bound_s, roll)
 
     def at(self, u_from: float, u_to: float) -> Transition:
         """The same transition leaving and landing at other bow places, untimed."""
@@ -174,6 +217,11 @@ class Performance:
     @property
     def transitions(self) -> tuple[Transition, ...]:
         return tuple(i for i in self.items if isinstance(i, Transition))
+
+    @property
+    def lifts(self) -> tuple[Transition, ...]:
+        """The transitions the planner moves between notes (every one but the rolls)."""
+        return tuple(i for i in self.items if isinstance(i, Transition) and i.lifted)
 
     @property
     def rests(self) -> tuple[PerfRest, ...]:

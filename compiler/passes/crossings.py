@@ -1,10 +1,11 @@
-"""Crossing insertion: a transition wherever the bow must leave the string."""
+"""Crossing insertion: a transition wherever the bow must leave the string, or rolls to the next."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from compiler.errors import Diagnostic
-from compiler.ir.performance import Performance, PerfNote, Stage, Transition, TransitionKind
+from compiler.ir.performance import Performance, PerfNote, PerfRest, Stage, Transition, TransitionKind
+from compiler.legato.rolls import RollGeometry, RollPolicy
 from compiler.rig import Rig
 
 # Bow fractions closer than this are the same place on the bow.
@@ -13,19 +14,26 @@ SAME_PLACE = 1e-9
 
 @dataclass(frozen=True)
 class InsertTransitions:
-    """Needs strokes; guarantees a crossing at every string change and a retake at every bow reset,
-    each placed straight before the note it leads to (after any rest)."""
+    """Needs strokes; guarantees a transition at every string change and a retake at every bow reset,
+    each placed straight before the note it leads to (after any rest): a ROLL where the policy allows
+    it and the note starts where the double stop lands (stroke sizing put it there), else a lifted
+    CROSSING."""
 
+    rolls: RollPolicy = field(default_factory=RollPolicy)
+    geometry: RollGeometry | None = None
     name = "crossings"
     stage = Stage.TRANSITIONS
 
     def run(self, perf: Performance, rig: Rig, diags: list[Diagnostic]) -> Performance:
         out: list = []
         prev: PerfNote | None = None
+        after_rest = False
         for item in perf.items:
+            if isinstance(item, PerfRest):
+                after_rest = True
             if isinstance(item, PerfNote) and prev is not None:
                 if item.string is not prev.string:
-                    kind = TransitionKind.CROSSING
+                    kind = TransitionKind.ROLL if self._rolls(prev, item, after_rest) else TransitionKind.CROSSING
                 elif abs(item.u_start - prev.u_end) > SAME_PLACE:
                     kind = TransitionKind.RETAKE
                 else:
@@ -34,7 +42,13 @@ class InsertTransitions:
                     out.append(Transition(kind=kind, from_string=prev.string, to_string=item.string,
                                           u_from=prev.u_end, u_to=item.u_start, before_note=item.note.index))
             if isinstance(item, PerfNote):
-                prev = item
+                prev, after_rest = item, False
             out.append(item)
         return Performance(score=perf.score, items=tuple(out), profile=perf.profile,
                            timing_policy=perf.timing_policy)
+
+    def _rolls(self, prev: PerfNote, item: PerfNote, after_rest: bool) -> bool:
+        if self.geometry is None or not self.rolls.allows(prev.string, item.string, item.note.index, after_rest):
+            return False
+        landing = self.geometry.landing_place(prev.string, item.string, prev.u_end)
+        return landing is not None and abs(landing - item.u_start) <= SAME_PLACE

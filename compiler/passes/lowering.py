@@ -1,4 +1,11 @@
-"""Lowering: the timed performance becomes the robot program (motion IR)."""
+"""Lowering: the timed performance becomes the robot program (motion IR).
+
+`--motion moves`: rest-to-rest movel strokes, movej/movel transitions (the planner's). `--motion
+legato`: each phrase (notes joined by rolls or plain bow changes) is one continuous Trajectory
+(compiler.legato.trajectory); lifts, retakes, rests, the approach and the retreat stay moves. A
+phrase whose trajectory would pass the joint limits is lowered with moves instead (an info
+diagnostic, `legato-fallback`, names it); one with rolls cannot be (a roll takes no time), so
+RollsTooFast names its rolls for the driver to lift them and plan again."""
 from __future__ import annotations
 
 import math
@@ -7,8 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from compiler import contract as ev
-from compiler.errors import Diagnostic, IRVerificationError, KinematicsError
-from compiler.ir.motion import Comment, Mark, MotionProgram, Move, MoveKind, Wait
+from compiler.choices import DEFAULT_MOTION
+from compiler.errors import CelloccError, Diagnostic, IRVerificationError, KinematicsError, Level
+from compiler.ir.motion import Comment, Mark, MotionProgram, Move, MoveKind, Trajectory, Wait
 from compiler.ir.performance import Performance, PerfNote, PerfRest, Transition, TransitionKind
 from compiler.planning import (JOINT_RAMP_FRACTION, MIN_DISTANCE, STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S,
                                Planner, trapezoid_av)
@@ -19,6 +27,39 @@ from compiler.timing.bounds import trapezoid_time
 # whose joint move to or from the safe pose keeps clear of the cello is taken; the checks refuse
 # the program if none does).
 _APPROACH_LIFTS_M = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25)
+
+class RollsTooFast(CelloccError):
+    """Phrases with rolls whose trajectories pass the joint limits: the notes the rolls lead to."""
+
+    def __init__(self, before_notes: frozenset[int], why: dict[int, str]):
+        super().__init__(f"rolls before notes {sorted(before_notes)} are too fast for the arm")
+        self.before_notes = before_notes
+        self.why = why
+
+
+def phrases(perf: Performance) -> list[list]:
+    """The items grouped in order: a phrase is a list of notes and the rolls between them (notes
+    joined by a roll, or by nothing: a bow change or a slur on the same string, back to back);
+    every other item is alone."""
+    out: list[list] = []
+    open_phrase: list | None = None
+    for item in perf.items:
+        if isinstance(item, PerfNote):
+            joined = open_phrase is not None and (
+                isinstance(open_phrase[-1], Transition)
+                or abs(open_phrase[-1].sounding.end_s - item.sounding.start_s) < 1e-9)
+            if joined:
+                open_phrase.append(item)
+            else:
+                open_phrase = [item]
+                out.append(open_phrase)
+        elif isinstance(item, Transition) and item.kind is TransitionKind.ROLL and open_phrase is not None:
+            open_phrase.append(item)
+        else:
+            open_phrase = None
+            out.append([item])
+    return out
+
 
 @dataclass
 class _Builder:
@@ -117,6 +158,7 @@ class Lower:
     """Needs timing; guarantees back-to-back moves on the tick grid whose starts match the planned times."""
 
     planner: Planner
+    motion: str = DEFAULT_MOTION
     name = "lowering"
 
     def run(self, perf: Performance, rig: Rig, diags: list[Diagnostic]) -> MotionProgram:
@@ -152,13 +194,20 @@ class Lower:
             return start_tick + round(t_s / period)
 
         ends = _stroke_ends(perf, pl)
-        for item in perf.items:
+        too_fast: dict[int, str] = {}
+        for group in phrases(perf):
+            item = group[0]
             if isinstance(item, PerfNote):
-                self._note(b, item, at, pl, ends)
+                if self.motion == "legato" and self._phrase(b, group, at, pl, rig, diags, too_fast):
+                    continue
+                for pn in group:
+                    self._note(b, pn, at, pl, ends)
             elif isinstance(item, PerfRest):
                 self._rest(b, item, at, pl, rig)
             elif isinstance(item, Transition):
                 self._transition(b, item, at, pl)
+        if too_fast:
+            raise RollsTooFast(frozenset(too_fast), too_fast)
 
         b.instrs = self._rest_lifts(b, pl, rig)
         last = perf.notes[-1]
@@ -181,6 +230,46 @@ class Lower:
                              tcp_pose=rig.tool.tcp_pose.copy(), payload_kg=rig.tool.payload_kg,
                              payload_cog_m=rig.tool.payload_cog_m.copy(), program_start_tick=start_tick,
                              instrs=tuple(b.instrs))
+
+    @staticmethod
+    def _phrase(b: _Builder, group: list, at, pl: Planner, rig: Rig, diags: list[Diagnostic],
+                too_fast: dict[int, str]) -> bool:
+        """The phrase as one Trajectory (True), or False where it must be lowered with moves (a note
+        diagnostic says why; a phrase with rolls is recorded in too_fast instead)."""
+        from compiler.legato.trajectory import build
+
+        notes = [it for it in group if isinstance(it, PerfNote)]
+        first, last = notes[0].note, notes[-1].note
+        label = f"phrase of notes {first.index}-{last.index}"
+        b.wait(at(notes[0].sounding.start_s), f"before note {first.index}")
+        rolls = [it.before_note for it in group if isinstance(it, Transition)]
+        try:
+            built = build(group, pl, rig, at(0.0), b.q, label)
+            why = None
+            if max(built.speed_fraction, built.accel_fraction) > 1.0:
+                why = (f"its joint {'speed' if built.speed_fraction >= built.accel_fraction else 'acceleration'} "
+                       f"would reach {max(built.speed_fraction, built.accel_fraction):.0%} of the rig's limit "
+                       f"at note {built.worst_note}")
+        except KinematicsError as exc:
+            why = exc.message
+        if why is not None:
+            if rolls:  # lowered again by the driver with these rolls lifted; here the builder skips the phrase
+                too_fast.update({n: why for n in rolls})
+                end = notes[-1]
+                b._pose = pl.pose_on(end.string, end.u_end)
+                b.q = pl.q_at(b._pose, b.q, label)
+                b.tick = at(end.sounding.end_s)
+                return True
+            diags.append(Diagnostic(Level.INFO, "legato-fallback",
+                                    f"notes {first.index}-{last.index} played with moves: {why}", first.where))
+            return False
+        b.instrs.append(Comment(f"{label}: {first.name} .. {last.name}, one continuous motion"))
+        traj = built.trajectory
+        b.instrs.append(traj)
+        b.tick, b.q, b._pose = traj.end_tick, traj.q_rad[-1].copy(), None
+        b.instrs.extend(built.after)
+        b.wait(at(notes[-1].sounding.end_s), f"end of note {last.index}")
+        return True
 
     @staticmethod
     def _note(b: _Builder, pn: PerfNote, at, pl: Planner, ends: dict) -> None:

@@ -10,7 +10,8 @@ import numpy as np
 
 from compiler.errors import Diagnostic, Level
 from compiler.ir.common import Bow, BowMark
-from compiler.ir.performance import Performance, PerfNote, SizingCase, Stage, Stroke
+from compiler.ir.performance import Performance, PerfNote, PerfRest, SizingCase, Stage, Stroke
+from compiler.legato.rolls import RollGeometry, RollPolicy
 from compiler.rig import Rig
 
 if TYPE_CHECKING:
@@ -73,11 +74,15 @@ class SizeStrokes:
     """Needs bowing; guarantees every note has strokes within the bow, shares summing to 1.
 
     bow_time_s: per note, how long the bow is actually drawn (after the timing pass
-    shortened notes for crossings); None takes the written durations.
+    shortened notes for crossings); None takes the written durations. Where the change to the next
+    string will roll (rolls, compiler.legato.rolls), the next note starts where the double stop lands
+    on its string (a different bow fraction), not at the same one.
     """
 
     bow_time_s: tuple[float, ...] | None = None
     planner: Planner | None = None  # the joint-limit check of strokes (checks.stroke_min_durations_s)
+    rolls: RollPolicy = RollPolicy()
+    roll_geometry: RollGeometry | None = None
     name = "strokes"
     stage = Stage.STROKES
 
@@ -89,13 +94,23 @@ class SizeStrokes:
         bow_len = {s: plan.length_m(s) for s in {pn.string for pn in perf.notes}}
         slurs = self._slur_times(perf.notes)
         items = []
+        prev: PerfNote | None = None
+        after_rest = False
         for item in perf.items:
             if not isinstance(item, PerfNote):
+                after_rest = after_rest or isinstance(item, PerfRest)
                 items.append(item)
                 continue
+            if (prev is not None and self.roll_geometry is not None and item.string is not prev.string
+                    and self.rolls.allows(prev.string, item.string, item.note.index, after_rest)):
+                landing = self.roll_geometry.landing_place(prev.string, item.string, u)
+                if landing is not None:  # off the bow: the crossing lifts, and lands at the same place
+                    u = landing
             strokes, u, last_bow = self._size_note(item, u, last_bow, rig, bow_len[item.string], perf.profile, diags,
                                                    slurs.get(item.note.index))
-            items.append(item.with_strokes(strokes))
+            prev = item.with_strokes(strokes)
+            items.append(prev)
+            after_rest = False
         return replace(perf, items=self._with_min_durations(items))
 
     def _with_min_durations(self, items: list) -> tuple:

@@ -16,7 +16,8 @@ from typing import Protocol
 from compiler.choices import TIMING_POLICIES
 from compiler.errors import CelloccError, Diagnostic, Level, TimingError
 from compiler.ir.common import ScoreSeconds
-from compiler.ir.performance import Performance, PerfNote, PerfRest, Span, Stage, Transition
+from compiler.ir.performance import Performance, PerfNote, PerfRest, Span, Stage, Transition, TransitionKind
+from compiler.legato.rolls import RollGeometry, plan_roll
 from compiler.motion_model import n_ticks
 from compiler.planning import STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S
 from compiler.rig import Rig
@@ -57,10 +58,13 @@ class ScheduleTiming:
     """Needs transitions; guarantees planned spans for every item, in order, never before the score.
 
     Late notes become diagnostics; the driver refuses them under `strict` (it can
-    then also say which tempo scale holds, which needs whole compiles)."""
+    then also say which tempo scale holds, which needs whole compiles). A roll takes no time on
+    the score's clock (the note before it keeps its whole length): its span is the onset, and its
+    RollPlan (compiler.legato.rolls.plan_roll, from roll_geometry) places it in the notes around."""
 
     timer: TransitionTimer
     policy: str = "recover"
+    roll_geometry: RollGeometry | None = None
     name = "timing"
     stage = Stage.TIMING
 
@@ -89,7 +93,7 @@ class ScheduleTiming:
             the lowering's rounding can never disagree with them."""
             return round(t_s / period) * period
 
-        self.timer.prepare([it for it in items if isinstance(it, Transition)])
+        self.timer.prepare([it for it in items if isinstance(it, Transition) and it.lifted])
         late: list[tuple[PerfNote, float, float]] = []
         start = grid(notes[0].note.onset_s)
         for k, pn in enumerate(notes):
@@ -104,7 +108,7 @@ class ScheduleTiming:
             nxt = notes[k + 1].note
             t_idx, r_idx = between[k]
             cross = 0.0
-            if t_idx is not None:
+            if t_idx is not None and items[t_idx].lifted:
                 tr: Transition = items[t_idx]
                 try:
                     planned, lower = self.timer.duration_s(tr)
@@ -123,7 +127,7 @@ class ScheduleTiming:
                                         f"{(end - start) * 1000:.0f}: its stroke is too fast for the arm's joint "
                                         f"limits in less", n.where))
                 end = drawable
-            if written_end - end > REPORT_THRESHOLD_S and t_idx is not None:
+            if written_end - end > REPORT_THRESHOLD_S and t_idx is not None and items[t_idx].lifted:
                 diags.append(Diagnostic(Level.INFO, "shortened",
                                         f"{n.name} shortened by {(written_end - end) * 1000:.0f} ms for the "
                                         f"{items[t_idx].kind.value} to note {nxt.index}", n.where))
@@ -135,12 +139,14 @@ class ScheduleTiming:
                 lifted = rest.lifted and rest_end - end >= 2 * rig.rests.lift_time_s + period
                 items[r_idx] = rest.timed(Span(ScoreSeconds(end), ScoreSeconds(max(end, rest_end))), lifted)
             if t_idx is not None:
+                lower = lower if items[t_idx].lifted else None
                 items[t_idx] = items[t_idx].timed(Span(ScoreSeconds(next_start - cross), ScoreSeconds(next_start)), lower)
             lateness = next_start - onset_next
             if lateness > REPORT_THRESHOLD_S:
                 late.append((notes[k + 1], lateness, cross))
             start = next_start
 
+        self._plan_rolls(items, note_pos, rig)
         for pn, lat, cross in late:
             why = (f"the transition before it takes {cross * 1000:.0f} ms and the note before keeps "
                    f"{fmin:.0%} of its length" if cross > 0 else
@@ -148,6 +154,17 @@ class ScheduleTiming:
             diags.append(Diagnostic(Level.WARNING, "late", f"{pn.note.name} starts {lat * 1000:.0f} ms late: {why}",
                                     pn.where))
         return replace(perf, items=tuple(items), timing_policy=self.policy)
+
+    def _plan_rolls(self, items: list, note_pos: list[int], rig: Rig) -> None:
+        """Every roll's RollPlan, from the sounding lengths of the notes either side."""
+        for k in range(len(note_pos) - 1):
+            for j in range(note_pos[k] + 1, note_pos[k + 1]):
+                tr = items[j]
+                if isinstance(tr, Transition) and tr.kind is TransitionKind.ROLL:
+                    band = self.roll_geometry.band(tr.from_string, tr.to_string, tr.u_from)
+                    roll = plan_roll(band, rig.crossing.double_stop_tolerance_s,
+                                     items[note_pos[k]].sounding.duration_s, items[note_pos[k + 1]].sounding.duration_s)
+                    items[j] = tr.timed(tr.span, None, roll)
 
 
 def sounding_floor_s(pn: PerfNote, fmin: float, min_speed_m_s: float, period_s: float) -> float:
@@ -182,7 +199,7 @@ def summarise(perf: Performance, rig: Rig) -> TimingSummary:
     shortened = [pn for pn in notes[:-1]
                  if round(pn.note.end_s / period) * period - pn.sounding.end_s > REPORT_THRESHOLD_S]
     limit = math.inf
-    for tr in perf.transitions:
+    for tr in perf.lifts:
         nxt = perf.score.notes[tr.before_note]
         prv = perf.score.notes[tr.before_note - 1]
         gap = nxt.onset_s - prv.onset_s - fmin * prv.duration_s

@@ -1,0 +1,92 @@
+"""Which string changes roll, where the next note starts after one, and the roll's time plan.
+
+A string change rolls (TransitionKind.ROLL) when rolls are on (`--motion legato`, `--crossings
+roll`, not profile `paper`), the strings are adjacent, no rest lies between the notes, the roll
+is not forbidden (a phrase whose trajectory was too fast, compiler.driver) and its landing place
+(compiler.roll.crossing_place) is on the bow. Everything else lifts, as before.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from compiler.bow_plan import BowPlan
+from compiler.ir.common import String
+from compiler.ir.performance import RollPlan
+
+# A roll takes at most this share of each of the notes it lies in (so the roll out of a note
+# and the roll into it never overlap).
+ROLL_NOTE_SHARE = 0.45
+
+
+@dataclass(frozen=True)
+class RollPolicy:
+    """Whether rolls are on, and before which notes they are forbidden (lifted instead)."""
+
+    enabled: bool = False
+    forbidden: frozenset[int] = frozenset()
+
+    def allows(self, from_s: String, to_s: String, before_note: int, after_rest: bool) -> bool:
+        return (self.enabled and not after_rest and before_note not in self.forbidden
+                and abs(from_s.order - to_s.order) == 1)
+
+
+@dataclass
+class RollGeometry:
+    """compiler.roll's geometry on one bow plan, memoised by place (the sizing rounds ask again and again)."""
+
+    plan: BowPlan
+    _places: dict = field(default_factory=dict)
+    _bands: dict = field(default_factory=dict)
+
+    def landing_place(self, from_s: String, to_s: String, b_from: float) -> float | None:
+        """The bow fraction on to_s where the double stop from b_from on from_s lands, or None off the bow."""
+        key = (from_s, to_s, float(b_from))
+        if key not in self._places:
+            from compiler.roll import crossing_place
+            b = float(np.asarray(crossing_place(self.plan, from_s, to_s, np.array([b_from]))).reshape(-1)[0])
+            self._places[key] = b if math.isfinite(b) and 0.0 <= b <= 1.0 else None
+        return self._places[key]
+
+    def band(self, from_s: String, to_s: String, b_from: float) -> tuple[float, float]:
+        """(phase_lo, phase_hi): the roll phases in which both strings are pressed."""
+        key = (from_s, to_s, float(b_from))
+        if key not in self._bands:
+            from compiler.roll import double_stop_band
+            lo, hi = double_stop_band(self.plan, from_s, to_s, np.array([b_from]))
+            self._bands[key] = (float(np.asarray(lo).reshape(-1)[0]), float(np.asarray(hi).reshape(-1)[0]))
+        return self._bands[key]
+
+
+def plan_roll(band: tuple[float, float], tolerance_s: float, before_s: float, after_s: float) -> RollPlan:
+    """The gentlest roll whose double stop lies within tolerance_s either side of the onset.
+
+    The phase moves at a constant rate w through the band [lo, hi] and 0 (the double stop, at the
+    onset), and speeds up from rest at -1 (slows to rest at +1) with a raised-cosine speed ramp:
+    from -1 to c_lo = min(lo, 0) takes 2 (1 + c_lo) / w, so the roll starts (2 + c_lo) / w before
+    the onset and ends (2 - c_hi) / w after it. w is the least that keeps the band within the
+    tolerance (-c_lo / w and c_hi / w at most tolerance_s) and the roll within ROLL_NOTE_SHARE of
+    the notes either side (before_s, after_s: their sounding lengths)."""
+    lo, hi = band
+    c_lo, c_hi = min(lo, 0.0), max(hi, 0.0)
+    w = max(-c_lo / tolerance_s, c_hi / tolerance_s,
+            (2.0 + c_lo) / (ROLL_NOTE_SHARE * before_s), (2.0 - c_hi) / (ROLL_NOTE_SHARE * after_s))
+    return RollPlan(lead_s=(2.0 + c_lo) / w, trail_s=(2.0 - c_hi) / w, band_lo=c_lo, band_hi=c_hi, speed_per_s=w)
+
+
+def roll_phase(plan: RollPlan, t_s: np.ndarray) -> np.ndarray:
+    """The roll phase at times t_s [s] from the onset (clipped to -1 before the roll, +1 after)."""
+    t = np.asarray(t_s, dtype=float)
+    w = plan.speed_per_s
+    r1, r2 = 2.0 * (1.0 + plan.band_lo) / w, 2.0 * (1.0 - plan.band_hi) / w
+    t_lo, t_hi = plan.band_lo / w, plan.band_hi / w  # the cruise through the band, from the onset
+    out = w * t
+    # the ramp up: speed w (1 - cos(pi x / r1)) / 2 from x = 0 at the roll's start
+    x = np.clip(t - (t_lo - r1), 0.0, r1)
+    up = -1.0 + 0.5 * w * (x - r1 / math.pi * np.sin(math.pi * x / r1))
+    out = np.where(t < t_lo, up, out)
+    y = np.clip((t_hi + r2) - t, 0.0, r2)
+    down = 1.0 - 0.5 * w * (y - r2 / math.pi * np.sin(math.pi * y / r2))
+    return np.where(t > t_hi, down, out)

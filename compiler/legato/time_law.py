@@ -1,0 +1,117 @@
+"""The bow's time law over a phrase: how far along each stroke the bow is at each instant.
+
+Each stroke covers its length h = 0..L [m of hair] in its planned time T. Its speed is a cruise
+V with a ramp at each end, chosen by what is there:
+
+- REST (the phrase starts or ends): speed and acceleration 0, raised-cosine ramp
+  v = V (1 - cos(pi t / r)) / 2, covering V r / 2;
+- CHANGE (a bow change): speed 0 at a non-zero acceleration, quarter-sine ramp
+  v = V sin(pi t / (2 r)), covering 2 V r / pi. The bow is slower than v_min only for about
+  2 r v_min / (pi V) either side: 3 ms at r = 50 ms, V = 0.1 m/s, v_min = 0.01 m/s;
+- CONT (a slur, the bow goes on in the same direction): from the speed v_in shared with the
+  neighbour to V, raised-cosine blend, covering r (v_in + V) / 2.
+
+The length fixes V. The speed is continuous everywhere and so is the acceleration, except at a
+bow change whose two sides cruise at different speeds (both sides' ramps are as long, so their
+accelerations differ as their speeds do); the joint spline through the samples smooths that.
+"""
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+# Ramp lengths [s], at most this share of the stroke.
+RAMP_SHARE = 0.25
+CHANGE_RAMP_S = 0.05
+REST_RAMP_S = 0.06
+CONT_RAMP_S = 0.05
+
+
+class End(enum.Enum):
+    REST = "rest"
+    CHANGE = "change"
+    CONT = "cont"
+
+
+@dataclass(frozen=True, slots=True)
+class StrokeLaw:
+    """One stroke's h(t) [m] for t in [0, duration_s]: ramps r0, r1 [s] at its ends, cruise V [m/s]."""
+
+    duration_s: float
+    length_m: float
+    start: End
+    end: End
+    v_in_m_s: float  # the speed at a CONT start (else 0)
+    v_out_m_s: float  # at a CONT end
+    r0_s: float
+    r1_s: float
+    cruise_m_s: float
+
+    @classmethod
+    def make(cls, duration_s: float, length_m: float, start: End, end: End, v_in: float = 0.0,
+             v_out: float = 0.0) -> StrokeLaw:
+        T = duration_s
+        r0, r1 = (min(RAMP_SHARE * T, {End.REST: REST_RAMP_S, End.CHANGE: CHANGE_RAMP_S, End.CONT: CONT_RAMP_S}[e])
+                  for e in (start, end))
+        c0, d0 = _ramp_area(start, r0, v_in)
+        c1, d1 = _ramp_area(end, r1, v_out)
+        V = (length_m - d0 - d1) / (T - r0 - r1 + c0 + c1)
+        if V < 0.0:  # the neighbours' speeds alone go too far: this stroke is drawn from rest
+            return cls.make(T, length_m, End.CHANGE if start is End.CONT else start,
+                            End.CHANGE if end is End.CONT else end)
+        return cls(T, length_m, start, end, v_in if start is End.CONT else 0.0,
+                   v_out if end is End.CONT else 0.0, r0, r1, V)
+
+    def distance_m(self, t_s: np.ndarray) -> np.ndarray:
+        """h(t) [m], t clipped to the stroke."""
+        T, V = self.duration_s, self.cruise_m_s
+        t = np.clip(np.asarray(t_s, dtype=float), 0.0, T)
+        h0 = _ramp_distance(self.start, self.r0_s, V, self.v_in_m_s, np.minimum(t, self.r0_s))
+        h = h0 + V * np.clip(t - self.r0_s, 0.0, T - self.r0_s - self.r1_s)
+        back = np.clip(T - t, 0.0, self.r1_s)  # time left, within the end ramp
+        full_end = _ramp_distance(self.end, self.r1_s, V, self.v_out_m_s, np.asarray(self.r1_s))
+        h_end = full_end - _ramp_distance(self.end, self.r1_s, V, self.v_out_m_s, back)
+        return np.where(t > T - self.r1_s, h + h_end, h)
+
+    def speed_m_s(self, t_s: np.ndarray) -> np.ndarray:
+        """h'(t) [m/s] (for tests and reports)."""
+        T, V = self.duration_s, self.cruise_m_s
+        t = np.clip(np.asarray(t_s, dtype=float), 0.0, T)
+        v = np.full_like(t, V)
+        a = t < self.r0_s
+        v[a] = _ramp_speed(self.start, self.r0_s, V, self.v_in_m_s, t[a])
+        b = t > T - self.r1_s
+        v[b] = _ramp_speed(self.end, self.r1_s, V, self.v_out_m_s, T - t[b])
+        return v
+
+
+def _ramp_area(kind: End, r: float, v_edge: float) -> tuple[float, float]:
+    """(c, d): a ramp of length r covers c V + d."""
+    if kind is End.REST:
+        return 0.5 * r, 0.0
+    if kind is End.CHANGE:
+        return 2.0 * r / math.pi, 0.0
+    return 0.5 * r, 0.5 * r * v_edge
+
+
+def _ramp_distance(kind: End, r: float, V: float, v_edge: float, x: np.ndarray) -> np.ndarray:
+    """Distance covered x [s] into a ramp (from its slow edge)."""
+    x = np.asarray(x, dtype=float)
+    if r <= 0.0:
+        return np.zeros_like(x)
+    if kind is End.REST:
+        return 0.5 * V * (x - r / math.pi * np.sin(math.pi * x / r))
+    if kind is End.CHANGE:
+        return V * (2.0 * r / math.pi) * (1.0 - np.cos(math.pi * x / (2.0 * r)))
+    return v_edge * x + 0.5 * (V - v_edge) * (x - r / math.pi * np.sin(math.pi * x / r))
+
+
+def _ramp_speed(kind: End, r: float, V: float, v_edge: float, x: np.ndarray) -> np.ndarray:
+    if kind is End.REST:
+        return 0.5 * V * (1.0 - np.cos(math.pi * x / r))
+    if kind is End.CHANGE:
+        return V * np.sin(math.pi * x / (2.0 * r))
+    return v_edge + 0.5 * (V - v_edge) * (1.0 - np.cos(math.pi * x / r))

@@ -1,0 +1,197 @@
+"""One phrase as one continuous joint trajectory (`Trajectory`, compiler/ir/motion.py).
+
+A phrase is a maximal run of notes joined by rolls or plain bow changes (no rest, lift or retake
+inside), timed on the score's clock. It is built in bow coordinates and mapped to joints:
+
+1. each stroke's bow fraction b(t) (time_law.StrokeLaw: ramps at rest at the phrase's ends,
+   through zero speed at a bow change, continuous through a slur);
+2. around each roll, the roll phase (rolls.roll_phase, from the transition's RollPlan) and
+   compiler.roll.roll_transforms; elsewhere BowPlan.transforms on the note's string;
+3. TCP poses every KNOT_TICKS ticks (ROLL_KNOT_TICKS inside a roll), IK along them near the
+   previous sample (UR5eModel.ik_path, the controller's incremental rule);
+4. a quintic interpolating B-spline of the joints through them with speed and acceleration 0 at
+   both ends (scipy), whose q, qd, qdd at the samples are the trajectory's knots.
+
+`build` also returns the trajectory's peak joint speed and acceleration as fractions of the
+rig's limits, sampled at every tick, so that lowering can fall back to moves where it is over.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from compiler import contract as ev
+from compiler.errors import KinematicsError
+from compiler.ir.common import String
+from compiler.ir.motion import Mark, Trajectory
+from compiler.ir.performance import PerfNote, Transition, TransitionKind
+from compiler.legato.rolls import roll_phase
+from compiler.legato.time_law import End, StrokeLaw
+
+KNOT_TICKS = 8
+ROLL_KNOT_TICKS = 2
+# scipy's quintic spline needs at least this many samples
+MIN_KNOTS = 6
+
+
+@dataclass(frozen=True, slots=True)
+class _Piece:
+    """One stroke of the phrase on the score clock."""
+
+    note: PerfNote
+    index: int  # of the stroke within its note
+    string: String
+    u_start: float
+    u_end: float
+    t0_s: float
+    t1_s: float
+    law: StrokeLaw
+
+
+@dataclass(frozen=True, slots=True)
+class Built:
+    trajectory: Trajectory
+    speed_fraction: float  # peak |qd| / the joint's limit, over joints and ticks
+    accel_fraction: float
+    worst_note: int  # the note at the worst peak
+    after: list  # marks at the trajectory's end tick: ordinary Marks after it
+
+
+def phrase_pieces(items: list) -> list[_Piece]:
+    """The phrase's strokes with their times and time laws."""
+    notes = [it for it in items if isinstance(it, PerfNote)]
+    raw = []
+    for pn in notes:
+        t = pn.sounding.start_s
+        for i, st in enumerate(pn.strokes):
+            t1 = t + st.share * pn.sounding.duration_s
+            raw.append((pn, i, st, t, t1))
+            t = t1
+    out = []
+    for k, (pn, i, st, t0, t1) in enumerate(raw):
+        ends = []
+        for j in (k - 1, k + 1):
+            if not 0 <= j < len(raw):
+                ends.append((End.REST, 0.0))
+            elif raw[j][2].bow is not st.bow:
+                ends.append((End.CHANGE, 0.0))
+            else:  # a slur: both strokes share the mean of their mean speeds
+                o = raw[j]
+                v = 0.5 * (st.length_m / (t1 - t0) + o[2].length_m / (o[4] - o[3]))
+                ends.append((End.CONT, v))
+        law = StrokeLaw.make(t1 - t0, st.length_m, ends[0][0], ends[1][0], ends[0][1], ends[1][1])
+        out.append(_Piece(pn, i, pn.string, st.u_start, st.u_end, t0, t1, law))
+    return out
+
+
+def build(items: list, pl, rig, start_tick: int, q_start: np.ndarray, label: str) -> Built:
+    """The phrase's Trajectory from q_start (where the arm is, on the first note's first place),
+    starting at the tick of its first onset. items: its notes and rolls, in order. Raises
+    KinematicsError where the IK loses the path (out of reach, or a branch flip)."""
+    period = rig.limits.control_period_s
+    pieces = phrase_pieces(items)
+    rolls = [it for it in items if isinstance(it, Transition) and it.kind is TransitionKind.ROLL]
+
+    def tick(t_s: float) -> int:
+        return start_tick + round(t_s / period)
+
+    t0, t1 = tick(pieces[0].t0_s), tick(pieces[-1].t1_s)
+    ticks = set(range(t0, t1, KNOT_TICKS)) | {t1}
+    for r in rolls:
+        a, b = tick(r.span.start_s - r.roll.lead_s), tick(r.span.start_s + r.roll.trail_s)
+        ticks |= set(range(max(t0, a), min(t1, b) + 1, ROLL_KNOT_TICKS))
+    if len(ticks) < MIN_KNOTS:
+        ticks = set(range(t0, t1 + 1))
+    knots = np.array(sorted(ticks))
+    t_s = (knots - start_tick) * period
+    T = _poses(pieces, rolls, pl, t_s)
+    res = pl.model.ik_path(T, q_start)
+    if res.branch_flips:
+        i = res.branch_flips[0]
+        raise KinematicsError(f"{label}: the IK branch flips at {t_s[i]:.3f} s")
+    q = np.array(res.q)
+    q[0] = q_start
+    from scipy.interpolate import make_interp_spline  # scipy comes with toppra; imported when used
+
+    zero = np.zeros(6)
+    tk = (knots - knots[0]) * period
+    spline = make_interp_spline(tk, q, k=5, bc_type=([(1, zero), (2, zero)], [(1, zero), (2, zero)]))
+    qd, qdd = spline(tk, 1), spline(tk, 2)
+    qd[[0, -1]] = 0.0
+    qdd[[0, -1]] = 0.0
+    marks = _marks(items, tick)
+    inside = tuple(m for m in marks if m.tick < t1)
+    traj = Trajectory(int(knots[0]), knots - knots[0], q, qd, qdd, inside, label)
+    every = np.arange(traj.duration_ticks + 1) * period
+    _, qd_s, qdd_s = traj.sample(every, period)
+    lim = rig.limits
+    v = np.abs(qd_s) / lim.joint_speed_max_rad_s
+    a = np.abs(qdd_s) / lim.joint_accel_max_rad_s2
+    worst_tick = int(np.argmax(np.maximum(v, a).max(axis=1)))
+    return Built(traj, float(v.max()), float(a.max()),
+                 _note_at(pieces, (worst_tick + traj.start_tick - start_tick) * period), marks[len(inside):])
+
+
+def _note_at(pieces: list[_Piece], t_s: float) -> int:
+    for p in pieces:
+        if t_s < p.t1_s:
+            return p.note.note.index
+    return pieces[-1].note.note.index
+
+
+def _poses(pieces: list[_Piece], rolls: list[Transition], pl, t_s: np.ndarray) -> np.ndarray:
+    """T_base_tcp (n, 4, 4) at score times t_s (n,)."""
+    starts = np.array([p.t0_s for p in pieces])
+    which = np.clip(np.searchsorted(starts, t_s, side="right") - 1, 0, len(pieces) - 1)
+    b = np.empty(len(t_s))
+    for k, p in enumerate(pieces):
+        sel = which == k
+        L = p.law.length_m
+        frac = p.law.distance_m(t_s[sel] - p.t0_s) / L if L > 0 else np.zeros(int(sel.sum()))
+        b[sel] = p.u_start + (p.u_end - p.u_start) * frac
+    b = np.clip(b, 0.0, 1.0)
+    out = np.empty((len(t_s), 4, 4))
+    rolled = np.zeros(len(t_s), dtype=bool)
+    for r in rolls:
+        on = r.span.start_s
+        sel = (t_s > on - r.roll.lead_s) & (t_s < on + r.roll.trail_s)
+        if sel.any():
+            from compiler.roll import roll_transforms
+            phase = roll_phase(r.roll, t_s[sel] - on)
+            out[sel] = roll_transforms(pl.bow_plan, r.from_string, r.to_string, b[sel], phase,
+                                       force_n=None, sounding_point_m=None)
+            rolled |= sel
+    for k, p in enumerate(pieces):
+        sel = (which == k) & ~rolled
+        if sel.any():
+            # per-note force and sounding point: PerfNote.playing (the dynamics branch) reaches here
+            playing = getattr(p.note, "playing", None)
+            out[sel] = pl.bow_plan.transforms(p.string, b[sel], **_playing_kwargs(playing))
+    return out
+
+
+def _playing_kwargs(playing) -> dict:
+    """The note's force and sounding point for BowPlan.transforms, where the note has them."""
+    if playing is None:
+        return {}
+    return {"force_n": playing.force_n, "sounding_point_m": playing.sounding_point_m}
+
+
+def _marks(items: list, tick) -> list[Mark]:
+    """The register writes lowering writes for these notes with moves, at their ticks: each
+    note's START at its onset, BOW_CHANGE at each later stroke, its END flag in its last period.
+    A roll writes no crossing flags: verify judges a crossing's segment as a lift (clear of
+    every string), and the next note's START names the new string at the onset."""
+    out: list[Mark] = []
+    for pn in (it for it in items if isinstance(it, PerfNote)):
+        n = pn.note
+        t, start = pn.sounding.start_s, tick(pn.sounding.start_s)
+        out.append(Mark(start, n.index, ev.note_event(pn.string).code, f"note {n.index}"))
+        for st in pn.strokes[:-1]:
+            t += st.share * pn.sounding.duration_s
+            out.append(Mark(tick(t), n.index, ev.BOW_CHANGE.code, f"note {n.index} bow change"))
+        end = tick(pn.sounding.end_s)
+        out.append(Mark(end - 1 if end - start > 1 else end, n.index, ev.note_event(pn.string, end=True).code,
+                        f"note {n.index} end"))
+    return out
