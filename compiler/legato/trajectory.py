@@ -30,6 +30,11 @@ from compiler.legato.rolls import roll_phase
 from compiler.legato.time_law import End, StrokeLaw
 
 KNOT_TICKS = 8
+# The motion runs this much ahead of the marks, besides the controller's dead time in speed mode
+# (SpeedControlModel.dead_time_ticks: the arm trails the commanded path): a bow change passes
+# through zero speed, and the bow is below contact.min_bow_speed_m_s for about this long after it
+# (2 r v_min / (pi V) at a 50 ms ramp, 0.08 m/s, 0.01 m/s: 4 ms). So the sound starts at the mark.
+SOUNDING_LEAD_S = 0.004
 ROLL_KNOT_TICKS = 2
 # scipy's quintic spline needs at least this many samples
 MIN_KNOTS = 6
@@ -96,16 +101,20 @@ def build(items: list, pl, rig, start_tick: int, q_start: np.ndarray, label: str
     def tick(t_s: float) -> int:
         return start_tick + round(t_s / period)
 
+    from compiler.sim.urscript.speed_control import SpeedControlModel
+
+    ahead_s = SpeedControlModel().dead_time_ticks * period + SOUNDING_LEAD_S
     t0, t1 = tick(pieces[0].t0_s), tick(pieces[-1].t1_s)
     ticks = set(range(t0, t1, KNOT_TICKS)) | {t1}
     for r in rolls:
-        a, b = tick(r.span.start_s - r.roll.lead_s), tick(r.span.start_s + r.roll.trail_s)
+        a, b = tick(r.span.start_s - r.roll.lead_s - ahead_s), tick(r.span.start_s + r.roll.trail_s - ahead_s) + 1
         ticks |= set(range(max(t0, a), min(t1, b) + 1, ROLL_KNOT_TICKS))
     if len(ticks) < MIN_KNOTS:
         ticks = set(range(t0, t1 + 1))
     knots = np.array(sorted(ticks))
     t_s = (knots - start_tick) * period
-    T = _poses(pieces, rolls, pl, t_s)
+    # the motion's own clock, ahead of the marks (held at rest at the phrase's ends)
+    T = _poses(pieces, rolls, pl, np.clip(t_s + ahead_s, pieces[0].t0_s, pieces[-1].t1_s))
     res = pl.model.ik_path(T, q_start)
     if res.branch_flips:
         i = res.branch_flips[0]
