@@ -167,7 +167,9 @@ def _poses(pieces: list[_Piece], rolls: list[Transition], pl, t_s: np.ndarray) -
         sel = (t_s > on - r.roll.lead_s) & (t_s < on + r.roll.trail_s)
         if sel.any():
             from compiler.roll import roll_transforms
+            # from the onset on, b is the next stroke's (of to_s): the phase side roll_transforms reads it on
             phase = roll_phase(r.roll, t_s[sel] - on)
+            phase = np.where(t_s[sel] >= on, np.maximum(phase, 1e-12), np.minimum(phase, 0.0))
             out[sel] = roll_transforms(pl.bow_plan, r.from_string, r.to_string, b[sel], phase,
                                        force_n=None, sounding_point_m=None)
             rolled |= sel
