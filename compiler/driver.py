@@ -33,7 +33,7 @@ from compiler.ir.performance import Performance, Stage, TransitionKind
 from compiler.ir.score import Score, ScoreNote
 from compiler.passes.bowing import AssignBowing
 from compiler.passes.crossings import InsertTransitions
-from compiler.legato.rolls import RollGeometry, RollPolicy
+from compiler.legato.rolls import RollPolicy, geometry_of
 from compiler.passes.lowering import Lower, RollsTooFast, stroke_places
 from compiler.passes.stroke_sizing import SizeStrokes
 from compiler.passes.strings import AssignStrings
@@ -213,7 +213,7 @@ def _size_and_time(bowed: Performance, bow_time, timer, rig: Rig, opts: CompileO
     perf = bowed
     planner = timer.planner if isinstance(timer, EstimatingTimer) else timer
     rolls = roll_policy(opts)
-    geometry = RollGeometry(planner.bow_plan) if rolls.enabled else None
+    geometry = geometry_of(planner.bow_plan) if rolls.enabled else None
     for p in (SizeStrokes(bow_time, planner, rolls, geometry), InsertTransitions(rolls, geometry),
               ScheduleTiming(timer, opts.timing, geometry)):
         t0 = time.perf_counter()

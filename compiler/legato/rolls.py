@@ -52,12 +52,38 @@ class RollGeometry:
 
     def band(self, from_s: String, to_s: String, b_from: float) -> tuple[float, float]:
         """(phase_lo, phase_hi): the roll phases in which both strings are pressed."""
-        key = (from_s, to_s, float(b_from))
-        if key not in self._bands:
+        return self.bands([(from_s, to_s, b_from)])[0]
+
+    def bands(self, rolls: list[tuple[String, String, float]]) -> list[tuple[float, float]]:
+        """`band` of each (from, to, b_from), the ones not known yet in one batch per pair of strings."""
+        keys = [(a, b, float(u)) for a, b, u in rolls]
+        todo: dict[tuple[String, String], list[float]] = {}
+        for a, b, u in keys:
+            if (a, b, u) not in self._bands:
+                todo.setdefault((a, b), []).append(u)
+        if todo:
             from compiler.roll import double_stop_band
-            lo, hi = double_stop_band(self.plan, from_s, to_s, np.array([b_from]))
-            self._bands[key] = (float(np.asarray(lo).reshape(-1)[0]), float(np.asarray(hi).reshape(-1)[0]))
-        return self._bands[key]
+            for (a, b), us in todo.items():
+                us = sorted(set(us))
+                lo, hi = double_stop_band(self.plan, a, b, np.array(us))
+                self._bands.update({(a, b, u): (float(x), float(y)) for u, x, y in zip(us, lo, hi)})
+        return [self._bands[k] for k in keys]
+
+
+# The geometry of the last few bow plans (a compile's sizing rounds and its tempo search's trial
+# plans all ask about the same places).
+_GEOMETRIES: dict[int, RollGeometry] = {}
+_KEEP_GEOMETRIES = 4
+
+
+def geometry_of(plan: BowPlan) -> RollGeometry:
+    """The memoised RollGeometry of this bow plan."""
+    g = _GEOMETRIES.get(id(plan))
+    if g is None or g.plan is not plan:
+        while len(_GEOMETRIES) >= _KEEP_GEOMETRIES:
+            _GEOMETRIES.pop(next(iter(_GEOMETRIES)))
+        g = _GEOMETRIES[id(plan)] = RollGeometry(plan)
+    return g
 
 
 def plan_roll(band: tuple[float, float], tolerance_s: float, before_s: float, after_s: float) -> RollPlan:

@@ -157,14 +157,19 @@ class ScheduleTiming:
 
     def _plan_rolls(self, items: list, note_pos: list[int], rig: Rig) -> None:
         """Every roll's RollPlan, from the sounding lengths of the notes either side."""
+        found = []  # (item index, note before's position)
         for k in range(len(note_pos) - 1):
             for j in range(note_pos[k] + 1, note_pos[k + 1]):
-                tr = items[j]
-                if isinstance(tr, Transition) and tr.kind is TransitionKind.ROLL:
-                    band = self.roll_geometry.band(tr.from_string, tr.to_string, tr.u_from)
-                    roll = plan_roll(band, rig.crossing.double_stop_tolerance_s,
-                                     items[note_pos[k]].sounding.duration_s, items[note_pos[k + 1]].sounding.duration_s)
-                    items[j] = tr.timed(tr.span, None, roll)
+                if isinstance(items[j], Transition) and items[j].kind is TransitionKind.ROLL:
+                    found.append((j, k))
+        if not found:
+            return
+        bands = self.roll_geometry.bands([(items[j].from_string, items[j].to_string, items[j].u_from)
+                                          for j, _ in found])
+        for (j, k), band in zip(found, bands):
+            roll = plan_roll(band, rig.crossing.double_stop_tolerance_s,
+                             items[note_pos[k]].sounding.duration_s, items[note_pos[k + 1]].sounding.duration_s)
+            items[j] = items[j].timed(items[j].span, None, roll)
 
 
 def sounding_floor_s(pn: PerfNote, fmin: float, min_speed_m_s: float, period_s: float) -> float:
