@@ -213,7 +213,7 @@ def _size_and_time(bowed: Performance, bow_time, timer, rig: Rig, opts: CompileO
     perf = bowed
     planner = timer.planner if isinstance(timer, EstimatingTimer) else timer
     rolls = roll_policy(opts)
-    geometry = geometry_of(planner.bow_plan) if rolls.enabled else None
+    geometry = geometry_of(planner) if rolls.enabled else None
     for p in (SizeStrokes(bow_time, planner, rolls, geometry), InsertTransitions(rolls, geometry),
               ScheduleTiming(timer, opts.timing, geometry)):
         t0 = time.perf_counter()

@@ -33,13 +33,61 @@ class RollPolicy:
                 and abs(from_s.order - to_s.order) == 1)
 
 
+# The places of the bow (fractions) at which a pair of strings' rolls are screened against the
+# joint speed limits, and the phases sampled across the double-stop band there.
+SCREEN_PLACES = 11
+SCREEN_PHASES = 41
+
+
 @dataclass
 class RollGeometry:
-    """compiler.roll's geometry on one bow plan, memoised by place (the sizing rounds ask again and again)."""
+    """compiler.roll's geometry on one bow plan, memoised by place (the sizing rounds ask again and again).
+
+    `too_fast` screens rolls before they are planned: crossing the double-stop band within the
+    tolerance needs the roll phase to move at least max(-lo, hi) / tolerance per second, and the
+    joints at that rate times their travel per unit of phase (the IK along the roll at
+    SCREEN_PHASES phases across the band). Where that passes a joint's speed limit at the nearest
+    of SCREEN_PLACES places of the bow, no trajectory can play the roll and it is lifted."""
 
     plan: BowPlan
+    model: object = None  # UR5eModel: the IK of the screen
+    speed_max_rad_s: np.ndarray | None = None
+    q_near: dict = field(default_factory=dict)  # String -> joints to start the screen's IK near
     _places: dict = field(default_factory=dict)
     _bands: dict = field(default_factory=dict)
+    _screens: dict = field(default_factory=dict)
+
+    def too_fast(self, from_s: String, to_s: String, b_from: float, tolerance_s: float) -> str | None:
+        """Why the roll from b_from on from_s cannot meet the tolerance within the joint speed limits, or None."""
+        key = (from_s, to_s, round(float(b_from) * (SCREEN_PLACES - 1)), tolerance_s)
+        if key not in self._screens:
+            self._screens[key] = self._screen(from_s, to_s, key[2] / (SCREEN_PLACES - 1), tolerance_s)
+        return self._screens[key]
+
+    def _screen(self, from_s: String, to_s: String, b: float, tolerance_s: float) -> str | None:
+        if self.model is None:
+            return None
+        from compiler.roll import roll_transforms
+        landing = self.landing_place(from_s, to_s, b)
+        if landing is None:
+            return None  # lifted anyway: the landing is off the bow
+        lo, hi = self.band(from_s, to_s, b)
+        rate = max(-lo, hi) / tolerance_s
+        phase = np.linspace(lo, hi, SCREEN_PHASES)
+        T = roll_transforms(self.plan, from_s, to_s, np.where(phase <= 0.0, b, landing), phase)
+        from compiler.errors import KinematicsError
+        try:
+            q = self.model.ik_path(T, self.model.ik_near(T[0], self.q_near[from_s])).q
+        except KinematicsError:
+            return None  # the trajectory's own IK says where
+        per_phase = np.abs(np.diff(q, axis=0)).max(axis=0) / (phase[1] - phase[0])
+        need = rate * per_phase
+        j = int(np.argmax(need / self.speed_max_rad_s))
+        if need[j] <= self.speed_max_rad_s[j]:
+            return None
+        return (f"its double stop (both strings pressed over {hi - lo:.2f} of the roll's phase) within "
+                f"{tolerance_s * 1000:.0f} ms of the onset needs joint {j + 1} at {need[j]:.1f} rad/s "
+                f"(max {self.speed_max_rad_s[j]:g})")
 
     def landing_place(self, from_s: String, to_s: String, b_from: float) -> float | None:
         """The bow fraction on to_s where the double stop from b_from on from_s lands, or None off the bow."""
@@ -76,13 +124,15 @@ _GEOMETRIES: dict[int, RollGeometry] = {}
 _KEEP_GEOMETRIES = 4
 
 
-def geometry_of(plan: BowPlan) -> RollGeometry:
-    """The memoised RollGeometry of this bow plan."""
+def geometry_of(planner) -> RollGeometry:
+    """The memoised RollGeometry of this planner's bow plan, screening with its arm and limits."""
+    plan = planner.bow_plan
     g = _GEOMETRIES.get(id(plan))
     if g is None or g.plan is not plan:
         while len(_GEOMETRIES) >= _KEEP_GEOMETRIES:
             _GEOMETRIES.pop(next(iter(_GEOMETRIES)))
-        g = _GEOMETRIES[id(plan)] = RollGeometry(plan)
+        g = _GEOMETRIES[id(plan)] = RollGeometry(plan, planner.model, planner.rig.limits.joint_speed_max_rad_s,
+                                                 {s: planner.q_ref(s) for s in String})
     return g
 
 

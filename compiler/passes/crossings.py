@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from compiler.errors import Diagnostic
+from compiler.errors import Diagnostic, Level
 from compiler.ir.performance import Performance, PerfNote, PerfRest, Stage, Transition, TransitionKind
 from compiler.legato.rolls import RollGeometry, RollPolicy
 from compiler.rig import Rig
@@ -33,7 +33,8 @@ class InsertTransitions:
                 after_rest = True
             if isinstance(item, PerfNote) and prev is not None:
                 if item.string is not prev.string:
-                    kind = TransitionKind.ROLL if self._rolls(prev, item, after_rest) else TransitionKind.CROSSING
+                    kind = (TransitionKind.ROLL if self._rolls(prev, item, after_rest, rig, diags)
+                            else TransitionKind.CROSSING)
                 elif abs(item.u_start - prev.u_end) > SAME_PLACE:
                     kind = TransitionKind.RETAKE
                 else:
@@ -47,8 +48,13 @@ class InsertTransitions:
         return Performance(score=perf.score, items=tuple(out), profile=perf.profile,
                            timing_policy=perf.timing_policy)
 
-    def _rolls(self, prev: PerfNote, item: PerfNote, after_rest: bool) -> bool:
+    def _rolls(self, prev: PerfNote, item: PerfNote, after_rest: bool, rig: Rig, diags: list[Diagnostic]) -> bool:
         if self.geometry is None or not self.rolls.allows(prev.string, item.string, item.note.index, after_rest):
+            return False
+        why = self.geometry.too_fast(prev.string, item.string, prev.u_end, rig.crossing.double_stop_tolerance_s)
+        if why is not None:
+            diags.append(Diagnostic(Level.INFO, "legato-fallback",
+                                    f"the roll to {item.note.name} is lifted instead: {why}", item.where))
             return False
         landing = self.geometry.landing_place(prev.string, item.string, prev.u_end)
         return landing is not None and abs(landing - item.u_start) <= SAME_PLACE

@@ -102,7 +102,9 @@ class SizeStrokes:
                 items.append(item)
                 continue
             if (prev is not None and self.roll_geometry is not None and item.string is not prev.string
-                    and self.rolls.allows(prev.string, item.string, item.note.index, after_rest)):
+                    and self.rolls.allows(prev.string, item.string, item.note.index, after_rest)
+                    and self.roll_geometry.too_fast(prev.string, item.string, u,
+                                                    rig.crossing.double_stop_tolerance_s) is None):
                 landing = self.roll_geometry.landing_place(prev.string, item.string, u)
                 if landing is not None:  # off the bow: the crossing lifts, and lands at the same place
                     u = landing

@@ -20,3 +20,16 @@ def midi(tmp_path):
         build_midi([Track("line", tuple(notes))], **kw).save(str(path))
         return path
     return make
+
+
+@pytest.fixture
+def loose_rig(tmp_path):
+    """A copy of the shipped rig whose double-stop tolerance is 50 ms (the shipped 10 ms lets no roll
+    within the joint speed limits): its path."""
+    import yaml
+
+    data = yaml.safe_load(open(default_target()).read())
+    data["crossing"]["double_stop_tolerance_s"] = 0.05
+    path = tmp_path / "loose.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path

@@ -14,6 +14,7 @@ from compiler.ir.motion import Mark, Trajectory
 from compiler.ir.performance import TransitionKind
 from compiler.legato.rolls import RollGeometry, roll_phase
 from compiler.planning import Planner
+from compiler.rig import load_rig
 from compiler.sim.verify import Verifier
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -55,8 +56,9 @@ def test_a_legato_compile_plays_each_phrase_as_one_trajectory_on_the_score_clock
     assert out.report["max_physical_onset_error_s"] <= 0.02
 
 
-def test_a_roll_takes_no_time_on_the_score_clock_and_the_onset_holds(midi, rig):
+def test_a_roll_takes_no_time_on_the_score_clock_and_the_onset_holds(midi, loose_rig):
     path = midi(CROSSING)
+    rig = load_rig(loose_rig)
     pl = Planner(rig, "default")
     _, perf = _plan(path, CompileOptions(motion="legato"), rig, None, pl, [], lambda *a: None)
     rolls = [t for t in perf.transitions if t.kind is TransitionKind.ROLL]
@@ -71,7 +73,7 @@ def test_a_roll_takes_no_time_on_the_score_clock_and_the_onset_holds(midi, rig):
     # the double stop lies within the rig's tolerance either side of the onset
     lo, hi = geo.band(roll.from_string, roll.to_string, roll.u_from)
     tol = rig.crossing.double_stop_tolerance_s
-    assert tol == 0.010  # the rig's default
+    assert tol == 0.05
     assert roll_phase(roll.roll, np.array([-tol]))[0] <= lo + 1e-12
     assert roll_phase(roll.roll, np.array([tol]))[0] >= hi - 1e-12
     assert roll.roll.lead_s <= 0.45 * before.sounding.duration_s and roll.roll.trail_s <= 0.45 * after.sounding.duration_s
@@ -85,16 +87,30 @@ def test_moves_and_lifts_choose_no_roll(midi, rig):
         assert [t.kind for t in perf.transitions] == [TransitionKind.CROSSING], opts
 
 
-def test_a_roll_too_fast_for_the_arm_is_lifted_and_named(midi, rig):
+def test_a_roll_too_fast_for_the_joint_speeds_is_lifted_and_named(midi, rig):
     """On the shipped rig the double-stop band (both strings pressed) spans about 0.3-0.45 of the roll's
     phase either side of the double stop, and the tolerance is 10 ms: the joints would have to turn
     several times faster than their limits. The roll is lifted instead, and the diagnostic says so."""
+    assert rig.crossing.double_stop_tolerance_s == 0.010  # the default: the shipped rig sets none
     res = compile_score(midi(CROSSING), CompileOptions(motion="legato"))
     named = [d for d in res.diagnostics if d.code == "legato-fallback"]
-    assert len(named) == 1 and named[0].where.note == 2 and "lifted instead" in named[0].message
+    assert len(named) == 1 and named[0].where.note == 2
+    assert "lifted instead" in named[0].message and "rad/s (max 3.14159)" in named[0].message
     assert [t.kind for t in res.performance.transitions] == [TransitionKind.CROSSING]
     assert res.report["rolls"] == 0
     assert sum(isinstance(i, Trajectory) for i in res.motion.instrs) == 2  # the phrases either side
+
+
+def test_a_roll_whose_trajectory_passes_the_limits_is_lifted_and_named(midi, loose_rig):
+    """At a 50 ms tolerance the roll passes the speed screen, but its trajectory does not: the roll's
+    path turns a corner at the double stop (compiler.roll: the inclination alone moves before it,
+    all the coordinates after), so the joint speeds jump there. Lowering refuses it, the driver
+    plans again with that roll lifted, and names it."""
+    res = compile_score(midi(CROSSING), CompileOptions(motion="legato", target=str(loose_rig)))
+    named = [d for d in res.diagnostics if d.code == "legato-fallback"]
+    assert len(named) == 1 and named[0].where.note == 2
+    assert "lifted instead" in named[0].message and "of the rig's limit" in named[0].message
+    assert [t.kind for t in res.performance.transitions] == [TransitionKind.CROSSING]
 
 
 def test_a_phrase_too_fast_for_a_trajectory_is_played_with_moves_and_named(midi):
