@@ -174,13 +174,19 @@ def _compile(score_path: str | Path, opts: CompileOptions,
             prog = Lower(planner, opts.motion).run(perf, rig, diags)
         except RollsTooFast as exc:
             if attempt == MAX_ROLL_REPLANS:
-                raise TimingError(f"{exc.message} even after {MAX_ROLL_REPLANS} plans lifting them",
-                                  path=str(score_path)) from None
+                raise  # internal: the last plan has no roll
             for n in sorted(exc.before_notes):
                 fallbacks.append(Diagnostic(Level.INFO, "legato-fallback",
                                             f"the roll to {score.notes[n].name} is lifted instead: {exc.why[n]}",
                                             score.notes[n].where))
-            opts = replace(opts, no_roll_before=opts.no_roll_before | exc.before_notes)
+            # each plan lifts the rolls found too fast; the last lifts every one (new places bring new rolls)
+            last = attempt == MAX_ROLL_REPLANS - 1
+            forbid = frozenset(range(len(score.notes))) if last else opts.no_roll_before | exc.before_notes
+            if last:
+                fallbacks.append(Diagnostic(Level.INFO, "legato-fallback",
+                                            f"after {MAX_ROLL_REPLANS} plans with rolls too fast for the arm, "
+                                            "every crossing is lifted"))
+            opts = replace(opts, no_roll_before=forbid)
             continue
         break
     prog = replace(prog, name=urscript.program_name(Path(score_path).stem))

@@ -23,8 +23,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Ramp lengths [s], at most this share of the stroke.
+# Ramp lengths [s], at most this share of the stroke (a ramp from rest: REST_SHARE, since its slow
+# start is silent twice as long as a bow change's).
 RAMP_SHARE = 0.25
+REST_SHARE = 0.15
 CHANGE_RAMP_S = 0.05
 REST_RAMP_S = 0.06
 CONT_RAMP_S = 0.05
@@ -54,7 +56,8 @@ class StrokeLaw:
     def make(cls, duration_s: float, length_m: float, start: End, end: End, v_in: float = 0.0,
              v_out: float = 0.0) -> StrokeLaw:
         T = duration_s
-        r0, r1 = (min(RAMP_SHARE * T, {End.REST: REST_RAMP_S, End.CHANGE: CHANGE_RAMP_S, End.CONT: CONT_RAMP_S}[e])
+        r0, r1 = (min((REST_SHARE if e is End.REST else RAMP_SHARE) * T,
+                      {End.REST: REST_RAMP_S, End.CHANGE: CHANGE_RAMP_S, End.CONT: CONT_RAMP_S}[e])
                   for e in (start, end))
         c0, d0 = _ramp_area(start, r0, v_in)
         c1, d1 = _ramp_area(end, r1, v_out)

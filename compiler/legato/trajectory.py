@@ -35,6 +35,10 @@ KNOT_TICKS = 8
 # through zero speed, and the bow is below contact.min_bow_speed_m_s for about this long after it
 # (2 r v_min / (pi V) at a 50 ms ramp, 0.08 m/s, 0.01 m/s: 4 ms). So the sound starts at the mark.
 SOUNDING_LEAD_S = 0.004
+# The lead is taken up over this share of a phrase (at most WARP_MAX_S) after it starts, and given
+# back before it ends: the law's clock never runs slower than 1 - 1.9 lead / span (0.85 at 100 ms).
+WARP_SHARE = 0.25
+WARP_MAX_S = 0.1
 ROLL_KNOT_TICKS = 2
 # scipy's quintic spline needs at least this many samples
 MIN_KNOTS = 6
@@ -113,8 +117,7 @@ def build(items: list, pl, rig, start_tick: int, q_start: np.ndarray, label: str
         ticks = set(range(t0, t1 + 1))
     knots = np.array(sorted(ticks))
     t_s = (knots - start_tick) * period
-    # the motion's own clock, ahead of the marks (held at rest at the phrase's ends)
-    T = _poses(pieces, rolls, pl, np.clip(t_s + ahead_s, pieces[0].t0_s, pieces[-1].t1_s))
+    T = _poses(pieces, rolls, pl, motion_clock(t_s, pieces[0].t0_s, pieces[-1].t1_s, ahead_s))
     res = pl.model.ik_path(T, q_start)
     if res.branch_flips:
         i = res.branch_flips[0]
@@ -140,6 +143,16 @@ def build(items: list, pl, rig, start_tick: int, q_start: np.ndarray, label: str
     worst_tick = int(np.argmax(np.maximum(v, a).max(axis=1)))
     return Built(traj, float(v.max()), float(a.max()),
                  _note_at(pieces, (worst_tick + traj.start_tick - start_tick) * period), marks[len(inside):])
+
+
+def motion_clock(t_s: np.ndarray, start_s: float, end_s: float, ahead_s: float) -> np.ndarray:
+    """The time law's clock at the marks' times t_s: ahead_s ahead inside the phrase, on time at its
+    ends (where it starts and stops at rest), the lead taken up and given back smoothly over
+    WARP_SHARE of the phrase (at most WARP_MAX_S) at each end."""
+    span = min(WARP_SHARE * (end_s - start_s), WARP_MAX_S)
+    x = np.clip(np.minimum(t_s - start_s, end_s - t_s) / span, 0.0, 1.0)
+    w = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))  # smootherstep: C2, flat at both ends
+    return t_s + ahead_s * w
 
 
 def _note_at(pieces: list[_Piece], t_s: float) -> int:
