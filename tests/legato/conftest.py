@@ -33,3 +33,16 @@ def loose_rig(tmp_path):
     path = tmp_path / "loose.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
+
+
+@pytest.fixture
+def slow_rig(tmp_path):
+    """A copy of the shipped rig whose joints accelerate at most 4 rad/s^2 (the approach at 0.5): its path."""
+    import yaml
+
+    data = yaml.safe_load(open(default_target()).read())
+    data["robot"]["joint_accel_max_rad_s2"] = [4.0] * 6
+    data["robot"]["approach_accel_rad_s2"] = 0.5
+    path = tmp_path / "slow.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path

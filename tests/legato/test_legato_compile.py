@@ -113,9 +113,11 @@ def test_a_roll_whose_trajectory_passes_the_limits_is_lifted_and_named(midi, loo
     assert [t.kind for t in res.performance.transitions] == [TransitionKind.CROSSING]
 
 
-def test_a_phrase_too_fast_for_a_trajectory_is_played_with_moves_and_named(midi):
-    notes = [(i * 0.0625, 0.0625, D3) for i in range(8)]  # 12.5 ms notes at 300 bpm
-    res = compile_score(midi(notes, tempi=[(0.0, 300.0)]), CompileOptions(motion="legato"))
+def test_a_phrase_too_fast_for_a_trajectory_is_played_with_moves_and_named(midi, slow_rig):
+    """Quarters on one string at 120 bpm, on an arm whose joints accelerate at most 4 rad/s^2: the
+    bow changes of the continuous motion need more; the moves (which stop at each) fit."""
+    notes = [(i, 1, D3) for i in range(8)]
+    res = compile_score(midi(notes), CompileOptions(motion="legato", target=str(slow_rig)))
     named = [d for d in res.diagnostics if d.code == "legato-fallback"]
     assert len(named) == 1 and "notes 0-7 played with moves" in named[0].message
     assert "of the rig's limit" in named[0].message
