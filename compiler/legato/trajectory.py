@@ -173,6 +173,14 @@ def _poses(pieces: list[_Piece], rolls: list[Transition], pl, t_s: np.ndarray) -
         frac = p.law.distance_m(t_s[sel] - p.t0_s) / L if L > 0 else np.zeros(int(sel.sum()))
         b[sel] = p.u_start + (p.u_end - p.u_start) * frac
     b = np.clip(b, 0.0, 1.0)
+    # per-note force and sounding point (PerfNote.playing, the dynamics pass); None: the rig's
+    force, point = _playing(pieces, which)
+    if force is not None:  # a note without them plays the plan's
+        force = np.where(np.isnan(force), pl.bow_plan.force_n, force)
+        for k, p in enumerate(pieces):
+            sel = (which == k) & np.isnan(point)
+            if sel.any():
+                point[sel] = pl.bow_plan.coordinates(p.string, b[sel]).sounding_point_m
     out = np.empty((len(t_s), 4, 4))
     rolled = np.zeros(len(t_s), dtype=bool)
     for r in rolls:
@@ -184,22 +192,29 @@ def _poses(pieces: list[_Piece], rolls: list[Transition], pl, t_s: np.ndarray) -
             phase = roll_phase(r.roll, t_s[sel] - on)
             phase = np.where(t_s[sel] >= on, np.maximum(phase, 1e-12), np.minimum(phase, 0.0))
             out[sel] = roll_transforms(pl.bow_plan, r.from_string, r.to_string, b[sel], phase,
-                                       force_n=None, sounding_point_m=None)
+                                       force_n=None if force is None else force[sel],
+                                       sounding_point_m=None if point is None else point[sel])
             rolled |= sel
     for k, p in enumerate(pieces):
         sel = (which == k) & ~rolled
         if sel.any():
-            # per-note force and sounding point: PerfNote.playing (the dynamics branch) reaches here
-            playing = getattr(p.note, "playing", None)
-            out[sel] = pl.bow_plan.transforms(p.string, b[sel], **_playing_kwargs(playing))
+            extra = {} if force is None else {"force_n": force[sel], "sounding_point_m": point[sel]}
+            out[sel] = pl.bow_plan.transforms(p.string, b[sel], **extra)
     return out
 
 
-def _playing_kwargs(playing) -> dict:
-    """The note's force and sounding point for BowPlan.transforms, where the note has them."""
-    if playing is None:
-        return {}
-    return {"force_n": playing.force_n, "sounding_point_m": playing.sounding_point_m}
+def _playing(pieces: list[_Piece], which: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Per sample, the force [N] and sounding point [m] of its note's `playing` (NaN where a note has
+    none), or (None, None) where no note of the phrase has them."""
+    plays = [getattr(p.note, "playing", None) for p in pieces]
+    if all(x is None for x in plays):
+        return None, None
+
+    def col(name: str) -> np.ndarray:
+        v = np.array([np.nan if x is None or getattr(x, name) is None else getattr(x, name) for x in plays])
+        return v[which]
+
+    return col("force_n"), col("sounding_point_m")
 
 
 def _marks(items: list, tick) -> list[Mark]:
