@@ -7,22 +7,33 @@ in one parameter, phase in [-1, 1]:
 
 - phase -1 .. 0: on F at bow fraction b of F, every coordinate F's planned one (so the rigid
   hair keeps F's planned penetration) but the inclination, which goes linearly from F's planned
-  one (-1) to the double-stop angle toward T (0, `BowModel.double_stop_deg`): the pose at 0 is
-  `BowModel.double_stop_pose` from F's coordinates.
+  one (-1) to the double stop's (0): the roll toward T at which the rigid hair presses T by what
+  the force needs where it meets T (within 1.1 deg of `BowModel.double_stop_deg`, the angle of
+  equal penetrations, which near the frog and the tip would press T 0.3-0.6 mm off its need).
 - phase 0 .. 1: on T at bow fraction b of T. The double stop, seen from T, has its own bow
   coordinates (hair place on T, penetration, sounding point, inclination, skew, tilt of T in
   that pose); each goes linearly from those (0+) to T's planned ones at b (+1), the hair place
   held at b's. So the path is continuous at 0 when b on T is `crossing_place` of b on F.
 
+The hair pivots on F, then on T: the two sides meet at the double stop at an angle. Within
+CORNER_PHASE of 0 the pose blends (quintic, C2) from F's side extended past 0 (pressing T deeper)
+to T's extended before 0 (pressing F deeper), so that a trajectory through it need not stop there
+(unblended, the pose's tangent in phase turns by 60-77 % there). At -1 and +1 the linear blends
+start and stop: a trajectory that joins strokes there should bring the phase's rate to 0.
+
 The double stop does not meet T at the same bow fraction: the hair crosses T where it crosses
 it, while b is each string's own calibration (on the shipped rig D->A at b = 0.5 lands at
-0.559 of A, at b = 1 at 1.09, off the bow). Where T's planned penetration at that place differs
-from F's (which the rigid double stop presses into both) the difference is taken up over phase
-0 .. 1 (within 0.1 mm on the shipped rig).
+0.559 of A, at b = 1 at 1.09, off the bow). Nor does it meet T where T's plan bows it: on the
+shipped rig (whose strings' taught waypoints differ) the sounding point on T is 2-29 mm and the
+skew up to 8 deg off T's planned ones; phase 0 .. 1 takes that up, the hair pressing T by what
+the force needs at the sounding point it passes.
 
 Both strings are pressed only in `double_stop_band`, judged with the hair's deflection shared
 between the strings (`ContactModel.contact`, as `compiler.sounding` does): rigid, the hair
 would touch T over a much wider span of phases than it really does.
+
+A rock (alternating strings) rolls only as far as `rock_phases`: either side of the double stop,
+the phase at which the string left is ROCK_CLEARANCE_M clear of the deflected hair.
 
 Every function is vectorised: arrays (n,) broadcast together, a scalar is a batch of one.
 `force_n` / `sounding_point_m`, None = the plan's (the rig's defaults), set the penetration
@@ -30,6 +41,7 @@ and sounding point of whichever string the hair is on.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,7 +49,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from compiler.bow_plan import BowCoordinates, BowPlan
 from compiler.bow_state import BowState
+from compiler.contact_force import Contact
 from compiler.ir.common import String
+from compiler.kinematics.pose import matrix_to_rotvec, rotvec_to_matrix
 
 # Newton steps (a slope measured once) for the double stop's roll and for inverting crossing_place
 # (phase > 0 needs the double stop that lands on b of T): a fixed count, so that a sample's result
@@ -46,9 +60,22 @@ from compiler.ir.common import String
 _PENETRATION_TOLERANCE_M = 1e-10
 _SLOPE_STEP_DEG = 1e-3
 _SOLVE_STEPS = 4
+# Newton steps from a nearby double stop's roll and slope (inverting crossing_place moves the place
+# by at most 0.1 of the bow, then by ever less): the inverted landings still reach 2e-16 m, 2e-15
+# on the shipped rig, in 16 bow-state evaluations instead of 36.
+_WARM_STEPS = 2
 _INVERSE_TOLERANCE = 1e-12
+# The two sides meet at the double stop at an angle (the hair pivots on from_s, then on to_s):
+# within this phase of it the pose goes from one side's (extended past 0) to the other's on a
+# quintic blend, C2. Extended, each side keeps its own string's penetration and presses the other
+# deeper; blended, the string the hair is on stays within 0.061 mm of its penetration on the
+# shipped rig (0.05: 0.015 mm, 0.1: 0.030 mm; the wider, the faster the roll at the arm's limits:
+# D->G at mid-bow rest to rest 0.405, 0.395, 0.381 s for 0.05, 0.1, 0.2).
+CORNER_PHASE = 0.2
 # Bisection steps for the band's edges: 2^-40 of a phase.
 _BAND_STEPS = 40
+# How far a rock keeps the string it leaves clear (the issue: 0.5 mm) [m].
+ROCK_CLEARANCE_M = 0.0005
 
 
 def _adjacent(from_s: String, to_s: String) -> tuple[int, int]:
@@ -85,17 +112,18 @@ class _DoubleStop:
     inclination_deg: NDArray[np.float64]
     b_to: NDArray[np.float64]
     state: BowState
+    slope_m_per_deg: NDArray[np.float64]  # d(to_s's penetration excess)/d(inclination), for warm starts
+    excess_m: NDArray[np.float64]  # to_s's penetration beyond what the force needs (the solve's residual)
 
 
 def _double_stop(plan: BowPlan, from_s: String, to_s: String, b_from: NDArray[np.float64],
-                 force_n: NDArray[np.float64] | None, sounding_point_m: NDArray[np.float64] | None) -> _DoubleStop:
+                 force_n: NDArray[np.float64] | None, sounding_point_m: NDArray[np.float64] | None,
+                 near: _DoubleStop | None = None) -> _DoubleStop:
     """The double stops from bow fractions b_from of from_s: from_s's planned coordinates, rolled
-    to where the rigid hair presses to_s by what the force needs there (see the module docstring)."""
+    to where the rigid hair presses to_s by what the force needs there (see the module docstring);
+    near: the double stops of nearby places, whose roll and slope start fewer Newton steps."""
     k, j = from_s.order, to_s.order
     c = _coordinates(plan, from_s, b_from, force_n, sounding_point_m)
-    sp4 = np.zeros((len(b_from), 4))
-    sp4[:, k] = c.sounding_point_m
-    theta = plan.bow.double_stop_deg(sp4)[:, k, 0 if j < k else 1]
     u0, u1 = plan.hair_place_m[j]
 
     def excess(theta_deg: NDArray[np.float64]) -> tuple[NDArray[np.float64], BowState]:
@@ -105,15 +133,28 @@ def _double_stop(plan: BowPlan, from_s: String, to_s: String, b_from: NDArray[np
         need = plan.penetration_at(j, st.hair_place_m[:, j], st.sounding_point_m[:, j], force_n)
         return st.penetration_m[:, j] - need, st
 
-    first, _ = excess(theta)
-    slope = (excess(theta + _SLOPE_STEP_DEG)[0] - first) / _SLOPE_STEP_DEG
-    r = first
-    for _ in range(_SOLVE_STEPS):  # a fixed count: each sample's result is independent of its batch
+    if near is None:
+        sp4 = np.zeros((len(b_from), 4))
+        sp4[:, k] = c.sounding_point_m
+        theta = plan.bow.double_stop_deg(sp4)[:, k, 0 if j < k else 1]
+        r, _ = excess(theta)
+        slope = (excess(theta + _SLOPE_STEP_DEG)[0] - r) / _SLOPE_STEP_DEG
+        steps = _SOLVE_STEPS
+    else:
+        theta, slope, steps = near.inclination_deg, near.slope_m_per_deg, _WARM_STEPS
+        r, _ = excess(theta)
+    for _ in range(steps):  # a fixed count: each sample's result is independent of its batch
         theta = theta - r / slope
         r, st = excess(theta)
-    if not np.all(np.abs(r) <= _PENETRATION_TOLERANCE_M):
+    ds = _DoubleStop(c, theta, (st.hair_place_m[:, j] - u0) / (u1 - u0), st, slope, r)
+    if near is None:  # warm starts are steps of a search, whose caller checks its result
+        _check(ds, from_s, to_s)
+    return ds
+
+
+def _check(ds: _DoubleStop, from_s: String, to_s: String) -> None:
+    if not np.all(np.abs(ds.excess_m) <= _PENETRATION_TOLERANCE_M):
         raise ValueError(f"no double stop {from_s.value}-{to_s.value} presses both strings as planned here")
-    return _DoubleStop(c, theta, (st.hair_place_m[:, j] - u0) / (u1 - u0), st)
 
 
 def crossing_place(plan: BowPlan, from_s: String, to_s: String, b_from: ArrayLike, *,
@@ -157,10 +198,11 @@ def _landing_on(plan: BowPlan, from_s: String, to_s: String, b_to: NDArray[np.fl
     x = b_to.copy()
     ds = _double_stop(plan, from_s, to_s, x, force_n, sp)
     step = 1e-4
-    slope = (_double_stop(plan, from_s, to_s, x + step, force_n, sp).b_to - ds.b_to) / step
+    slope = (_double_stop(plan, from_s, to_s, x + step, force_n, sp, ds).b_to - ds.b_to) / step
     for _ in range(_SOLVE_STEPS):
         x = x - (ds.b_to - b_to) / slope
-        ds = _double_stop(plan, from_s, to_s, x, force_n, sp)
+        ds = _double_stop(plan, from_s, to_s, x, force_n, sp, ds)
+    _check(ds, from_s, to_s)
     if not np.all(np.abs(ds.b_to - b_to) <= _INVERSE_TOLERANCE):
         raise ValueError(f"no double stop from {from_s.value} lands on these places of {to_s.value}")
     return ds
@@ -173,7 +215,32 @@ def _part(a: NDArray[np.float64] | None, m: NDArray[np.bool_]) -> NDArray[np.flo
 def _subset(ds: _DoubleStop, m: NDArray[np.bool_]) -> _DoubleStop:
     c = BowCoordinates(*(getattr(ds.on_from, name)[m] for name in BowCoordinates.__slots__))
     st = BowState(*(getattr(ds.state, name)[m] for name in BowState.__slots__))
-    return _DoubleStop(c, ds.inclination_deg[m], ds.b_to[m], st)
+    return _DoubleStop(c, ds.inclination_deg[m], ds.b_to[m], st, ds.slope_m_per_deg[m], ds.excess_m[m])
+
+
+def _blend_frames(T_a: NDArray[np.float64], T_b: NDArray[np.float64], w: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Frames a fraction w (n,) of the way from T_a to T_b (n, 4, 4): position linear, rotation on the shortest arc."""
+    R_a = T_a[:, :3, :3]
+    delta = matrix_to_rotvec(np.swapaxes(R_a, 1, 2) @ T_b[:, :3, :3])
+    out = T_a.copy()
+    out[:, :3, :3] = R_a @ rotvec_to_matrix(w[:, None] * delta)
+    out[:, :3, 3] += w[:, None] * (T_b[:, :3, 3] - T_a[:, :3, 3])
+    return out
+
+
+def _poses(plan: BowPlan, from_s: String, to_s: String, ds: _DoubleStop, b_to: NDArray[np.float64],
+           phase: NDArray[np.float64], force_n: NDArray[np.float64] | None,
+           sp: NDArray[np.float64] | None) -> NDArray[np.float64]:
+    """The roll's poses at phases (n,) through the double stops ds landing on b_to (n,) of to_s."""
+    T = np.empty((len(phase), 4, 4))
+    on_from, on_to = phase < CORNER_PHASE, phase > -CORNER_PHASE
+    T_from = _from_side(plan, from_s, _subset(ds, on_from), phase[on_from])
+    T_to = _to_side(plan, to_s, b_to[on_to], phase[on_to], _subset(ds, on_to), _part(force_n, on_to), _part(sp, on_to))
+    both = on_from & on_to
+    T[on_from], T[on_to] = T_from, T_to
+    x = (phase[both] + CORNER_PHASE) / (2.0 * CORNER_PHASE)
+    T[both] = _blend_frames(T_from[both[on_from]], T_to[both[on_to]], x * x * x * (10.0 - 15.0 * x + 6.0 * x * x))
+    return T
 
 
 def roll_transforms(plan: BowPlan, from_s: String, to_s: String, b: ArrayLike, phase: ArrayLike,
@@ -186,14 +253,40 @@ def roll_transforms(plan: BowPlan, from_s: String, to_s: String, b: ArrayLike, p
     if np.any(~(np.abs(ph) <= 1.0)):
         raise ValueError("a roll's phase lies in [-1, 1]")
     T = np.empty((len(b), 4, 4))
-    neg, pos = ph <= 0.0, ph > 0.0
-    if neg.any():
-        ds = _double_stop(plan, from_s, to_s, b[neg], _part(f, neg), _part(sp, neg))
-        T[neg] = _from_side(plan, from_s, ds, ph[neg])
-    if pos.any():
-        ds = _landing_on(plan, from_s, to_s, b[pos], _part(f, pos), _part(sp, pos))
-        T[pos] = _to_side(plan, to_s, b[pos], ph[pos], ds, _part(f, pos), _part(sp, pos))
+    for m, landed in ((ph <= 0.0, False), (ph > 0.0, True)):
+        if m.any():
+            bm, fm, spm = b[m], _part(f, m), _part(sp, m)
+            ds = _landing_on(plan, from_s, to_s, bm, fm, spm) if landed else _double_stop(plan, from_s, to_s, bm, fm, spm)
+            T[m] = _poses(plan, from_s, to_s, ds, bm if landed else ds.b_to, ph[m], fm, spm)
     return T
+
+
+def _edges(plan: BowPlan, from_s: String, to_s: String, b: ArrayLike, force_n: ArrayLike | None,
+           sounding_point_m: ArrayLike | None, touching: Callable[[Contact, int, int], NDArray[np.bool_]],
+           what: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The phases either side of the double stop (n,) where `touching(contact, k, j)` (true at the
+    double stop) ends, bisected on the still bow's roll; -1 or 1 where it holds to the roll's end."""
+    k, j = _adjacent(from_s, to_s)
+    b, f, sp = _batch(b, force_n, sounding_point_m)
+    ds = _double_stop(plan, from_s, to_s, b, f, sp)
+
+    def holds(phase: NDArray[np.float64]) -> NDArray[np.bool_]:
+        T = _poses(plan, from_s, to_s, ds, ds.b_to, phase, f, sp)
+        return touching(plan.contact.contact(plan.bow.state(T), plan.bow.hair_length_m), k, j)
+
+    if not holds(np.zeros(len(b))).all():
+        raise ValueError(f"the double stop {from_s.value}-{to_s.value} does not {what}")
+
+    def edge(outer: float) -> NDArray[np.float64]:
+        inside, outside = np.zeros(len(b)), np.full(len(b), outer)
+        to_the_end = holds(outside)
+        for _ in range(_BAND_STEPS):
+            mid = 0.5 * (inside + outside)
+            hit = holds(mid)
+            inside, outside = np.where(hit, mid, inside), np.where(hit, outside, mid)
+        return np.where(to_the_end, outer, outside)  # the side where it no longer holds
+
+    return edge(-1.0), edge(1.0)
 
 
 def double_stop_band(plan: BowPlan, from_s: String, to_s: String, b: ArrayLike, *, force_n: ArrayLike | None = None,
@@ -202,30 +295,23 @@ def double_stop_band(plan: BowPlan, from_s: String, to_s: String, b: ArrayLike, 
     (the deflection-shared contact, `ContactModel.contact`), for the roll at bow fractions b (n,) of
     from_s and, past the double stop, at their landing (the unclipped crossing place) on to_s: the
     bow held still. -1 or 1 where both stay pressed to the roll's end."""
-    k, j = _adjacent(from_s, to_s)
-    b, f, sp = _batch(b, force_n, sounding_point_m)
-    ds = _double_stop(plan, from_s, to_s, b, f, sp)
 
-    def both_pressed(phase: NDArray[np.float64]) -> NDArray[np.bool_]:
-        T = np.empty((len(b), 4, 4))
-        neg, pos = phase <= 0.0, phase > 0.0
-        if neg.any():
-            T[neg] = _from_side(plan, from_s, _subset(ds, neg), phase[neg])
-        if pos.any():
-            T[pos] = _to_side(plan, to_s, ds.b_to[pos], phase[pos], _subset(ds, pos), _part(f, pos), _part(sp, pos))
-        force = plan.contact.contact(plan.bow.state(T), plan.bow.hair_length_m).force_n
-        return (force[:, k] > 0.0) & (force[:, j] > 0.0)
+    def both_pressed(c: Contact, k: int, j: int) -> NDArray[np.bool_]:
+        return (c.force_n[:, k] > 0.0) & (c.force_n[:, j] > 0.0)
 
-    if not both_pressed(np.zeros(len(b))).all():
-        raise ValueError(f"the double stop {from_s.value}-{to_s.value} does not press both strings")
+    return _edges(plan, from_s, to_s, b, force_n, sounding_point_m, both_pressed, "press both strings")
 
-    def edge(outer: float) -> NDArray[np.float64]:
-        inside, outside = np.zeros(len(b)), np.full(len(b), outer)
-        to_the_end = both_pressed(outside)
-        for _ in range(_BAND_STEPS):
-            mid = 0.5 * (inside + outside)
-            hit = both_pressed(mid)
-            inside, outside = np.where(hit, mid, inside), np.where(hit, outside, mid)
-        return np.where(to_the_end, outer, 0.5 * (inside + outside))
 
-    return edge(-1.0), edge(1.0)
+def rock_phases(plan: BowPlan, from_s: String, to_s: String, b: ArrayLike, clearance_m: float = ROCK_CLEARANCE_M, *,
+                force_n: ArrayLike | None = None, sounding_point_m: ArrayLike | None = None
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(phase_from, phase_to), arrays (n,): the phases nearest the double stop at which the hair, on
+    from_s (phase <= 0) or on to_s (> 0), keeps the other string clearance_m clear once the hair and
+    strings have deflected (`Contact.deflected_gap_m`): how far a rock must roll either side; the
+    still bow at b of from_s and its landing on to_s, as `double_stop_band`. -1 or 1 where the roll
+    never clears it (the plan's own inclination keeps the neighbours about 1 mm clear)."""
+
+    def near(c: Contact, k: int, j: int) -> NDArray[np.bool_]:
+        return (c.deflected_gap_m[:, j] < clearance_m) & (c.deflected_gap_m[:, k] < clearance_m)
+
+    return _edges(plan, from_s, to_s, b, force_n, sounding_point_m, near, "press both strings")
