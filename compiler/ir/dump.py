@@ -57,6 +57,10 @@ def dump_performance(perf: Performance) -> str:
             lb = f" lower_bound_s={_f(it.lower_bound_s)}" if it.lower_bound_s is not None else ""
             frm = it.from_string.value + (f"+{it.from_double_stop.value}" if it.from_double_stop else "")
             to = it.to_string.value + (f"+{it.to_double_stop.value}" if it.to_double_stop else "")
+            if it.roll is not None:
+                r = it.roll
+                lb += (f" lead_s={_f(r.lead_s)} trail_s={_f(r.trail_s)} band {r.band_lo:.3f}..{r.band_hi:.3f}"
+                       f" rate={r.speed_per_s:.2f}/s")
             lines.append(f"  {it.kind.value} {frm}->{to} "
                          f"u {it.u_from:.4f}->{it.u_to:.4f} before note {it.before_note}{span}{lb}")
         elif isinstance(it, PerfRest):

@@ -1,10 +1,11 @@
-"""Crossing insertion: a transition wherever the bow must leave the string."""
+"""Crossing insertion: a transition wherever the bow must leave the string, or rolls to the next."""
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
-from compiler.errors import Diagnostic
-from compiler.ir.performance import Performance, PerfNote, Stage, Transition, TransitionKind
+from compiler.errors import Diagnostic, Level
+from compiler.ir.performance import Performance, PerfNote, PerfRest, Stage, Transition, TransitionKind
+from compiler.legato.rolls import RollGeometry, RollPolicy
 from compiler.rig import Rig
 
 # Bow fractions closer than this are the same place on the bow.
@@ -13,19 +14,29 @@ SAME_PLACE = 1e-9
 
 @dataclass(frozen=True)
 class InsertTransitions:
-    """Needs strokes; guarantees a crossing at every string change and a retake at every bow reset,
-    each placed straight before the note it leads to (after any rest)."""
+    """Needs strokes; guarantees a transition at every string change and a retake at every bow reset,
+    each placed straight before the note it leads to (after any rest): a ROLL where the policy allows
+    it and the note starts where the double stop lands (stroke sizing put it there), else a lifted
+    CROSSING."""
 
+    rolls: RollPolicy = field(default_factory=RollPolicy)
+    geometry: RollGeometry | None = None
     name = "crossings"
     stage = Stage.TRANSITIONS
 
     def run(self, perf: Performance, rig: Rig, diags: list[Diagnostic]) -> Performance:
         out: list = []
         prev: PerfNote | None = None
+        after_rest = False
         for item in perf.items:
+            if isinstance(item, PerfRest):
+                after_rest = True
             if isinstance(item, PerfNote) and prev is not None:
                 if item.string is not prev.string or item.double_stop is not prev.double_stop:
-                    kind = TransitionKind.CROSSING
+                    rollable = (item.string is not prev.string and item.double_stop is None
+                                and prev.double_stop is None)  # a double stop's changes are lifted
+                    kind = (TransitionKind.ROLL if rollable and self._rolls(prev, item, after_rest, rig, diags)
+                            else TransitionKind.CROSSING)
                 elif abs(item.u_start - prev.u_end) > SAME_PLACE:
                     kind = TransitionKind.RETAKE
                 else:
@@ -35,6 +46,17 @@ class InsertTransitions:
                                           u_from=prev.u_end, u_to=item.u_start, before_note=item.note.index,
                                           from_double_stop=prev.double_stop, to_double_stop=item.double_stop))
             if isinstance(item, PerfNote):
-                prev = item
+                prev, after_rest = item, False
             out.append(item)
         return replace(perf, items=tuple(out))
+
+    def _rolls(self, prev: PerfNote, item: PerfNote, after_rest: bool, rig: Rig, diags: list[Diagnostic]) -> bool:
+        if self.geometry is None or not self.rolls.allows(prev.string, item.string, item.note.index, after_rest):
+            return False
+        why = self.geometry.too_fast(prev.string, item.string, prev.u_end, rig.crossing.double_stop_tolerance_s)
+        if why is not None:
+            diags.append(Diagnostic(Level.INFO, "legato-fallback",
+                                    f"the roll to {item.note.name} is lifted instead: {why}", item.where))
+            return False
+        landing = self.geometry.landing_place(prev.string, item.string, prev.u_end)
+        return landing is not None and abs(landing - item.u_start) <= SAME_PLACE
