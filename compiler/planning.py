@@ -135,6 +135,7 @@ class Planner:
     _body: dict = field(default_factory=dict)  # transition key -> PathClearance of its plan, or the refusal
     _body_notes: dict = field(default_factory=dict)  # transition key -> Diagnostic of its re-plan
     _clear: dict = field(default_factory=dict)  # transition key -> its plan re-planned clear of the solids
+    roll_geometry: object = None  # compiler.legato.rolls.geometry_of: the rolls' geometry on this bow plan
 
     def __post_init__(self) -> None:
         # without the fitted string geometry no crossing can be proven clear: refuse

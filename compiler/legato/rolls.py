@@ -118,22 +118,13 @@ class RollGeometry:
         return [self._bands[k] for k in keys]
 
 
-# The geometry of the last few bow plans (a compile's sizing rounds and its tempo search's trial
-# plans all ask about the same places).
-_GEOMETRIES: dict[int, RollGeometry] = {}
-_KEEP_GEOMETRIES = 4
-
-
 def geometry_of(planner) -> RollGeometry:
-    """The memoised RollGeometry of this planner's bow plan, screening with its arm and limits."""
-    plan = planner.bow_plan
-    g = _GEOMETRIES.get(id(plan))
-    if g is None or g.plan is not plan:
-        while len(_GEOMETRIES) >= _KEEP_GEOMETRIES:
-            _GEOMETRIES.pop(next(iter(_GEOMETRIES)))
-        g = _GEOMETRIES[id(plan)] = RollGeometry(plan, planner.model, planner.rig.limits.joint_speed_max_rad_s,
-                                                 {s: planner.q_ref(s) for s in String})
-    return g
+    """The planner's RollGeometry, screening with its arm and limits: made once per planner (a compile's
+    sizing rounds and its tempo search's trial plans all ask about the same places), kept on it."""
+    if planner.roll_geometry is None:
+        planner.roll_geometry = RollGeometry(planner.bow_plan, planner.model, planner.rig.limits.joint_speed_max_rad_s,
+                                             {s: planner.q_ref(s) for s in String})
+    return planner.roll_geometry
 
 
 def plan_roll(band: tuple[float, float], tolerance_s: float, before_s: float, after_s: float) -> RollPlan:

@@ -28,6 +28,7 @@ from compiler.ir.motion import Mark, Trajectory
 from compiler.ir.performance import PerfNote, Transition, TransitionKind
 from compiler.legato.rolls import roll_phase
 from compiler.legato.time_law import End, StrokeLaw
+from compiler.motion_model import quintic_extrema
 
 KNOT_TICKS = 8
 # The motion runs this much ahead of the marks, besides the controller's dead time in speed mode
@@ -63,6 +64,7 @@ class Built:
     trajectory: Trajectory
     speed_fraction: float  # peak |qd| / the joint's limit, over joints and ticks
     accel_fraction: float
+    jerk_fraction: float
     worst_note: int  # the note at the worst peak
     after: list  # marks at the trajectory's end tick: ordinary Marks after it
 
@@ -135,14 +137,16 @@ def build(items: list, pl, rig, start_tick: int, q_start: np.ndarray, label: str
     marks = _marks(items, tick)
     inside = tuple(m for m in marks if m.tick < t1)
     traj = Trajectory(int(knots[0]), knots - knots[0], q, qd, qdd, inside, label)
-    every = np.arange(traj.duration_ticks + 1) * period
-    _, qd_s, qdd_s = traj.sample(every, period)
+    # the exact peaks compiler.checks judges the trajectory by (one implementation of them)
+    ext = quintic_extrema(traj.coefficients(period), np.diff(traj.knot_ticks) * period)
     lim = rig.limits
-    v = np.abs(qd_s) / lim.joint_speed_max_rad_s
-    a = np.abs(qdd_s) / lim.joint_accel_max_rad_s2
-    worst_tick = int(np.argmax(np.maximum(v, a).max(axis=1)))
-    return Built(traj, float(v.max()), float(a.max()),
-                 _note_at(pieces, (worst_tick + traj.start_tick - start_tick) * period), marks[len(inside):])
+    v = ext.qd_peak / lim.joint_speed_max_rad_s
+    a = ext.qdd_peak / lim.joint_accel_max_rad_s2
+    j = ext.jerk_peak / lim.joint_jerk_max_rad_s3
+    worst_seg = int(np.argmax(np.maximum(np.maximum(v, a), j).max(axis=1)))
+    return Built(traj, float(v.max()), float(a.max()), float(j.max()),
+                 _note_at(pieces, (int(traj.knot_ticks[worst_seg]) + traj.start_tick - start_tick) * period),
+                 marks[len(inside):])
 
 
 def motion_clock(t_s: np.ndarray, start_s: float, end_s: float, ahead_s: float) -> np.ndarray:

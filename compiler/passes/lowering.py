@@ -259,10 +259,10 @@ class Lower:
         try:
             built = build(group, pl, rig, at(0.0), b.q, label)
             why = None
-            if max(built.speed_fraction, built.accel_fraction) > 1.0:
-                why = (f"its joint {'speed' if built.speed_fraction >= built.accel_fraction else 'acceleration'} "
-                       f"would reach {max(built.speed_fraction, built.accel_fraction):.0%} of the rig's limit "
-                       f"at note {built.worst_note}")
+            worst = max(("speed", built.speed_fraction), ("acceleration", built.accel_fraction),
+                        ("jerk", built.jerk_fraction), key=lambda kv: kv[1])
+            if worst[1] > 1.0:
+                why = f"its joint {worst[0]} would reach {worst[1]:.0%} of the rig's limit at note {built.worst_note}"
         except KinematicsError as exc:
             why = exc.message
         if why is not None:
