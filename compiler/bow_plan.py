@@ -15,8 +15,13 @@ sounding points and the skew and tilt there. A bow fraction b in 0..1 (0 = frog)
   neighbours. The roll no longer lifts the hair: the penetration is planned at every place;
 - skew and tilt: the taught ones interpolated in b (the frog's throughout with
   `bowing.orientation: hold_frog`);
-- penetration: what presses with `contact.default_force_n` there,
-  `ContactModel.penetration_m` (quadratic in u: the hair is a tensioned string).
+- penetration: what presses with `contact.default_force_n` there (or the note's force, from the
+  dynamics pass), `ContactModel.penetration_m` (quadratic in u: the hair is a tensioned string).
+
+A note's own force and sounding point (`force_n`, `sounding_point_m` of `coordinates`,
+`transforms`, `poses` and the chord measures; None = the defaults above) replace the default
+force and the planned sounding point: the note is bowed that far from the bridge at every bow
+fraction.
 
 `poses` turns these into TCP poses with `BowModel.pose` (one call for any number of places).
 
@@ -106,81 +111,99 @@ class BowPlan:
         """The bow's length on s: the hair between the taught frog's and tip's contact [m]."""
         return float(abs(self.hair_place_m[s.order, 1] - self.hair_place_m[s.order, 0]))
 
-    def coordinates(self, s: String, b: ArrayLike) -> BowCoordinates:
-        """The planned bow coordinates at bow fractions b (n,) on s."""
+    def coordinates(self, s: String, b: ArrayLike, force_n: float | None = None,
+                    sounding_point_m: float | None = None) -> BowCoordinates:
+        """The planned bow coordinates at bow fractions b (n,) on s (a note's force [N] and sounding
+        point [m from the bridge]; None: the defaults)."""
         b = np.atleast_1d(np.asarray(b, dtype=float))
         k = s.order
 
         def lerp(a: NDArray[np.float64]) -> NDArray[np.float64]:
             return a[k, 0] + b * (a[k, 1] - a[k, 0])
 
-        u, sp = lerp(self.hair_place_m), lerp(self.sounding_point_m)
-        return BowCoordinates(u, sp, self._penetration(k, u, sp), lerp(self.skew_deg), lerp(self.tilt_deg),
+        u = lerp(self.hair_place_m)
+        sp = lerp(self.sounding_point_m) if sounding_point_m is None else np.full(b.shape, float(sounding_point_m))
+        return BowCoordinates(u, sp, self._penetration(k, u, sp, force_n), lerp(self.skew_deg), lerp(self.tilt_deg),
                               lerp(self.inclination_deg))
 
-    def planned_penetration_m(self, s: String, hair_place_m: ArrayLike) -> NDArray[np.float64]:
+    def planned_penetration_m(self, s: String, hair_place_m: ArrayLike, force_n: float | None = None,
+                              sounding_point_m: float | None = None) -> NDArray[np.float64]:
         """The planned penetration [m] wherever the hair meets s at these places (n,) [m]: the
         force's penetration there, at the sounding point the plan has for that place."""
         k = s.order
         u = np.asarray(hair_place_m, dtype=float)
-        b = (u - self.hair_place_m[k, 0]) / (self.hair_place_m[k, 1] - self.hair_place_m[k, 0])
-        sp = self.sounding_point_m[k, 0] + b * (self.sounding_point_m[k, 1] - self.sounding_point_m[k, 0])
-        return self._penetration(k, u, sp)
+        if sounding_point_m is None:
+            b = (u - self.hair_place_m[k, 0]) / (self.hair_place_m[k, 1] - self.hair_place_m[k, 0])
+            sp = self.sounding_point_m[k, 0] + b * (self.sounding_point_m[k, 1] - self.sounding_point_m[k, 0])
+        else:
+            sp = np.full(u.shape, float(sounding_point_m))
+        return self._penetration(k, u, sp, force_n)
 
-    def _penetration(self, k: int, u: NDArray[np.float64], sp: NDArray[np.float64]) -> NDArray[np.float64]:
+    def _penetration(self, k: int, u: NDArray[np.float64], sp: NDArray[np.float64],
+                     force_n: float | None = None) -> NDArray[np.float64]:
         sp4 = np.zeros(u.shape + (4,))
         sp4[..., k] = sp
-        return self.contact.penetration_m(self.force_n, u[..., None], self.bow.hair_length_m, sp4)[..., k]
+        f = self.force_n if force_n is None else float(force_n)
+        return self.contact.penetration_m(f, u[..., None], self.bow.hair_length_m, sp4)[..., k]
 
-    def transforms(self, s: String, b: ArrayLike) -> NDArray[np.float64]:
+    def transforms(self, s: String, b: ArrayLike, force_n: float | None = None,
+                   sounding_point_m: float | None = None) -> NDArray[np.float64]:
         """T_base_tcp (n, 4, 4) at bow fractions b (n,) on s."""
-        c = self.coordinates(s, b)
+        c = self.coordinates(s, b, force_n, sounding_point_m)
         return self.bow.pose(s.order, c.hair_place_m, c.penetration_m, c.sounding_point_m, c.inclination_deg, c.skew_deg,
                              c.tilt_deg)
 
-    def poses(self, s: String, b: ArrayLike) -> NDArray[np.float64]:
+    def poses(self, s: String, b: ArrayLike, force_n: float | None = None,
+              sounding_point_m: float | None = None) -> NDArray[np.float64]:
         """TCP poses (n, 6) [m, rad] at bow fractions b (n,) on s, rotation vectors near the taught frog's."""
-        return matrix_to_pose(self.transforms(s, b), self.near_rotvec[s.order])
+        return matrix_to_pose(self.transforms(s, b, force_n, sounding_point_m), self.near_rotvec[s.order])
 
-    def chord_errors_m(self, s: String, b0: ArrayLike, b1: ArrayLike) -> NDArray[np.float64]:
+    def chord_errors_m(self, s: String, b0: ArrayLike, b1: ArrayLike, force_n: float | None = None,
+                       sounding_point_m: float | None = None) -> NDArray[np.float64]:
         """Largest |penetration - planned penetration| [m] (n,) along the straight tool moves
         (position linear, rotation slerped, as movel runs them) from bow fraction b0 to b1 (n,) on s,
         at PIECE_SAMPLES points each."""
         b0, b1 = np.atleast_1d(np.asarray(b0, float)), np.atleast_1d(np.asarray(b1, float))
-        T = interpolate_frames(self.transforms(s, b0), self.transforms(s, b1), np.linspace(0.0, 1.0, PIECE_SAMPLES))
-        return self.penetration_errors_m(s, T.reshape(-1, 4, 4)).reshape(len(b0), PIECE_SAMPLES).max(axis=1)
+        T = interpolate_frames(self.transforms(s, b0, force_n, sounding_point_m),
+                               self.transforms(s, b1, force_n, sounding_point_m), np.linspace(0.0, 1.0, PIECE_SAMPLES))
+        return self.penetration_errors_m(s, T.reshape(-1, 4, 4), force_n,
+                                         sounding_point_m).reshape(len(b0), PIECE_SAMPLES).max(axis=1)
 
-    def penetration_errors_m(self, s: String, T_base_tcp: ArrayLike) -> NDArray[np.float64]:
+    def penetration_errors_m(self, s: String, T_base_tcp: ArrayLike, force_n: float | None = None,
+                             sounding_point_m: float | None = None) -> NDArray[np.float64]:
         """|penetration - planned penetration at the same hair place| [m] (n,) of TCP poses on s."""
         st = self.bow.state(T_base_tcp)
         k = s.order
-        return np.abs(st.penetration_m[:, k] - self.planned_penetration_m(s, st.hair_place_m[:, k]))
+        return np.abs(st.penetration_m[:, k] - self.planned_penetration_m(s, st.hair_place_m[:, k], force_n,
+                                                                           sounding_point_m))
 
-    def span_m(self) -> float:
+    def span_m(self, force_n: float | None = None) -> float:
         """The hair span [m] over which a chord of the pure hair-compliance parabola strays the
         tolerance: F·span²/(4·T_h·L_h) = tolerance (the planned penetration's own curvature)."""
         c = self.contact
         return float(np.sqrt(4.0 * c.hair_tension_n * self.bow.hair_length_m * c.penetration_tolerance_m
-                             / self.force_n))
+                             / (self.force_n if force_n is None else float(force_n))))
 
-    def pieces_estimate(self, s: String, b0: ArrayLike, b1: ArrayLike, error_factor: float = 1.0) -> NDArray[np.int64]:
+    def pieces_estimate(self, s: String, b0: ArrayLike, b1: ArrayLike, error_factor: float = 1.0,
+                        force_n: float | None = None) -> NDArray[np.int64]:
         """The parts (n,) strokes b0 -> b1 (n,) on s need if each chord strayed error_factor times the
         parabola's sagitta (`span_m`): where `pieces` starts its search (on the reference rig the
         measured chords stray 0.88-1.09 times it)."""
         dh = np.abs(np.atleast_1d(np.asarray(b1, float)) - np.atleast_1d(np.asarray(b0, float))) * self.length_m(s)
-        return np.maximum(1, np.ceil(dh * np.sqrt(error_factor) / self.span_m() - 1e-12)).astype(np.int64)
+        return np.maximum(1, np.ceil(dh * np.sqrt(error_factor) / self.span_m(force_n) - 1e-12)).astype(np.int64)
 
-    def pieces(self, s: String, b0: ArrayLike, b1: ArrayLike) -> NDArray[np.int64]:
+    def pieces(self, s: String, b0: ArrayLike, b1: ArrayLike, force_n: float | None = None,
+               sounding_point_m: float | None = None) -> NDArray[np.int64]:
         """The fewest equal parts (n,) of the strokes b0 -> b1 (n,) on s whose chords each keep the
         hair within the tolerance of the planned penetration (see the module docstring): searched
         from `pieces_estimate`, each count measured (`chord_errors_m`) until n parts hold and
-        n - 1 do not."""
+        n - 1 do not; at a note's force and sounding point (None: the defaults)."""
         b0, b1 = np.atleast_1d(np.asarray(b0, float)), np.atleast_1d(np.asarray(b1, float))
         limit = self.contact.penetration_tolerance_m - PIECE_SAMPLING_MARGIN_M
         fails = np.zeros(len(b0), dtype=np.int64)  # the most parts known to stray
         holds = np.full(len(b0), MAX_PIECES + 1, dtype=np.int64)  # the fewest known to hold
         holds[b0 == b1] = 1
-        trial = np.where(b0 == b1, 1, np.minimum(self.pieces_estimate(s, b0, b1), MAX_PIECES))
+        trial = np.where(b0 == b1, 1, np.minimum(self.pieces_estimate(s, b0, b1, force_n=force_n), MAX_PIECES))
         while True:
             todo = np.flatnonzero(holds - fails > 1)
             if not todo.size:
@@ -192,7 +215,8 @@ class BowPlan:
             f0 = np.concatenate([np.arange(k) / k for k in n])
             f1 = np.concatenate([np.arange(1, k + 1) / k for k in n])
             span = (b1 - b0)[todo][owner]
-            err = self.chord_errors_m(s, b0[todo][owner] + f0 * span, b0[todo][owner] + f1 * span)
+            err = self.chord_errors_m(s, b0[todo][owner] + f0 * span, b0[todo][owner] + f1 * span, force_n,
+                                      sounding_point_m)
             worst = np.zeros(len(todo))
             np.maximum.at(worst, owner, err)
             ok = worst <= limit

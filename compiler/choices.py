@@ -5,6 +5,6 @@ without loading the compiler (README, Start-up); the modules that use each
 value import it from here.
 """
 PROFILES = ("default", "paper")
-PASS_NAMES = ("frontend", "strings", "bowing", "strokes", "crossings", "timing", "lowering")
+PASS_NAMES = ("frontend", "strings", "bowing", "dynamics", "strokes", "crossings", "timing", "lowering")
 TIMING_POLICIES = ("recover", "strict")
 CHORD_CHOICES = ("error", "top", "bottom")

@@ -32,6 +32,7 @@ from compiler.ir.performance import Performance, Stage, TransitionKind
 from compiler.ir.score import Score, ScoreNote
 from compiler.passes.bowing import AssignBowing
 from compiler.passes.crossings import InsertTransitions
+from compiler.passes.dynamics import AssignDynamics
 from compiler.passes.lowering import Lower, stroke_places
 from compiler.passes.stroke_sizing import SizeStrokes
 from compiler.passes.strings import AssignStrings
@@ -204,7 +205,11 @@ def _bowed(score_path, opts: CompileOptions, rig: Rig, bowings, diags: list[Diag
     bowed = AssignBowing(bowings).run(perf, rig, diags)
     bowed.verify(Stage.BOWING)
     after("bowing", bowed, t0)
-    return score, bowed
+    t0 = time.perf_counter()
+    played = AssignDynamics().run(bowed, rig, diags)
+    played.verify(Stage.DYNAMICS)
+    after("dynamics", played, t0)
+    return score, played
 
 
 def _plan(score_path, opts: CompileOptions, rig: Rig, bowings, planner: Planner, diags: list[Diagnostic],
@@ -555,17 +560,20 @@ def build_report(score_path, score, rig: Rig, perf: Performance, prog: MotionPro
 def _stroke_moves(perf: Performance, planner: Planner) -> tuple[int, float]:
     """(extra moves, largest |penetration - planned| [m]) over the straight moves every stroke is
     lowered to (lowering.stroke_places; BowPlan.chord_errors_m at each move's samples)."""
-    chords: dict[String, list[tuple[float, float]]] = {}
+    chords: dict[tuple, list[tuple[float, float]]] = {}  # (string, force, sounding point): chords
     splits = 0
     for pn in perf.notes:
+        p = pn.playing
+        at = (None, None) if p is None else (max(p.force_start_n, p.force_end_n, p.attack_force_n),
+                                             p.sounding_point_m)
         for st in pn.strokes:
             places = [st.u_start] + stroke_places(planner, pn, st)
             splits += len(places) - 2
-            chords.setdefault(pn.string, []).extend(zip(places, places[1:]))
+            chords.setdefault((pn.string, *at), []).extend(zip(places, places[1:]))
     worst = 0.0
-    for s, pairs in chords.items():
+    for (s, f, sp), pairs in chords.items():
         a = np.array(pairs)
-        worst = max(worst, float(planner.bow_plan.chord_errors_m(s, a[:, 0], a[:, 1]).max()))
+        worst = max(worst, float(planner.bow_plan.chord_errors_m(s, a[:, 0], a[:, 1], f, sp).max()))
     return splits, worst
 
 

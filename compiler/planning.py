@@ -153,29 +153,36 @@ class Planner:
                            path=self.rig.path) from None
 
     # -- poses and joints --------------------------------------------------
-    def pose_on(self, s: String, u: float) -> np.ndarray:
-        """TCP pose (6,) on string s at bow fraction u, planned in bow coordinates (`BowPlan`;
-        memoised; callers must not modify it)."""
-        return self.poses_on(s, [u])[0]
+    def pose_on(self, s: String, u: float, force_n: float | None = None,
+                sounding_point_m: float | None = None) -> np.ndarray:
+        """TCP pose (6,) on string s at bow fraction u, planned in bow coordinates (`BowPlan`; a
+        note's force and sounding point, None: the defaults; memoised; callers must not modify it)."""
+        return self.poses_on(s, [u], force_n, sounding_point_m)[0]
 
-    def poses_on(self, s: String, u) -> np.ndarray:
+    def poses_on(self, s: String, u, force_n: float | None = None, sounding_point_m: float | None = None) -> np.ndarray:
         """`pose_on` for bow fractions u (n,): (n, 6), the ones not memoised yet in one batch."""
         u = [float(x) for x in u]
-        todo = sorted({x for x in u if ("pose", s, x) not in self._cache})
+        at = () if force_n is None and sounding_point_m is None else (force_n, sounding_point_m)
+        todo = sorted({x for x in u if ("pose", s, x, *at) not in self._cache})
         if todo:
-            for x, pose in zip(todo, self.bow_plan.poses(s, np.array(todo))):
+            for x, pose in zip(todo, self.bow_plan.poses(s, np.array(todo), force_n, sounding_point_m)):
                 pose.flags.writeable = False
-                self._cache[("pose", s, x)] = pose
-        return np.array([self._cache[("pose", s, x)] for x in u]).reshape(-1, 6)
+                self._cache[("pose", s, x, *at)] = pose
+        return np.array([self._cache[("pose", s, x, *at)] for x in u]).reshape(-1, 6)
 
-    def stroke_pieces(self, s: String, u0, u1) -> np.ndarray:
+    def stroke_pieces(self, s: String, u0, u1, force_n: float | None = None,
+                      sounding_point_m: float | None = None) -> np.ndarray:
         """The number of straight tool moves (n,) each stroke u0 -> u1 (n,) on s is lowered to
-        (`BowPlan.pieces`; memoised, the ones not known yet in one batch)."""
+        (`BowPlan.pieces`, at a note's force and sounding point; memoised, the ones not known yet in
+        one batch)."""
         # a stroke and its reverse run the same chords
-        keys = [("pieces", s, float(min(a, b)), float(max(a, b))) for a, b in zip(np.atleast_1d(u0), np.atleast_1d(u1))]
+        at = () if force_n is None and sounding_point_m is None else (force_n, sounding_point_m)
+        keys = [("pieces", s, float(min(a, b)), float(max(a, b)), *at)
+                for a, b in zip(np.atleast_1d(u0), np.atleast_1d(u1))]
         todo = sorted({k for k in keys if k not in self._cache})
         if todo:
-            found = self.bow_plan.pieces(s, np.array([k[2] for k in todo]), np.array([k[3] for k in todo]))
+            found = self.bow_plan.pieces(s, np.array([k[2] for k in todo]), np.array([k[3] for k in todo]),
+                                         force_n, sounding_point_m)
             self._cache.update(zip(todo, found.tolist()))
         return np.array([self._cache[k] for k in keys], dtype=np.int64)
 

@@ -22,6 +22,7 @@ import yaml
 
 from compiler import strict_yaml
 from compiler.contact_force import ContactModel
+from compiler.dynamics import LEVEL_NAMES as DYNAMIC_LEVEL_NAMES, DynamicsTable
 from compiler.errors import MAX_QUOTED_CHARS, RigError, quoted as quote
 from compiler.ir.common import String
 from compiler.kinematics import ur_ik
@@ -199,6 +200,22 @@ SCHEMA = Section({
             "force_window_n": Field(Kind.NUMBERS, shape=(2,), lo=0.0, hi=50.0, required=False),
             "sounding_point_m": _num(0.005, 0.3, required=False),
         }, required=False) for s in String}, required=False),
+    }, required=False),
+    # The dynamics table (compiler/dynamics.py: values, defaults and sources); every key has a default.
+    "dynamics": Section({
+        "source": Field(Kind.TEXT, required=False),
+        "levels": Section({name: Section({
+            "bow_speed_m_s": _num(0.01, 1.0, required=False),  # real cellists: about 0.05-1 m/s
+            "sounding_point": _num(0.02, 0.3, required=False),  # beta: fraction of the string length
+            "force_d_n": _num(0.05, 10.0, required=False),  # on the D string; the others at its window place
+        }, required=False) for name in DYNAMIC_LEVEL_NAMES}, required=False),
+        "max_force_n": _num(0.1, 10.0, required=False),
+        "max_sounding_point": _num(0.05, 0.3, required=False),
+        "usable_bow": _num(0.1, 1.0, required=False),
+        "accent_force_factor": _num(1.0, 3.0, required=False),
+        "accent_time_s": _num(0.0, 0.5, required=False),
+        "staccato_sounding": _num(0.1, 0.75, required=False),  # a staccato note sounds at most 75 %
+        "portato_sounding": _num(0.1, 1.0, required=False),
     }, required=False),
     # Fitted by compiler/sim/rigfit.py; the planner and verify refuse a rig without it. Shapes
     # here, values in compiler/sim/cello_geometry.py (hair, stick, strings) and below (T_base_cello).
@@ -474,6 +491,7 @@ class Rig:
     raw: Mapping[str, Any]  # the parsed YAML, for consumers with sections of their own (sim: `cello`)
     score_limits: ScoreLimits
     contact: ContactModel  # the force model of the `contact:` section (its defaults without one)
+    dynamics: DynamicsTable  # the `dynamics:` section (its defaults without one)
 
     def line(self, s: String) -> StringLine:
         return self.strings[s]
@@ -642,8 +660,10 @@ def rig_from_dict(data: Mapping[str, Any], *, path: str = "<rig>", sha256: str =
     if np.any(safe < qmin) or np.any(safe > qmax):
         raise RigError("'safe_joints_rad' is outside the joint position limits", path=path)
     _check_reach(strings, tool, limits, safe, path)
+    contact = _contact(data, path)
     if _get(data, "cello") is not None:
         _check_rigid(vec("cello.T_base_cello"), "cello.T_base_cello", path)
     return Rig(path=path, sha256=sha256, name=_get(data, "name"), limits=limits, tool=tool, strings=strings,
                bowing=bowing, rests=rests, crossing=crossing, safe_joints_rad=_ro(safe), raw=data,
-               score_limits=read_score_limits(data), contact=_contact(data, path))
+               score_limits=read_score_limits(data), contact=contact,
+               dynamics=DynamicsTable.from_rig_dict(data, contact, path))

@@ -44,6 +44,13 @@ def dump_performance(perf: Performance) -> str:
             if it.sounding:
                 head += f" sounds {_f(it.sounding.start_s)}..{_f(it.sounding.end_s)}"
             lines.append(head)
+            if it.playing is not None:
+                p = it.playing
+                lines.append(f"    playing level={p.level:.2f} bow_speed_m_s={p.bow_speed_m_s:.4f} "
+                             f"force_n={p.force_n:.3f} ({p.force_start_n:.3f}->{p.force_end_n:.3f}"
+                             f"{f', attack {p.attack_force_n:.3f} for {p.attack_s:g} s' if p.attack_s else ''}) "
+                             f"sounding_point_m={p.sounding_point_m:.4f}"
+                             f"{f' sounds {p.sounding_fraction:.0%}' if p.sounding_fraction < 1 else ''}")
             for st in it.strokes:
                 lines.append(f"    stroke {st.bow.value} u {st.u_start:.4f}->{st.u_end:.4f} "
                              f"length_m={st.length_m:.4f} share={st.share:.3f} {st.case.value}")

@@ -67,6 +67,42 @@ class Stroke:
 
 
 @dataclass(frozen=True, slots=True)
+class Playing:
+    """How a note is bowed (the dynamics pass, compiler/dynamics.py): at its middle, and at its start
+    and end where a hairpin shapes it. Speeds [m/s] are the bow's along the string; forces [N] the
+    hair's on the string; the sounding point [m from the bridge] holds for the whole note.
+
+    attack_force_n: the force the note's first move presses to (an accent, sf, fp: above
+    force_start_n; else force_start_n). sounding_fraction: of the written length the note sounds
+    (staccato, portato: less than 1; the bow stops on the string for the rest)."""
+
+    level: float  # 1 ppp .. 8 fff, at the note's middle
+    bow_speed_m_s: float
+    force_n: float
+    sounding_point_m: float
+    bow_speed_start_m_s: float
+    bow_speed_end_m_s: float
+    force_start_n: float
+    force_end_n: float
+    attack_force_n: float
+    attack_s: float = 0.0  # how long the attack's move is (0: no separate attack)
+    sounding_fraction: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("bow_speed_m_s", "force_n", "sounding_point_m", "bow_speed_start_m_s", "bow_speed_end_m_s",
+                     "force_start_n", "force_end_n", "attack_force_n"):
+            x = getattr(self, name)
+            if not (x > 0 and x < float("inf")):
+                raise IRVerificationError(f"playing {name} = {x} is not a positive number")
+        if not 0 < self.sounding_fraction <= 1:
+            raise IRVerificationError(f"playing sounding_fraction {self.sounding_fraction} outside (0, 1]")
+
+    def force_at(self, fraction: float) -> float:
+        """The planned force [N] a fraction 0..1 through the note (the hairpin's line)."""
+        return self.force_start_n + fraction * (self.force_end_n - self.force_start_n)
+
+
+@dataclass(frozen=True, slots=True)
 class PerfNote:
     """A note as performed: string, bowing, strokes and, after timing, when it sounds."""
 
@@ -77,6 +113,7 @@ class PerfNote:
     bow_explicit: bool = False  # the bowings file fixed the direction
     strokes: tuple[Stroke, ...] = ()
     sounding: Span | None = None  # planned, score clock
+    playing: Playing | None = None  # the dynamics pass's; None: the rig's defaults (the paper profile)
 
     @property
     def where(self) -> Where:
@@ -91,16 +128,29 @@ class PerfNote:
         return self.strokes[-1].u_end
 
     @property
+    def written_sounding_end_s(self) -> float:
+        """Where the note stops sounding as written [s, score clock]: its end; staccato and portato
+        sooner (Playing.sounding_fraction), the bow then standing on the string."""
+        fraction = self.playing.sounding_fraction if self.playing is not None else 1.0
+        return self.note.onset_s + fraction * self.note.duration_s
+
+    @property
     def min_sounding_s(self) -> float:
         """Shortest sounding [s] in which every stroke keeps to its min_duration_s."""
         return max((st.min_duration_s / st.share for st in self.strokes), default=0.0)
 
     # the passes rebuild thousands of these per sizing round: the constructor, not dataclasses.replace
     def with_strokes(self, strokes: tuple[Stroke, ...]) -> PerfNote:
-        return PerfNote(self.note, self.string, self.fingered, self.bow_mark, self.bow_explicit, strokes, self.sounding)
+        return PerfNote(self.note, self.string, self.fingered, self.bow_mark, self.bow_explicit, strokes, self.sounding,
+                        self.playing)
 
     def with_sounding(self, sounding: Span) -> PerfNote:
-        return PerfNote(self.note, self.string, self.fingered, self.bow_mark, self.bow_explicit, self.strokes, sounding)
+        return PerfNote(self.note, self.string, self.fingered, self.bow_mark, self.bow_explicit, self.strokes, sounding,
+                        self.playing)
+
+    def with_playing(self, playing: Playing | None) -> PerfNote:
+        return PerfNote(self.note, self.string, self.fingered, self.bow_mark, self.bow_explicit, self.strokes,
+                        self.sounding, playing)
 
 
 class TransitionKind(enum.Enum):
@@ -155,9 +205,10 @@ class Stage(enum.IntEnum):
 
     STRINGS = 1
     BOWING = 2
-    STROKES = 3
-    TRANSITIONS = 4
-    TIMING = 5
+    DYNAMICS = 3
+    STROKES = 4
+    TRANSITIONS = 5
+    TIMING = 6
 
 
 @dataclass(frozen=True, slots=True)
@@ -191,6 +242,8 @@ class Performance:
                 raise IRVerificationError(f"note {sn.index} has no string after string assignment")
             if stage >= Stage.BOWING and pn.bow_mark is None:
                 raise IRVerificationError(f"note {sn.index} has no bowing after bowing assignment")
+            if stage is Stage.DYNAMICS and self.profile != "paper" and pn.playing is None:
+                raise IRVerificationError(f"note {sn.index} has no playing after the dynamics pass")
             if stage >= Stage.STROKES:
                 if not pn.strokes:
                     raise IRVerificationError(f"note {sn.index} has no stroke after stroke sizing")

@@ -65,21 +65,52 @@ class _Builder:
 
 
 def stroke_places(pl: Planner, pn: PerfNote, st) -> list[float]:
-    """The bow fractions each move of a stroke ends at: Planner.stroke_pieces equal parts of it,
-    the last at its end (a chord of the bow curve each, within the penetration tolerance)."""
-    k = int(pl.stroke_pieces(pn.string, [st.u_start], [st.u_end])[0])
-    return [st.u_start + j / k * (st.u_end - st.u_start) for j in range(1, k)] + [st.u_end]
+    """The bow fractions each move of a stroke ends at: Planner.stroke_pieces equal parts of it at
+    the note's strongest force, the last at its end (a chord of the bow curve each, within the
+    penetration tolerance); an accented note's first stroke begins with its attack's move."""
+    p = pn.playing
+    f, sp = (None, None) if p is None else (max(p.force_start_n, p.force_end_n, p.attack_force_n), p.sounding_point_m)
+    k = int(pl.stroke_pieces(pn.string, [st.u_start], [st.u_end], f, sp)[0])
+    places = [st.u_start + j / k * (st.u_end - st.u_start) for j in range(1, k)] + [st.u_end]
+    if p is not None and p.attack_s > 0 and st is pn.strokes[0] and pn.sounding is not None:
+        fa = min(p.attack_s / (st.share * pn.sounding.duration_s), ATTACK_MAX_FRACTION)
+        if fa < 1.0 / k:
+            places.insert(0, st.u_start + fa * (st.u_end - st.u_start))
+    return places
+
+
+# An accent's attack takes at most this much of the note's first stroke.
+ATTACK_MAX_FRACTION = 1.0 / 3.0
+
+
+def place_contact(pn: PerfNote, i: int, j: int, places: list[float]) -> tuple[float | None, float | None]:
+    """(force [N], sounding point [m]) the pose at the end of move j of stroke i (places from
+    stroke_places) presses with: the note's hairpin line at that share of its bow travel, the
+    attack's force at the end of the first move; (None, None): the rig's defaults."""
+    p = pn.playing
+    if p is None:
+        return None, None
+    if i == 0 and j == 0 and p.attack_s > 0:
+        return p.attack_force_n, p.sounding_point_m
+    travel = [abs(st.u_end - st.u_start) for st in pn.strokes]
+    total = sum(travel)
+    done = sum(travel[:i]) + abs(places[j] - pn.strokes[i].u_start)
+    return p.force_at(done / total if total > 0 else 1.0), p.sounding_point_m
 
 
 def _stroke_ends(perf: Performance, pl: Planner) -> dict:
     """{(string, u): (raw (8, 6), valid (8,))} the IK branches of every stroke move's end pose, solved
     in one batch (the lowering picks each one nearest the joints before it); singular wrists left out."""
-    places = sorted({(pn.string, u) for pn in perf.notes for st in pn.strokes for u in stroke_places(pl, pn, st)},
-                    key=lambda k: (k[0].order, k[1]))
+    places = set()
+    for pn in perf.notes:
+        for i, st in enumerate(pn.strokes):
+            at = stroke_places(pl, pn, st)
+            places.update((pn.string, u, *place_contact(pn, i, j, at)) for j, u in enumerate(at))
+    places = sorted(places, key=lambda k: (k[0].order, k[1], k[2] or 0.0, k[3] or 0.0))
     if not places:
         return {}
-    poses = np.array([pl.pose_on(s, u) for s, u in places])
-    raw, valid = pl.model.ik_raw_batch(poses, np.array([pl.q_ref(s)[5] for s, _ in places]))
+    poses = np.array([pl.pose_on(*k) for k in places])
+    raw, valid = pl.model.ik_raw_batch(poses, np.array([pl.q_ref(k[0])[5] for k in places]))
     singular = (np.abs(np.sin(raw[..., 4])) < 1e-9).any(-1)
     return {k: (raw[i], valid[i]) for i, k in enumerate(places) if not singular[i]}
 
@@ -203,9 +234,11 @@ class Lower:
             # a long stroke is several straight moves, rest to rest: each keeps the penetration
             places = stroke_places(pl, pn, st)
             start_tick = b.tick
+            travel = st.u_end - st.u_start
             for j, u in enumerate(places, 1):
-                pose = pl.pose_on(pn.string, u)
-                raw, valid = ends.get((pn.string, u), (None, None))
+                contact = place_contact(pn, i, j - 1, places)
+                pose = pl.pose_on(pn.string, u, *contact)
+                raw, valid = ends.get((pn.string, u, *contact), (None, None))
                 if raw is None:  # at a wrist singularity ik_near takes the previous wrist 3
                     q = pl.q_at(pose, b.q, f"note {n.index}", n.where)
                 else:
@@ -214,7 +247,9 @@ class Lower:
                     except KinematicsError:  # out of reach: ik_near says where and how far
                         q = pl.q_at(pose, b.q, f"note {n.index}", n.where)
                 label = f"note {n.index} stroke {i}" + (f" part {j}/{len(places)}" if len(places) > 1 else "")
-                b.move(MoveKind.MOVEL, q, pose, start_tick + round(j * (end_tick - start_tick) / len(places)), label,
+                # each move's time in proportion to its bow (an attack's move is short)
+                share = (u - st.u_start) / travel if travel else j / len(places)
+                b.move(MoveKind.MOVEL, q, pose, start_tick + round(share * (end_tick - start_tick)), label,
                        STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S)
             t = end_s
         # The END flag, a period before whatever comes next: RTDE samples once per period, and a flag

@@ -1,4 +1,4 @@
-"""Stroke sizing: the paper's stroke length rule and its three short-bow cases."""
+"""Stroke sizing: the bow speed of the dynamics pass (the paper's alpha rule in its profile) and the paper's three short-bow cases."""
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
@@ -11,6 +11,7 @@ import numpy as np
 from compiler.errors import Diagnostic, Level
 from compiler.ir.common import Bow, BowMark
 from compiler.ir.performance import Performance, PerfNote, SizingCase, Stage, Stroke
+from compiler.planning import STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S
 from compiler.rig import Rig
 
 if TYPE_CHECKING:
@@ -32,15 +33,18 @@ RAMP_ACCEL_FACTOR = 16.0 / 3.0
 
 
 def stroke_fraction(written_s: float, bowed_s: float, bow_length_m: float, profile: str,
-                    min_bow_speed_m_s: float, max_bow_accel_m_s2: float) -> float:
+                    min_bow_speed_m_s: float, max_bow_accel_m_s2: float, bow_speed_m_s: float | None = None) -> float:
     """Bow fraction for one stroke written `written_s` long and bowed for `bowed_s` (shorter when a
     crossing takes time from its end).
 
-    paper: the paper's alpha of the written duration; default: alpha of the bowed time, at least
+    paper: the paper's alpha of the written duration; default: the note's bow speed (the dynamics
+    pass) times the bowed time, or without one alpha of the bowed time, at least
     `min_bow_speed_m_s` (alpha gives a 0.25 s note 7 mm). Both: never more than the bow can cover
     in the bowed time within `max_bow_accel_m_s2` (a very short stroke is kept short)."""
     if profile == "paper":
         frac = alpha(written_s)
+    elif bow_speed_m_s is not None:  # the speed between the stroke's ramps (what verify's median sees)
+        frac = bow_speed_m_s * (bowed_s - min(STROKE_RAMP_FRACTION * bowed_s, STROKE_RAMP_MAX_S)) / bow_length_m
     else:
         frac = max(alpha(bowed_s), min_bow_speed_m_s * bowed_s / bow_length_m)
     frac = min(frac, max_bow_accel_m_s2 * bowed_s ** 2 / RAMP_ACCEL_FACTOR / bow_length_m)
@@ -143,9 +147,15 @@ class SizeStrokes:
                                 f"arm's joint limits: drawn {abs(new - u) * bow_len * 1000:.0f} mm", pn.where))
         return new
 
-    def _slur_times(self, notes: tuple[PerfNote, ...]) -> dict[int, tuple[float, float]]:
-        """Note index -> (written, bowed) seconds of the whole slur it is in: a slur's first note and the
-        SLURRED notes after it are one bow, sized together."""
+    def _bowed_s(self, pn: PerfNote) -> float:
+        """How long pn is bowed: the last timing round's, else its written sounding (staccato: shorter)."""
+        if self.bow_time_s is not None:
+            return self.bow_time_s[pn.note.index]
+        return pn.note.duration_s * (pn.playing.sounding_fraction if pn.playing is not None else 1.0)
+
+    def _slur_times(self, notes: tuple[PerfNote, ...]) -> dict[int, tuple[float, float, float | None]]:
+        """Note index -> (written, bowed seconds, bow [m] at the notes' speeds or None) of the whole slur
+        it is in: a slur's first note and the SLURRED notes after it are one bow, sized together."""
         groups: list[list[int]] = []
         for pn in notes:
             if pn.bow_mark is BowMark.SLURRED and groups:
@@ -155,24 +165,28 @@ class SizeStrokes:
         times = {}
         for g in (g for g in groups if len(g) > 1):
             written = sum(notes[i].note.duration_s for i in g)
-            bowed = written if self.bow_time_s is None else sum(self.bow_time_s[i] for i in g)
-            times.update({i: (written, bowed) for i in g})
+            bowed = sum(self._bowed_s(notes[i]) for i in g)
+            played = all(notes[i].playing is not None for i in g)
+            bow_m = sum(notes[i].playing.bow_speed_m_s * self._bowed_s(notes[i]) for i in g) if played else None
+            times.update({i: (written, bowed, bow_m) for i in g})
         return times
 
     def _size_note(self, pn: PerfNote, u: float, last_bow: Bow | None, rig: Rig, bow_len: float, profile: str,
-                   diags: list[Diagnostic], slur: tuple[float, float] | None = None
+                   diags: list[Diagnostic], slur: tuple[float, float, float | None] | None = None
                    ) -> tuple[tuple[Stroke, ...], float, Bow]:
         tol = rig.bowing.finish_tolerance_m / bow_len
         written = pn.note.duration_s
-        d = written if self.bow_time_s is None else self.bow_time_s[pn.note.index]
+        d = self._bowed_s(pn)
+        speed = pn.playing.bow_speed_m_s if pn.playing is not None else None
         n_bows = max(1, math.ceil(written / DURATION_CAP_S - 1e-9)) if slur is None else 1
         frac = stroke_fraction(written / n_bows, d / n_bows, bow_len, profile, rig.bowing.min_bow_speed_m_s,
-                               rig.bowing.max_bow_accel_m_s2)
+                               rig.bowing.max_bow_accel_m_s2, speed)
         need = frac  # what must be left in the bow direction: the whole slur at its first note
-        if slur is not None:  # a slur is one stroke shared by its notes in proportion to their bowed time
+        if slur is not None:  # a slur is one stroke shared by its notes in proportion to their bow
+            played = slur[2] is not None and profile != "paper"
             whole = stroke_fraction(slur[0], slur[1], bow_len, profile, rig.bowing.min_bow_speed_m_s,
-                                    rig.bowing.max_bow_accel_m_s2)
-            frac = whole * d / slur[1]
+                                    rig.bowing.max_bow_accel_m_s2, slur[2] / slur[1] if played else None)
+            frac = whole * (speed * d / slur[2] if played else d / slur[1])
             need = frac if pn.bow_mark is BowMark.SLURRED else whole
         if pn.bow_mark is BowMark.DOWN:
             bow = Bow.DOWN

@@ -94,7 +94,7 @@ class ScheduleTiming:
         start = grid(notes[0].note.onset_s)
         for k, pn in enumerate(notes):
             n = pn.note
-            written_end = grid(n.end_s)
+            written_end = grid(pn.written_sounding_end_s)
             # every note sounds for at least one tick, and long enough to draw its strokes within the limits
             drawable = start + (math.ceil(pn.min_sounding_s / period - 1e-9) + len(pn.strokes)) * period
             if k + 1 == len(notes):
@@ -180,7 +180,7 @@ def summarise(perf: Performance, rig: Rig) -> TimingSummary:
     lateness = [(pn, pn.sounding.start_s - round(pn.note.onset_s / period) * period) for pn in notes]
     late = tuple((pn, lat) for pn, lat in lateness if lat > REPORT_THRESHOLD_S)
     shortened = [pn for pn in notes[:-1]
-                 if round(pn.note.end_s / period) * period - pn.sounding.end_s > REPORT_THRESHOLD_S]
+                 if round(pn.written_sounding_end_s / period) * period - pn.sounding.end_s > REPORT_THRESHOLD_S]
     limit = math.inf
     for tr in perf.transitions:
         nxt = perf.score.notes[tr.before_note]
