@@ -62,7 +62,7 @@ DEFAULTS = {
     "max_sounding_point": 0.2,  # beta: 0.14 m from the bridge on a 0.69 m string
     "usable_bow": 0.9,  # of the bow's length, for one note or one slur
     "accent_force_factor": 1.5,  # an accent's attack presses this much harder (at most the window's top)
-    "accent_time_s": 0.1,  # ... for its first this long (at most a third of the first stroke)
+    "accent_time_s": 0.15,  # ... for its first this long (at most a third of the first stroke)
     "staccato_sounding": 0.6,  # of the written length; the bow then stops on the string
     "portato_sounding": 0.85,
 }
