@@ -57,7 +57,7 @@ def plan_batch(pl: Planner, transitions: Iterable[Transition]) -> None:
             anchors.setdefault(pl.bucket(tr), pl.anchor(tr))
     _search_anchors(pl, list(anchors.values()))
     items = [tr for key, tr in todo.items() if key not in pl._cache]  # the anchors are planned
-    q_from, reached = _seated(pl, [(tr.from_string, tr.u_from) for tr in items],
+    q_from, reached = _seated(pl, [(tr.from_string, tr.u_from, *tr.from_contact) for tr in items],
                               np.array([pl.q_ref(tr.from_string) for tr in items]).reshape(-1, 6))
     choices = [pl._cache[pl.bucket(tr)] if reached[i] else None for i, tr in enumerate(items)]
     _from_choices(pl, items, q_from, choices)
@@ -71,7 +71,7 @@ def _search_anchors(pl: Planner, anchors: list[Transition]) -> None:
     each family's lift search batched over the anchors still searching."""
     if not anchors:
         return
-    q_from, reached = _seated(pl, [(a.from_string, a.u_from) for a in anchors],
+    q_from, reached = _seated(pl, [(a.from_string, a.u_from, *a.from_contact) for a in anchors],
                               np.array([pl.q_ref(a.from_string) for a in anchors]))
     idx = [i for i in range(len(anchors)) if reached[i]]
     base = pl.rig.crossing.clearance_m
@@ -169,22 +169,22 @@ def _attempt(pl: Planner, items: list[Transition], q_from: np.ndarray, idx: list
     ok = np.ones(len(idx), dtype=bool)
     ways = [qa]  # joints after each move
     if family in ("lift_first", "cartesian"):
-        q_up, reached = _seated(pl, [(tr.from_string, tr.u_from) for tr in trs], qa, lift_m)
+        q_up, reached = _seated(pl, [(tr.from_string, tr.u_from, *tr.from_contact) for tr in trs], qa, lift_m)
         ways.append(_finite(q_up, qa))
         ok &= reached
     over = None
     if family == "cartesian":  # across as the controller's incremental IK runs the straight tool move
-        over = _poses(pl, [(tr.to_string, tr.u_to) for tr in trs], lift_m)
+        over = _poses(pl, [(tr.to_string, tr.u_to, *tr.to_contact) for tr in trs], lift_m)
         T_up = pl.model.fk_batch(ways[-1])
         T = interpolate_frames(T_up, pose_to_matrix(over), np.linspace(0.0, 1.0, TOOL_PATH_SAMPLES))
         path, flips, done = pl.model.ik_paths_batch(T, ways[-1])
         ok &= done & ~flips.any(axis=1)
         ways.append(_finite(path[:, -1], qa))
     else:
-        q_over, reached = _seated(pl, [(tr.to_string, tr.u_to) for tr in trs], ways[-1], lift_m)
+        q_over, reached = _seated(pl, [(tr.to_string, tr.u_to, *tr.to_contact) for tr in trs], ways[-1], lift_m)
         ways.append(_finite(q_over, qa))
         ok &= reached
-    q_down, reached = _seated(pl, [(tr.to_string, tr.u_to) for tr in trs], ways[-1])
+    q_down, reached = _seated(pl, [(tr.to_string, tr.u_to, *tr.to_contact) for tr in trs], ways[-1])
     ways.append(_finite(q_down, qa))
     ok &= reached
     if pl.checks:
@@ -207,11 +207,12 @@ def _attempt(pl: Planner, items: list[Transition], q_from: np.ndarray, idx: list
 
 
 def _poses(pl: Planner, places: list, lift_m: np.ndarray | None = None) -> np.ndarray:
-    """TCP poses (n, 6) of the bow on (string, u) places, `lift_m` (n,) above them if given."""
+    """TCP poses (n, 6) of the bow on (string, u, force, sounding point) places, `lift_m` (n,) above
+    them if given."""
     poses = np.zeros((len(places), 6))
-    for s in {p[0] for p in places}:
-        idx = [i for i, p in enumerate(places) if p[0] is s]
-        poses[idx] = pl.poses_on(s, [places[i][1] for i in idx])
+    for s, *contact in {(p[0], *p[2:]) for p in places}:
+        idx = [i for i, p in enumerate(places) if p[0] is s and list(p[2:]) == contact]
+        poses[idx] = pl.poses_on(s, [places[i][1] for i in idx], *contact)
     if lift_m is not None:
         poses[:, :3] += lift_m[:, None] * pl.rig.crossing.lift_direction[None, :]
     return poses

@@ -129,7 +129,9 @@ RTDE_FIELDS = ("timestamp", "target_q", "actual_q", "actual_qd", "actual_TCP_pos
 
 # -- header --------------------------------------------------------------------------------------
 NOTE_COLUMNS = ("index", "pitch", "name", "string", "bowing", "onset_s", "duration_s", "bar", "beat",
-                "planned_onset_s")
+                "planned_onset_s", "dynamic", "slur", "articulation", "bow_speed_m_s", "force_n", "sounding_point_m")
+# Scripts before the dynamics columns end at planned_onset_s (or before it): still read.
+NOTE_COLUMNS_BEFORE_DYNAMICS = 10
 REQUIRED_HEADER_KEYS = ("rtde-frequency-hz", "rtde-fields", "register-note-index", "register-event",
                         "duration-s", "program-start-s")
 

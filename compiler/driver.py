@@ -38,7 +38,7 @@ from compiler.passes.stroke_sizing import SizeStrokes
 from compiler.passes.strings import AssignStrings
 from compiler.passes.timing import REPORT_THRESHOLD_S, ScheduleTiming, summarise
 from compiler.kinematics.ur5e import MANIPULABILITY_MIN_M3
-from compiler.planning import EstimatingTimer, Planner
+from compiler.planning import STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S, EstimatingTimer, Planner
 from compiler.resources import default_target
 from compiler.rig import Rig, load_rig
 from compiler.timing.bounds import trapezoid_time
@@ -167,10 +167,12 @@ def _compile(score_path: str | Path, opts: CompileOptions,
     timings["checks"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    header, notes = _header(score_path, score, rig, perf, prog, opts)
+    table = note_table(perf, prog, planner)
+    header, notes = _header(score_path, score, rig, perf, prog, opts, table)
     script = urscript.render(prog, header, urscript.event_lines(), notes, diags, refuse_large=opts.refuse_large)
     timings["backend"] = time.perf_counter() - t0
     report = build_report(score_path, score, rig, perf, prog, check, diags, opts, held_scale, planner, search)
+    report["note_table"] = table
     return CompileResult(script, report, diags, dumps, timings, perf, prog)
 
 
@@ -461,15 +463,51 @@ def _fmt_scale(x: float) -> str:
     return f"{x:.2f}".rstrip("0").rstrip(".")
 
 
-def _note_rows(perf: Performance, prog: MotionProgram) -> list[list[str]]:
-    f = urscript.fmt_num
+def note_table(perf: Performance, prog: MotionProgram, planner: Planner) -> list[dict]:
+    """The report's `note_table`: one entry per note (what the score wrote, how it is bowed: bow speed
+    between the strokes' ramps as planned, the note's force and sounding point, or the rig's defaults
+    where no dynamics chose them); the script's note table carries the same columns."""
     planned = _onsets_s(prog)
-    return [[str(pn.note.index), str(pn.note.pitch), note_name(pn.note.pitch), pn.string.value,
-             pn.strokes[0].bow.value, f"{pn.note.onset_s:.6f}", f"{pn.note.duration_s:.6f}", str(pn.note.bar),
-             f(pn.note.beat, 4), f"{planned[pn.note.index]:.6f}"] for pn in perf.notes]
+    rows = []
+    for pn in perf.notes:
+        n, p = pn.note, pn.playing
+        if p is None:
+            force = planner.bow_plan.force_n
+            sp = float(planner.bow_plan.coordinates(pn.string, [pn.u_start]).sounding_point_m[0])
+        else:
+            force, sp = p.force_n, p.sounding_point_m
+        rows.append({"index": n.index, "pitch": n.pitch, "name": note_name(n.pitch), "string": pn.string.value,
+                     "bowing": pn.strokes[0].bow.value, "onset_s": round(n.onset_s, 6),
+                     "duration_s": round(n.duration_s, 6), "bar": n.bar, "beat": n.beat,
+                     "dynamic": None if n.dynamic is None else n.dynamic.value, "slur": n.slur,
+                     "articulation": "+".join(a.value for a in n.articulations) or None,
+                     "bow_speed_m_s": round(_stroke_speed_m_s(pn), 4), "force_n": round(force, 4),
+                     "sounding_point_m": round(sp, 5), "planned_onset_s": round(planned[n.index], 6)})
+    return rows
 
 
-def _header(score_path, score, rig: Rig, perf: Performance, prog: MotionProgram, opts: CompileOptions):
+def _stroke_speed_m_s(pn) -> float:
+    """The bow's planned speed between its strokes' ramps [m/s], over the note's strokes."""
+    bow = cruise = 0.0
+    for st in pn.strokes:
+        d = st.share * pn.sounding.duration_s
+        bow += st.length_m
+        cruise += d - min(STROKE_RAMP_FRACTION * d, STROKE_RAMP_MAX_S)
+    return bow / cruise if cruise > 0 else 0.0
+
+
+def _note_rows(table: list[dict]) -> list[list[str]]:
+    """The script's note table: the report's columns (contract.NOTE_COLUMNS), numbers formatted,
+    names from closed vocabularies (note names, strings, enums): no text of the score's own."""
+    f = urscript.fmt_num
+    return [[str(r["index"]), str(r["pitch"]), r["name"], r["string"], r["bowing"], f"{r['onset_s']:.6f}",
+             f"{r['duration_s']:.6f}", str(r["bar"]), f(r["beat"], 4), f"{r['planned_onset_s']:.6f}",
+             r["dynamic"] or "-", "-" if r["slur"] is None else str(int(r["slur"])), r["articulation"] or "-",
+             f(r["bow_speed_m_s"], 4), f(r["force_n"], 4), f(r["sounding_point_m"], 5)] for r in table]
+
+
+def _header(score_path, score, rig: Rig, perf: Performance, prog: MotionProgram, opts: CompileOptions,
+            table: list[dict]):
     p = prog.period_s
     planned_end = perf.notes[-1].sounding.end_s
     header = [
@@ -492,7 +530,7 @@ def _header(score_path, score, rig: Rig, perf: Performance, prog: MotionProgram,
         ("register-note-index", str(contract.REGISTER_NOTE_INDEX)),
         ("register-event", str(contract.REGISTER_EVENT)),
     ]
-    return header, _note_rows(perf, prog)
+    return header, _note_rows(table)
 
 
 def _onsets_s(prog: MotionProgram) -> dict[int, float]:

@@ -48,8 +48,8 @@ D_STRING = 1  # the table's forces are the D string's (columns A, D, G, C)
 
 # (bow speed [m/s], sounding point [fraction of the string length], force on D [N]) per level
 DEFAULT_LEVELS: dict[str, tuple[float, float, float]] = {
-    "ppp": (0.05, 0.140, 0.42),
-    "pp": (0.07, 0.130, 0.66),
+    "ppp": (0.05, 0.130, 0.45),
+    "pp": (0.07, 0.125, 0.68),
     "p": (0.09, 0.120, 0.95),
     "mp": (0.12, 0.110, 1.45),
     "mf": (0.15, 0.100, 2.10),
@@ -58,8 +58,8 @@ DEFAULT_LEVELS: dict[str, tuple[float, float, float]] = {
     "fff": (0.25, 0.085, 4.50),
 }
 DEFAULTS = {
-    "max_force_n": 4.0,  # the deepest the rigid-hair plan presses (about 11 mm of penetration mid-bow)
-    "max_sounding_point": 0.2,  # beta: 0.14 m from the bridge on a 0.69 m string
+    "max_force_n": 2.5,  # the rigid-hair plan's deepest press (with 3 N on G no crossing of etude_crossings cleared the strings)
+    "max_sounding_point": 0.13,  # beta: 90 mm from the bridge on a 0.69 m string (at 0.138 m C touched the fingerboard)
     "usable_bow": 0.9,  # of the bow's length, for one note or one slur
     "accent_force_factor": 1.5,  # an accent's attack presses this much harder (at most the window's top)
     "accent_time_s": 0.15,  # ... for its first this long (at most a third of the first stroke)

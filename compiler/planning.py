@@ -275,8 +275,8 @@ class Planner:
                     out.append(d)
         return out
 
-    def lifted(self, s: String, u: float, clearance_m: float | None = None) -> np.ndarray:
-        p = self.pose_on(s, u).copy()
+    def lifted(self, s: String, u: float, clearance_m: float | None = None, contact=(None, None)) -> np.ndarray:
+        p = self.pose_on(s, u, *contact).copy()
         p[:3] += self.lift_vector(s, u, clearance_m)
         return p
 
@@ -454,16 +454,18 @@ class Planner:
             f"{timed[4] * 1000:.0f} mm lift, {c.lower_m * 1000:.1f} mm clear")
 
     def _key(self, tr: Transition) -> tuple:
-        return ("tr", self.profile, tr.from_string, tr.to_string, round(tr.u_from, 9), round(tr.u_to, 9))
+        return ("tr", self.profile, tr.from_string, tr.to_string, round(tr.u_from, 9), round(tr.u_to, 9),
+                tr.from_contact, tr.to_contact)
 
     def bucket(self, tr: Transition) -> tuple:
         """The ANCHOR_CELL-wide cells of the bow both ends of tr fall in, with its strings."""
         return ("choice", self.profile, tr.from_string, tr.to_string,
-                round(round(tr.u_from, 9) / ANCHOR_CELL), round(round(tr.u_to, 9) / ANCHOR_CELL))
+                round(round(tr.u_from, 9) / ANCHOR_CELL), round(round(tr.u_to, 9) / ANCHOR_CELL),
+                tr.from_contact, tr.to_contact)
 
     def anchor(self, tr: Transition) -> Transition:
         """The transition between the same strings at the centres of tr's bucket."""
-        _, _, _, _, i_from, i_to = self.bucket(tr)
+        i_from, i_to = self.bucket(tr)[4:6]
         return tr.at(min(1.0, i_from * ANCHOR_CELL), min(1.0, i_to * ANCHOR_CELL))
 
     def anchor_choice(self, tr: Transition) -> tuple[str, float] | None:
@@ -490,7 +492,8 @@ class Planner:
 
     def q_from(self, tr: Transition) -> np.ndarray:
         """Joints (6,) [rad] of the seated bow a transition leaves."""
-        return self.q_at(self.pose_on(tr.from_string, tr.u_from), self.q_ref(tr.from_string), f"{tr.kind.value} start")
+        return self.q_at(self.pose_on(tr.from_string, tr.u_from, *tr.from_contact), self.q_ref(tr.from_string),
+                         f"{tr.kind.value} start")
 
     def _search(self, tr: Transition, q_from: np.ndarray):
         """Every path family at its smallest clear lift, the fastest kept:
@@ -587,21 +590,21 @@ class Planner:
         string would sweep the hair through another string, near the tip);
         cartesian: up, across as a straight tool move (the bow turns about its own
         place, as a cellist's does), down; paper: the paper's lift, across, reseat."""
-        down = self.pose_on(tr.to_string, tr.u_to)
+        down = self.pose_on(tr.to_string, tr.u_to, *tr.to_contact)
         if family == "paper":
-            up = self.lifted(tr.from_string, tr.u_from)
-            over = self.lifted(tr.to_string, tr.u_to)
+            up = self.lifted(tr.from_string, tr.u_from, contact=tr.from_contact)
+            over = self.lifted(tr.to_string, tr.u_to, contact=tr.to_contact)
             q_up = self._tool_path_end(q_from, up, "lift")
             q_over = self.q_at(over, q_up, f"above {tr.to_string.value}")
             q_down = self._tool_path_end(q_over, down, "reseat")
             return [(MoveKind.MOVEL, q_up, up, "lift"), (MoveKind.MOVEJ, q_over, None, "across"),
                     (MoveKind.MOVEL, q_down, down, "reseat")]
-        over = self.lifted(tr.to_string, tr.u_to, lift_m)
+        over = self.lifted(tr.to_string, tr.u_to, lift_m, tr.to_contact)
         if family == "direct":
             q_over = self.q_at(over, q_from, f"above {tr.to_string.value}")
             q_down = self.q_at(down, q_over, f"reseat on {tr.to_string.value}")
             return [(MoveKind.MOVEJ, q_over, None, "across"), (MoveKind.MOVEJ, q_down, None, "reseat")]
-        up = self.lifted(tr.from_string, tr.u_from, lift_m)
+        up = self.lifted(tr.from_string, tr.u_from, lift_m, tr.from_contact)
         q_up = self.q_at(up, q_from, f"lift off {tr.from_string.value}")
         if family == "lift_first":
             q_over = self.q_at(over, q_up, f"above {tr.to_string.value}")

@@ -9,7 +9,7 @@ import hashlib
 from dataclasses import dataclass
 
 from compiler import contract
-from compiler.contract import HEADER_VERSION, NOTE_COLUMNS
+from compiler.contract import HEADER_VERSION, NOTE_COLUMNS, NOTE_COLUMNS_BEFORE_DYNAMICS
 from compiler.errors import ScriptError
 
 
@@ -27,6 +27,13 @@ class NoteRow:
     bar: int
     beat: float
     planned_onset_s: float | None = None  # where the program starts the note, if not on the score's onset
+    # what the score wrote and how the note is bowed (contract.NOTE_COLUMNS; None in older scripts)
+    dynamic: str | None = None
+    slur: int | None = None
+    articulation: str | None = None
+    bow_speed_m_s: float | None = None
+    force_n: float | None = None
+    sounding_point_m: float | None = None
 
     @property
     def end_s(self) -> float:
@@ -135,11 +142,18 @@ def parse_header(text: str, path: str = "<script>") -> ScriptHeader:
         try:
             if key == "note":
                 cols = value.split()
-                if len(cols) not in (len(NOTE_COLUMNS) - 1, len(NOTE_COLUMNS)):
+                short = NOTE_COLUMNS_BEFORE_DYNAMICS
+                if len(cols) not in (short - 1, short, len(NOTE_COLUMNS)):
                     raise ValueError(f"expected {len(NOTE_COLUMNS)} columns, got {len(cols)}")
-                planned = float(cols[9]) if len(cols) == len(NOTE_COLUMNS) else None
+                planned = float(cols[9]) if len(cols) >= short else None
+                more = ()
+                if len(cols) == len(NOTE_COLUMNS):
+                    def word(x: str) -> str | None:
+                        return None if x == "-" else x
+                    more = (word(cols[10]), None if cols[11] == "-" else int(cols[11]), word(cols[12]),
+                            float(cols[13]), float(cols[14]), float(cols[15]))
                 notes.append(NoteRow(int(cols[0]), int(cols[1]), cols[2], cols[3], cols[4],
-                                     float(cols[5]), float(cols[6]), int(cols[7]), float(cols[8]), planned))
+                                     float(cols[5]), float(cols[6]), int(cols[7]), float(cols[8]), planned, *more))
             elif key == "event":
                 events.append(_event(value))
             else:

@@ -188,6 +188,7 @@ def render(prog: MotionProgram, header: list[tuple[str, str]], events, notes, di
     text = tmpl.render(
         splines=any(o.op == "spline" for o in ops), spline_helpers=helper_source(),
         name=prog.name, header_version=contract.HEADER_VERSION, header=header, events=events, notes=notes,
+        note_columns=" ".join(contract.NOTE_COLUMNS),
         tcp=fmt_pose(prog.tcp_pose), payload_kg=fmt_num(prog.payload_kg), cog=fmt_vec(prog.payload_cog_m),
         reg_note=contract.REGISTER_NOTE_INDEX, reg_event=contract.REGISTER_EVENT, ops=[(o.op, o.args) for o in ops],
     )

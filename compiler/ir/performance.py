@@ -170,6 +170,10 @@ class Transition:
     before_note: int
     span: Span | None = None  # planned, score clock
     lower_bound_s: float | None = None  # minimum time of the motion (timing pass)
+    # (force [N], sounding point [m]) of the bow where it leaves and where it lands: the notes'
+    # (Playing), (None, None): the rig's defaults
+    from_contact: tuple[float | None, float | None] = (None, None)
+    to_contact: tuple[float | None, float | None] = (None, None)
 
     def __post_init__(self) -> None:
         if (self.kind is TransitionKind.CROSSING) == (self.from_string is self.to_string):
@@ -177,11 +181,12 @@ class Transition:
 
     def timed(self, span: Span, lower_bound_s: float | None) -> Transition:
         return Transition(self.kind, self.from_string, self.to_string, self.u_from, self.u_to, self.before_note,
-                          span, lower_bound_s)
+                          span, lower_bound_s, self.from_contact, self.to_contact)
 
     def at(self, u_from: float, u_to: float) -> Transition:
         """The same transition leaving and landing at other bow places, untimed."""
-        return Transition(self.kind, self.from_string, self.to_string, u_from, u_to, self.before_note)
+        return Transition(self.kind, self.from_string, self.to_string, u_from, u_to, self.before_note,
+                          from_contact=self.from_contact, to_contact=self.to_contact)
 
 
 @dataclass(frozen=True, slots=True)

@@ -11,6 +11,14 @@ from compiler.rig import Rig
 SAME_PLACE = 1e-9
 
 
+def _contact(pn: PerfNote, end: bool) -> tuple[float | None, float | None]:
+    """(force, sounding point) the bow has where pn ends or starts (its Playing; None: the defaults)."""
+    p = pn.playing
+    if p is None:
+        return None, None
+    return (p.force_end_n if end else p.force_start_n), p.sounding_point_m
+
+
 @dataclass(frozen=True)
 class InsertTransitions:
     """Needs strokes; guarantees a crossing at every string change and a retake at every bow reset,
@@ -32,7 +40,8 @@ class InsertTransitions:
                     kind = None
                 if kind is not None:
                     out.append(Transition(kind=kind, from_string=prev.string, to_string=item.string,
-                                          u_from=prev.u_end, u_to=item.u_start, before_note=item.note.index))
+                                          u_from=prev.u_end, u_to=item.u_start, before_note=item.note.index,
+                                          from_contact=_contact(prev, end=True), to_contact=_contact(item, end=False)))
             if isinstance(item, PerfNote):
                 prev = item
             out.append(item)

@@ -162,7 +162,9 @@ class Lower:
         # Approach: from the safe pose, unhurried, to just above the first note, then seat.
         b.mark(ev.NO_NOTE, ev.IDLE, "program start")
         b.mark(ev.NO_NOTE, ev.APPROACH, "approach")
-        seat = pl.pose_on(first.string, first.u_start)
+        p0 = first.playing  # seated at the first note's own force and sounding point
+        seat = pl.pose_on(first.string, first.u_start, *((None, None) if p0 is None else
+                                                          (p0.force_start_n, p0.sounding_point_m)))
         # the approach comes down from higher where the joint move to just above would pass the cello
         for lift in _APPROACH_LIFTS_M:
             above = seat.copy()
