@@ -111,12 +111,14 @@ def test_every_stroke_sample_keeps_its_planned_penetration(shipped, plan, script
         if int(event) in STRING_OF_START:
             string_of_note[int(note)] = STRING_OF_START[int(event)]
     stroke = np.isin(trace.event, list(STRING_OF_START) + [contract.BOW_CHANGE.code])
+    # each note at its own force and sounding point (the dynamics pass; the script's note table)
+    contact = {row.index: (row.force_n, row.sounding_point_m) for row in parse_header(text, script.name).notes}
     worst, samples = 0.0, 0
-    for s in String:
-        rows = np.flatnonzero(stroke & np.isin(trace.note_index, [n for n, x in string_of_note.items() if x is s]))
+    for n, s in string_of_note.items():
+        rows = np.flatnonzero(stroke & (trace.note_index == n))
         if not rows.size:
             continue
-        err = plan.penetration_errors_m(s, model.fk_batch(trace.q_rad[rows]))
+        err = plan.penetration_errors_m(s, model.fk_batch(trace.q_rad[rows]), *contact[n])
         worst, samples = max(worst, float(err.max())), samples + rows.size
     assert samples > 1000
     assert worst <= plan.contact.penetration_tolerance_m, f"{script.stem}: {worst * 1000:.3f} mm off the plan"
