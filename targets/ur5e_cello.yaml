@@ -92,6 +92,38 @@ score_limits:
   max_program_s: 7200.0
   max_notes: 20000
 
+# Dynamics (optional; these are the defaults, compiler/dynamics.py): per level a bow speed
+# [m/s], a sounding point (beta, a fraction of the string length from the bridge) and a force
+# on the D string [N]; the other strings play at the same place in Schelleng's window
+# (compiler/schelleng.py), which scales with each string's impedance (A 0.69x, G 1.44x, C 2.24x
+# the D force). A force outside the window is refused when the rig is loaded.
+# Sources: Schoonderwaldt, "Bow control in performance" (KTH publication 3321; his 2009 KTH
+# thesis): violin bow velocity 5-100 cm/s, bow-bridge distance 5-60 mm, bow force 0.1-2 N, the
+# force limits rising with bow speed and nearness to the bridge; Askenfelt 1986 (JASA 80:1007)
+# and 1989 (JASA 86:503) measured them; Schelleng 1973 (JASA 53:26) for the window; the peer
+# srs827/ResidualRL-CelloRobot's loudness model dBFS ~= 1.131*20*log10(v) + 0.421*depth_mm - 5.29
+# over 0.09-0.25 m/s (p .. fff here).
+dynamics:
+  levels:
+    ppp: {bow_speed_m_s: 0.05, sounding_point: 0.130, force_d_n: 0.45}
+    pp: {bow_speed_m_s: 0.07, sounding_point: 0.125, force_d_n: 0.68}
+    p: {bow_speed_m_s: 0.09, sounding_point: 0.120, force_d_n: 0.95}
+    mp: {bow_speed_m_s: 0.12, sounding_point: 0.110, force_d_n: 1.45}
+    mf: {bow_speed_m_s: 0.15, sounding_point: 0.100, force_d_n: 2.10}
+    f: {bow_speed_m_s: 0.19, sounding_point: 0.095, force_d_n: 2.90}
+    ff: {bow_speed_m_s: 0.22, sounding_point: 0.090, force_d_n: 3.60}
+    fff: {bow_speed_m_s: 0.25, sounding_point: 0.085, force_d_n: 4.50}
+  # The deepest press of the rigid-hair plan: above it the bow moves away from the bridge (up to
+  # max_sounding_point; 0.138 m put C's hair into the fingerboard), then slows. With 3 N on G
+  # no crossing of etude_crossings kept the hair 5 mm from the other strings.
+  max_force_n: 2.5
+  max_sounding_point: 0.13
+  usable_bow: 0.9            # of the bow, for one note or one slur; longer is bowed slower
+  accent_force_factor: 1.5   # an accent (sf, fp: f) presses this much harder ...
+  accent_time_s: 0.15        # ... in a first move of this long
+  staccato_sounding: 0.6     # of the written length (at most 0.75); the bow stops on the string
+  portato_sounding: 0.85
+
 # Joint configuration of the safe pose the program starts from and returns to
 # (first sample of the reference Twinkle log: above the D string near the frog).
 safe_joints_rad: [-2.425796, -0.622472, 1.273577, -1.439409, -1.432306, -2.703677]
