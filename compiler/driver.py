@@ -481,18 +481,22 @@ def note_table(perf: Performance, prog: MotionProgram, planner: Planner) -> list
                      "duration_s": round(n.duration_s, 6), "bar": n.bar, "beat": n.beat,
                      "dynamic": None if n.dynamic is None else n.dynamic.value, "slur": n.slur,
                      "articulation": "+".join(a.value for a in n.articulations) or None,
-                     "bow_speed_m_s": round(_stroke_speed_m_s(pn), 4), "force_n": round(force, 4),
+                     "bow_speed_m_s": round(_stroke_speed_m_s(pn, planner), 4), "force_n": round(force, 4),
                      "sounding_point_m": round(sp, 5), "planned_onset_s": round(planned[n.index], 6)})
     return rows
 
 
-def _stroke_speed_m_s(pn) -> float:
-    """The bow's planned speed between its strokes' ramps [m/s], over the note's strokes."""
+def _stroke_speed_m_s(pn, planner: Planner) -> float:
+    """The bow's planned speed between the ramps of its moves [m/s], over the note's strokes (each
+    move of a stroke, lowering.stroke_places, starts and ends at rest)."""
     bow = cruise = 0.0
     for st in pn.strokes:
+        places = [st.u_start] + stroke_places(planner, pn, st)
         d = st.share * pn.sounding.duration_s
         bow += st.length_m
-        cruise += d - min(STROKE_RAMP_FRACTION * d, STROKE_RAMP_MAX_S)
+        for a, b in zip(places, places[1:]):
+            t = d * (abs(b - a) / abs(st.u_end - st.u_start) if st.u_end != st.u_start else 1.0 / (len(places) - 1))
+            cruise += t - min(STROKE_RAMP_FRACTION * t, STROKE_RAMP_MAX_S)
     return bow / cruise if cruise > 0 else 0.0
 
 

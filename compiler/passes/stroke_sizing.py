@@ -33,18 +33,21 @@ RAMP_ACCEL_FACTOR = 16.0 / 3.0
 
 
 def stroke_fraction(written_s: float, bowed_s: float, bow_length_m: float, profile: str,
-                    min_bow_speed_m_s: float, max_bow_accel_m_s2: float, bow_speed_m_s: float | None = None) -> float:
+                    min_bow_speed_m_s: float, max_bow_accel_m_s2: float, bow_speed_m_s: float | None = None,
+                    moves: int = 1) -> float:
     """Bow fraction for one stroke written `written_s` long and bowed for `bowed_s` (shorter when a
     crossing takes time from its end).
 
     paper: the paper's alpha of the written duration; default: the note's bow speed (the dynamics
-    pass) times the bowed time, or without one alpha of the bowed time, at least
+    pass) times the bowed time between the ramps of its `moves` (each starts and ends at rest), or
+    without one alpha of the bowed time, at least
     `min_bow_speed_m_s` (alpha gives a 0.25 s note 7 mm). Both: never more than the bow can cover
     in the bowed time within `max_bow_accel_m_s2` (a very short stroke is kept short)."""
     if profile == "paper":
         frac = alpha(written_s)
-    elif bow_speed_m_s is not None:  # the speed between the stroke's ramps (what verify's median sees)
-        frac = bow_speed_m_s * (bowed_s - min(STROKE_RAMP_FRACTION * bowed_s, STROKE_RAMP_MAX_S)) / bow_length_m
+    elif bow_speed_m_s is not None:  # the speed between the moves' ramps (what verify's median sees)
+        ramp = min(STROKE_RAMP_FRACTION * bowed_s / moves, STROKE_RAMP_MAX_S)
+        frac = bow_speed_m_s * (bowed_s - moves * ramp) / bow_length_m
     else:
         frac = max(alpha(bowed_s), min_bow_speed_m_s * bowed_s / bow_length_m)
     frac = min(frac, max_bow_accel_m_s2 * bowed_s ** 2 / RAMP_ACCEL_FACTOR / bow_length_m)
@@ -98,7 +101,7 @@ class SizeStrokes:
                 items.append(item)
                 continue
             strokes, u, last_bow = self._size_note(item, u, last_bow, rig, bow_len[item.string], perf.profile, diags,
-                                                   slurs.get(item.note.index))
+                                                   slurs.get(item.note.index), plan)
             items.append(item.with_strokes(strokes))
         return replace(perf, items=self._with_min_durations(items))
 
@@ -172,7 +175,7 @@ class SizeStrokes:
         return times
 
     def _size_note(self, pn: PerfNote, u: float, last_bow: Bow | None, rig: Rig, bow_len: float, profile: str,
-                   diags: list[Diagnostic], slur: tuple[float, float, float | None] | None = None
+                   diags: list[Diagnostic], slur: tuple[float, float, float | None] | None = None, plan=None
                    ) -> tuple[tuple[Stroke, ...], float, Bow]:
         tol = rig.bowing.finish_tolerance_m / bow_len
         written = pn.note.duration_s
@@ -181,6 +184,16 @@ class SizeStrokes:
         n_bows = max(1, math.ceil(written / DURATION_CAP_S - 1e-9)) if slur is None else 1
         frac = stroke_fraction(written / n_bows, d / n_bows, bow_len, profile, rig.bowing.min_bow_speed_m_s,
                                rig.bowing.max_bow_accel_m_s2, speed)
+        if speed is not None and slur is None and plan is not None and profile != "paper":
+            # a long stroke is several moves, each with its ramps (lowering): the bow they need
+            p = pn.playing
+            f = max(p.force_start_n, p.force_end_n, p.attack_force_n)
+            moves = int(self.planner.stroke_pieces(pn.string, [0.0], [round(frac * U_GRID) / U_GRID], f,
+                                                   p.sounding_point_m)[0] if self.planner is not None
+                        else plan.pieces_estimate(pn.string, 0.0, frac, force_n=f)[0])
+            if moves > 1:
+                frac = stroke_fraction(written / n_bows, d / n_bows, bow_len, profile, rig.bowing.min_bow_speed_m_s,
+                                       rig.bowing.max_bow_accel_m_s2, speed, moves)
         need = frac  # what must be left in the bow direction: the whole slur at its first note
         if slur is not None:  # a slur is one stroke shared by its notes in proportion to their bow
             played = slur[2] is not None and profile != "paper"
