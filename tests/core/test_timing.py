@@ -21,8 +21,9 @@ ROOT = Path(__file__).resolve().parents[2]
 # note before a crossing keeps enough time to *sound* 30 % of its length (timing.sounding_floor_s): LATE
 # scores lose this many onsets at the written tempo (rolled crossings, issue #12, are what wins them back)
 # and keep every onset at the tempo scale the compiler proposes.
-LATE = {"etude_crossings": (1, 0.81), "etude_tempo": (1, 0.98), "lightly_row": (1, 0.88),
-        "long_long_ago": (1, 0.68), "minuet_g": (1, 0.98), "twinkle": (4, 0.95)}
+# With the dynamics pass (mf: 0.15 m/s, each note at its own force and sounding point, crossings
+# between them) etude_tempo, lightly_row and long_long_ago keep every onset, twinkle loses 1 (was 4).
+LATE = {"etude_crossings": (1, 0.87), "minuet_g": (1, 0.96), "twinkle": (1, 0.99)}
 ON_TIME = sorted(p for p in (ROOT / "scores").glob("*.mid") if p.stem not in LATE and p.stem != "etude_fast")
 FAST = ROOT / "scores" / "etude_fast.mid"
 
