@@ -80,12 +80,13 @@ class _LineDerivs:
         return np.abs(d1 * sd).max(1), np.abs(d1 * sdd + d2 * sd ** 2).max(1)
 
 
-def _line_derivs(pl: Planner, s: String) -> _LineDerivs:
-    """The derivatives along string s's bow curve (memoised in the planner: the curve never changes)."""
-    key = ("line-derivs", s)
+def _line_derivs(pl: Planner, s: String, contact=(None, None)) -> _LineDerivs:
+    """The derivatives along string s's bow curve at a note's (force, sounding point) (None: the
+    defaults; memoised in the planner: the curve never changes)."""
+    key = ("line-derivs", s, *contact)
     if key not in pl._cache:
         u = np.linspace(0.0, 1.0, LINE_SAMPLES)
-        res = pl.model.ik_path(pl.bow_plan.poses(s, u), pl.q_ref(s))
+        res = pl.model.ik_path(pl.bow_plan.poses(s, u, *contact), pl.q_ref(s))
         length = pl.bow_length_m(s)
         ds = length / (LINE_SAMPLES - 1)
         d1 = np.gradient(res.q, ds, axis=0)
@@ -106,16 +107,16 @@ def stroke_profiles(distance_m: np.ndarray, duration_s: np.ndarray) -> MoveProfi
 
 
 def stroke_line_bound(pl: Planner, s: String, distance_m: float, duration_s: float,
-                      margin: float = PLAN_MARGIN, pieces: int = 1) -> float:
+                      margin: float = PLAN_MARGIN, pieces: int = 1, contact=(None, None)) -> float:
     """An upper bound on a stroke's peak joint speed, joint acceleration and TCP speed, as a
     fraction of the rig's limits x `margin` (1: at the limit), for a stroke of distance_m [m]
     anywhere on string s's curve lowered to last duration_s [s] as `pieces` equal moves (each
     distance_m / pieces in duration_s / pieces): |qd| <= max|dq/ds| v and
     |qdd| <= max|dq/ds| a + max|d2q/ds2| v^2 with the profile's cruise speed v and ramp
     acceleration a. Cheap: the sizing pass screens strokes with it before the exact check."""
-    key = ("line-bound", s)
+    key = ("line-bound", s, *contact)
     if key not in pl._cache:
-        d = _line_derivs(pl, s)
+        d = _line_derivs(pl, s, contact)
         pl._cache[key] = (np.abs(d.dq_ds).max(axis=0).tolist(), np.abs(d.d2q_ds2).max(axis=0).tolist())
     g1, g2 = pl._cache[key]
     lim = pl.rig.limits
@@ -131,26 +132,27 @@ def stroke_line_bound(pl: Planner, s: String, distance_m: float, duration_s: flo
 
 
 def stroke_min_durations_s(pl: Planner, s: String, u0: np.ndarray, u1: np.ndarray,
-                           margin: float = PLAN_MARGIN) -> np.ndarray:
+                           margin: float = PLAN_MARGIN, contact=(None, None)) -> np.ndarray:
     """Shortest durations [s] (n,) in which strokes u0 -> u1 (n,) on string s, lowered as the
     lowering writes them (Planner.stroke_pieces equal moves of equal time, rest to rest), keep
     every joint's speed and acceleration and the TCP speed within the rig's limits x `margin`,
     by the peaks along the string's bow curve (_LineDerivs.stroke_peaks): the number of moves
     times the longest of their own shortest times (`_piece_min_durations_s`)."""
     u0, u1 = np.asarray(u0, dtype=float), np.asarray(u1, dtype=float)
-    k = pl.stroke_pieces(s, u0, u1)
+    k = pl.stroke_pieces(s, u0, u1, *contact)
     owner = np.repeat(np.arange(len(u0)), k)
     f0 = np.concatenate([np.arange(n) / n for n in k]) if len(k) else np.zeros(0)
     f1 = np.concatenate([np.arange(1, n + 1) / n for n in k]) if len(k) else np.zeros(0)
     a = u0[owner] + f0 * (u1 - u0)[owner]
     b = u0[owner] + f1 * (u1 - u0)[owner]
-    piece = _piece_min_durations_s(pl, s, a, b, margin)
+    piece = _piece_min_durations_s(pl, s, a, b, margin, contact)
     out = np.zeros(len(u0))
     np.maximum.at(out, owner, piece)
     return out * k
 
 
-def _piece_min_durations_s(pl: Planner, s: String, u0: np.ndarray, u1: np.ndarray, margin: float) -> np.ndarray:
+def _piece_min_durations_s(pl: Planner, s: String, u0: np.ndarray, u1: np.ndarray, margin: float,
+                           contact=(None, None)) -> np.ndarray:
     """Shortest durations [s] (n,) of single stroke moves u0 -> u1 (n,) on s within the limits x margin.
 
     Up to STROKE_RAMP_MAX_S / STROKE_RAMP_FRACTION (1 s) the profile keeps its shape as it is
@@ -160,7 +162,7 @@ def _piece_min_durations_s(pl: Planner, s: String, u0: np.ndarray, u1: np.ndarra
     they hold."""
     out = np.zeros(len(u0))
     lim = pl.rig.limits
-    derivs = _line_derivs(pl, s)
+    derivs = _line_derivs(pl, s, contact)
     dist = np.abs(u1 - u0) * derivs.length_m
     rows = np.flatnonzero(dist > 1e-9)
     if not rows.size:

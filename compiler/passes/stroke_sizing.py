@@ -54,6 +54,15 @@ def stroke_fraction(written_s: float, bowed_s: float, bow_length_m: float, profi
     return min(frac, 1.0)
 
 
+def stroke_contact(pn: PerfNote) -> tuple[float | None, float | None]:
+    """(force [N], sounding point [m]) a note's strokes are checked at: its strongest force (as the
+    lowering cuts them into moves) and its sounding point; (None, None): the rig's defaults."""
+    p = pn.playing
+    if p is None:
+        return None, None
+    return max(p.force_start_n, p.force_end_n, p.attack_force_n), p.sounding_point_m
+
+
 def _left(u: float, bow: Bow) -> float:
     return 1.0 - u if bow is Bow.DOWN else u
 
@@ -110,13 +119,13 @@ class SizeStrokes:
         if self.planner is None:
             return tuple(items)
         from compiler.checks import stroke_min_durations_s
-        where = [(i, k, it.string) for i, it in enumerate(items) if isinstance(it, PerfNote)
+        where = [(i, k, (it.string, *stroke_contact(it))) for i, it in enumerate(items) if isinstance(it, PerfNote)
                  for k in range(len(it.strokes))]
-        for s in {w[2] for w in where}:
-            mine = [(i, k) for i, k, ws in where if ws is s]
+        for group in {w[2] for w in where}:
+            mine = [(i, k) for i, k, wg in where if wg == group]
             st = [items[i].strokes[k] for i, k in mine]
-            t = stroke_min_durations_s(self.planner, s, np.array([x.u_start for x in st]),
-                                       np.array([x.u_end for x in st]))
+            t = stroke_min_durations_s(self.planner, group[0], np.array([x.u_start for x in st]),
+                                       np.array([x.u_end for x in st]), contact=group[1:])
             for (i, k), x, t_k in zip(mine, st, t.tolist()):
                 strokes = list(items[i].strokes)
                 strokes[k] = replace(x, min_duration_s=t_k)
@@ -134,15 +143,19 @@ class SizeStrokes:
         t = STROKE_TIME_SLACK * time_s
         # the screen takes more moves than the lowering will (twice the parabola's stray): the bound
         # grows with them, and the exact check below and the timing pass decide
-        pieces = int(self.planner.bow_plan.pieces_estimate(pn.string, u, end, error_factor=2.0)[0])
-        if stroke_line_bound(self.planner, pn.string, abs(end - u) * bow_len, t, pieces=pieces) <= 1.0:
+        contact = stroke_contact(pn)
+        pieces = int(self.planner.bow_plan.pieces_estimate(pn.string, u, end, error_factor=2.0,
+                                                           force_n=contact[0])[0])
+        if stroke_line_bound(self.planner, pn.string, abs(end - u) * bow_len, t, pieces=pieces,
+                             contact=contact) <= 1.0:
             return end
         cands = np.r_[end, u + (end - u) * SHORTEN_STEPS]
         cands = np.round(cands * U_GRID) / U_GRID
         # the whole stroke first: where the screen is only cautious, no shorter one is measured
-        if stroke_min_durations_s(self.planner, pn.string, np.array([u]), cands[:1])[0] <= t:
+        if stroke_min_durations_s(self.planner, pn.string, np.array([u]), cands[:1], contact=contact)[0] <= t:
             return end
-        need = stroke_min_durations_s(self.planner, pn.string, np.full(len(cands) - 1, u), cands[1:])
+        need = stroke_min_durations_s(self.planner, pn.string, np.full(len(cands) - 1, u), cands[1:],
+                                      contact=contact)
         ok = np.flatnonzero(need <= t) + 1
         new = float(cands[ok[0]]) if ok.size else u
         diags.append(Diagnostic(Level.INFO, "stroke-shortened",
