@@ -16,7 +16,7 @@ from compiler.fsutil import write_atomic  # noqa: E402
 
 # etude_fast is written to be too fast for the arm; its golden is compiled at the
 # tempo scale the compiler proposes for it.
-OPTIONS = {"etude_fast": {"tempo_scale": 0.22}}
+OPTIONS = {"etude_fast": {"tempo_scale": 0.23}}
 
 
 def golden_pairs():
