@@ -29,9 +29,9 @@ def test_twinkle_with_strict_alternation_compiles(tmp_path, capsys):
     out, rep = tmp_path / "t.script", tmp_path / "r.json"
     assert main([str(TWINKLE), "-o", str(out), "--bowings", str(bowings), "--report", str(rep), "-q"]) == 0
     r = json.loads(rep.read_text())
-    codes = {d["code"] for d in r["diagnostics"]}
-    # the note that could not be drawn in its time is said to be lengthened, and lateness is reported
-    assert "stroke-lengthened" in codes or "stroke-shortened" in codes
+    # since the dynamics pass mf strokes are 0.15 m/s x their time: none is too fast for the arm
+    # here any more; a note that could not be drawn in its time would be said to be lengthened
+    # (its place named), and lateness is reported
     lengthened = [d for d in r["diagnostics"] if d["code"] == "stroke-lengthened"]
     assert all(d["note"] is not None for d in lengthened)
     assert r["late_notes"] == sum(d["code"] == "late" for d in r["diagnostics"])

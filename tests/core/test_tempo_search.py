@@ -20,9 +20,13 @@ LONG_LONG_AGO = ROOT / "scores" / "long_long_ago.mid"
 LIGHTLY_ROW = ROOT / "scores" / "lightly_row.mid"
 
 
+TWINKLE = ROOT / "scores" / "twinkle.mid"
+
+
 @pytest.fixture(scope="module")
-def lla_at_09():
-    return compile_score(LONG_LONG_AGO, CompileOptions(tempo_scale=0.9)).report
+def twinkle_report():
+    # one late note at the written tempo since the dynamics pass (tests/core/test_timing.py LATE)
+    return compile_score(TWINKLE, CompileOptions()).report
 
 
 def test_feasibility_is_not_monotone_and_the_search_finds_the_highest_hundredth_below():
@@ -41,13 +45,13 @@ def test_feasibility_is_not_monotone_and_the_search_finds_the_highest_hundredth_
         assert compile_score(LIGHTLY_ROW, CompileOptions(tempo_scale=k / 100)).report["late_notes"] > 0, k
 
 
-def test_a_few_late_notes_are_offered_as_the_local_alternative(lla_at_09):
-    msg = next(d["message"] for d in lla_at_09["diagnostics"] if d["code"] == "tempo")
-    assert f"every onset holds at --tempo-scale {lla_at_09['max_tempo_scale']:g}" in msg
-    assert "or keep this tempo and let note 11 (bar 4 beat 1) start" in msg and "note 35 (bar 12 beat 1)" in msg
+def test_a_few_late_notes_are_offered_as_the_local_alternative(twinkle_report):
+    msg = next(d["message"] for d in twinkle_report["diagnostics"] if d["code"] == "tempo")
+    assert f"every onset holds at --tempo-scale {twinkle_report['max_tempo_scale']:g}" in msg
+    assert "or keep this tempo and let note 23 (bar 7 beat 3) start" in msg
     with pytest.raises(TimingError) as exc:
-        compile_score(LONG_LONG_AGO, CompileOptions(tempo_scale=0.9, timing="strict"))
-    assert "or let note 11 (bar 4 beat 1) start" in exc.value.message and "(--timing recover)" in exc.value.message
+        compile_score(TWINKLE, CompileOptions(timing="strict"))
+    assert "or let note 23 (bar 7 beat 3) start" in exc.value.message and "(--timing recover)" in exc.value.message
 
 
 def test_many_late_notes_get_no_local_alternative():

@@ -24,17 +24,22 @@ def _silent(result):
 def test_twinkle_unmoved_presses_every_note_at_the_planned_force(verifier, unmoved):
     r = unmoved.report
     assert r["collisions"] == 0 and r["wrong_string_contact_s"] == 0.0 and r["min_note_contact_fraction"] == 1.0
-    # the strokes press with the rig's default force (1.5 N) to the lowering tolerance
-    assert 1.3 < r["min_force_n"] <= r["max_force_n"] < 1.6
+    # the strokes press with each note's planned force (the dynamics pass; the script's note table:
+    # mf, 1.45 N on A and 2.1 N on D) to the lowering tolerance
+    plan = {row.index: row.force_n for row in unmoved.header.notes}
+    assert sorted(set(plan.values())) == pytest.approx([1.453, 2.1], abs=0.001)
+    assert 1.3 < r["min_force_n"] <= r["max_force_n"] < 2.2
     assert r["median_sounding_fraction"] > 0.9
     for note in r["note_results"]:
-        assert 1.3 < note["force_n"]["min"] and note["force_n"]["max"] < 1.6, note
+        f = plan[note["index"]]
+        assert 0.9 * f < note["force_n"]["min"] and note["force_n"]["max"] < 1.05 * f, note
         # onsets: the bow reverses through 0 m/s at a bow change, a crossing lands from rest
         assert 0.0 <= note["onset_error_s"] < 0.025, note
 
 
-def test_three_mm_away_fails_naming_silent_notes(verifier, rig, twinkle_script, unmoved):
-    r = _moved(verifier, rig, 3.0).verify(twinkle_script, "twinkle.script")
+def test_four_mm_away_fails_naming_silent_notes(verifier, rig, twinkle_script, unmoved):
+    # at mf D presses 2.1 N since the dynamics pass: 3 mm away silences only 2 notes, 4 mm 18
+    r = _moved(verifier, rig, 4.0).verify(twinkle_script, "twinkle.script")
     new = _silent(r) - _silent(unmoved)
     assert len(new) >= 10 and r.report["failures"]["sounding"] == len(_silent(r)), r.report["failures"]
     lines = [f.line("twinkle.script") for f in r.failures if f.kind == "sounding"]
@@ -49,7 +54,8 @@ def test_three_mm_toward_presses_harder_but_inside_the_window(verifier, rig, twi
     the strokes): inside the 6 N window, and the hair does not reach a neighbour. So the moved
     cello fails exactly where the unmoved one does, no more (see test_eight_mm_toward...)."""
     r = _moved(verifier, rig, -3.0).verify(twinkle_script, "twinkle.script")
-    assert r.report["min_force_n"] > unmoved.report["max_force_n"] + 0.5
+    for moved, still in zip(r.report["note_results"], unmoved.report["note_results"]):
+        assert moved["force_n"]["median"] > still["force_n"]["median"] + 0.5, (moved, still)
     assert r.report["max_force_n"] < 6.0
     assert set(r.report["failures"]) <= {"sounding"}
     assert _silent(r) == _silent(unmoved)

@@ -41,11 +41,12 @@ def _rig_with_force(tmp_path: Path, force_n: float) -> Path:
 
 def test_too_little_force_is_surface_sound_and_still_verifies(tmp_path, capsys):
     """One 2 s note on D at 0.35 N (inside the rig's 0.3-6 N window, so it sounds by verify's rule) lies
-    below Schelleng's F_min at its speed and sounding point: a warning, not a failure."""
+    below Schelleng's F_min at its speed and sounding point: a warning, not a failure. The paper
+    profile bows with the rig's one default force (the dynamics pass keeps every level in the window)."""
     mid = tmp_path / "d.mid"
     build_midi([Track("cello", ((0.0, 2.0, 50),))]).save(str(mid))
     rig, script = _rig_with_force(tmp_path, 0.35), tmp_path / "d.script"
-    assert main([str(mid), "-o", str(script), "--target", str(rig), "-q"]) == 0
+    assert main([str(mid), "-o", str(script), "--target", str(rig), "--profile", "paper", "-q"]) == 0
     capsys.readouterr()
     assert main(["verify", str(script), "--target", str(rig)]) == 0
     out = capsys.readouterr().out
