@@ -16,8 +16,7 @@ from compiler.rig import load_rig
 
 ROOT = Path(__file__).resolve().parents[2]
 FAST = ROOT / "scores" / "etude_fast.mid"
-LONG_LONG_AGO = ROOT / "scores" / "long_long_ago.mid"
-LIGHTLY_ROW = ROOT / "scores" / "lightly_row.mid"
+ETUDE_CROSSINGS = ROOT / "scores" / "etude_crossings.mid"
 
 
 TWINKLE = ROOT / "scores" / "twinkle.mid"
@@ -30,19 +29,19 @@ def twinkle_report():
 
 
 def test_feasibility_is_not_monotone_and_the_search_finds_the_highest_hundredth_below():
-    # Lightly Row holds at 0.88 (its proposal at the written tempo, tests/core/test_timing.py LATE)
-    # and at 0.87, yet has a late note at 0.86 (no shipped score that keeps every onset at its
-    # written tempo turns late above 0.5: the conductor score holds at every hundredth 0.51-1.0)
-    assert compile_score(LIGHTLY_ROW, CompileOptions(tempo_scale=0.87)).report["late_notes"] == 0
-    r = compile_score(LIGHTLY_ROW, CompileOptions(tempo_scale=0.86)).report
+    # etude_crossings holds at 0.84 (below its proposal at the written tempo, 0.87, tests/core/
+    # test_timing.py LATE), yet has a late note at 0.83 and 0.82, and holds again at 0.81 (with
+    # the dynamics pass; Lightly Row showed the same at 0.86 before it)
+    assert compile_score(ETUDE_CROSSINGS, CompileOptions(tempo_scale=0.84)).report["late_notes"] == 0
+    r = compile_score(ETUDE_CROSSINGS, CompileOptions(tempo_scale=0.83)).report
     assert r["late_notes"] == 1
     scale, search = r["max_tempo_scale"], r["tempo_search"]
-    assert search["scale"] == scale and search["top"] == 0.85 and search["not_tried"] == []
+    assert search["scale"] == scale and search["top"] == 0.82 and search["not_tried"] == []
     assert search["exact_replans"] <= driver.MAX_TEMPO_REPLANS
-    assert compile_score(LIGHTLY_ROW, CompileOptions(tempo_scale=scale)).report["late_notes"] == 0
+    assert compile_score(ETUDE_CROSSINGS, CompileOptions(tempo_scale=scale)).report["late_notes"] == 0
     # every hundredth between the proposal and the requested scale is late in the compile it makes
-    for k in range(round(scale * 100) + 1, 86):
-        assert compile_score(LIGHTLY_ROW, CompileOptions(tempo_scale=k / 100)).report["late_notes"] > 0, k
+    for k in range(round(scale * 100) + 1, 83):
+        assert compile_score(ETUDE_CROSSINGS, CompileOptions(tempo_scale=k / 100)).report["late_notes"] > 0, k
 
 
 def test_a_few_late_notes_are_offered_as_the_local_alternative(twinkle_report):
