@@ -84,10 +84,10 @@ def test_twinkle_on_the_emulator(twinkle_run):
     assert rep["ended"] == "completed" and rep["rows"] == len(rows) and rep["dropped_packets"] == 0
     assert len(rep["notes"]) == len(header.notes)
     # every note starts on the robot where the program starts it (one RTDE period): on its score
-    # onset, or, for the 4 notes the compile plans late at the written tempo (tests/core/test_timing.py
+    # onset, or, for the 1 note the compile plans late at the written tempo (tests/core/test_timing.py
     # LATE), at the note table's planned_onset_s
     planned = {n.index: n.onset_s if n.planned_onset_s is None else n.planned_onset_s for n in header.notes}
-    assert sum(n.planned_onset_s is not None and n.planned_onset_s > n.onset_s for n in header.notes) == 4
+    assert sum(n.planned_onset_s is not None and n.planned_onset_s > n.onset_s for n in header.notes) == 1
     assert all(abs(n["measured_onset_s"] - planned[n["index"]]) <= 0.002 for n in rep["notes"]), rep["notes"]
     late_s = max(planned[n.index] - n.onset_s for n in header.notes)
     assert abs(rep["max_onset_error_s"] - late_s) <= 0.002 and rep["speed_scaling_min"] == 1.0
