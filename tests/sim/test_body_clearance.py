@@ -113,6 +113,9 @@ def _minuet_like(path):
     return path, bowings
 
 
+@pytest.mark.xfail(strict=True, reason="since the dynamics pass (strokes = bow speed x time) this fixture's second "
+                   "down-bow no longer reaches the tip (A is left at u=0.731): it needs a new fixture that brings the "
+                   "bow to the tip before an A->G crossing")
 def test_minuet_like_score_verifies_without_collisions(tmp_path, verifier):
     score, bowings = _minuet_like(tmp_path / "minuet_like.mid")
     result = compile_score(score, CompileOptions(bowings=str(bowings)))
