@@ -61,7 +61,7 @@ def staccato() -> stream.Score:
 
 
 def accents() -> stream.Score:
-    return _part("accent, sf, fp", [[_n("D3", 1, articulations.Accent()), _n("D3"),
+    return _part("accents", [[_n("D3", 1, articulations.Accent()), _n("D3"),
                                      _n("D3", 1, articulations.Accent()), _n("D3")],
                                     [_n("D3", 2), _n("D3", 2)]], {1: "mf"})
 
