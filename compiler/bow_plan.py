@@ -15,8 +15,13 @@ sounding points and the skew and tilt there. A bow fraction b in 0..1 (0 = frog)
   neighbours. The roll no longer lifts the hair: the penetration is planned at every place;
 - skew and tilt: the taught ones interpolated in b (the frog's throughout with
   `bowing.orientation: hold_frog`);
-- penetration: what presses with `contact.default_force_n` there,
-  `ContactModel.penetration_m` (quadratic in u: the hair is a tensioned string).
+- penetration: what presses with `contact.default_force_n` there (or the note's force, from the
+  dynamics pass), `ContactModel.penetration_m` (quadratic in u: the hair is a tensioned string).
+
+A note's own force and sounding point (`force_n`, `sounding_point_m` of `coordinates`,
+`transforms`, `poses` and the chord measures; None = the defaults above) replace the default
+force and the planned sounding point: the note is bowed that far from the bridge at every bow
+fraction.
 
 `poses` turns these into TCP poses with `BowModel.pose` (one call for any number of places).
 
@@ -106,61 +111,73 @@ class BowPlan:
         """The bow's length on s: the hair between the taught frog's and tip's contact [m]."""
         return float(abs(self.hair_place_m[s.order, 1] - self.hair_place_m[s.order, 0]))
 
-    def coordinates(self, s: String, b: ArrayLike) -> BowCoordinates:
-        """The planned bow coordinates at bow fractions b (n,) on s."""
+    def coordinates(self, s: String, b: ArrayLike, force_n: float | None = None,
+                    sounding_point_m: float | None = None) -> BowCoordinates:
+        """The planned bow coordinates at bow fractions b (n,) on s (a note's force [N] and sounding
+        point [m from the bridge]; None: the defaults)."""
         b = np.atleast_1d(np.asarray(b, dtype=float))
         k = s.order
 
         def lerp(a: NDArray[np.float64]) -> NDArray[np.float64]:
             return a[k, 0] + b * (a[k, 1] - a[k, 0])
 
-        u, sp = lerp(self.hair_place_m), lerp(self.sounding_point_m)
-        return BowCoordinates(u, sp, self.penetration_at(k, u, sp), lerp(self.skew_deg), lerp(self.tilt_deg),
+        u = lerp(self.hair_place_m)
+        sp = (lerp(self.sounding_point_m) if sounding_point_m is None
+              else np.broadcast_to(np.asarray(sounding_point_m, dtype=float), b.shape).copy())
+        return BowCoordinates(u, sp, self.penetration_at(k, u, sp, force_n), lerp(self.skew_deg), lerp(self.tilt_deg),
                               lerp(self.inclination_deg))
 
-    def planned_penetration_m(self, s: String, hair_place_m: ArrayLike) -> NDArray[np.float64]:
+    def planned_penetration_m(self, s: String, hair_place_m: ArrayLike, force_n: float | None = None,
+                              sounding_point_m: float | None = None) -> NDArray[np.float64]:
         """The planned penetration [m] wherever the hair meets s at these places (n,) [m]: the
         force's penetration there, at the sounding point the plan has for that place."""
         k = s.order
         u = np.asarray(hair_place_m, dtype=float)
-        b = (u - self.hair_place_m[k, 0]) / (self.hair_place_m[k, 1] - self.hair_place_m[k, 0])
-        sp = self.sounding_point_m[k, 0] + b * (self.sounding_point_m[k, 1] - self.sounding_point_m[k, 0])
-        return self.penetration_at(k, u, sp)
+        if sounding_point_m is None:
+            b = (u - self.hair_place_m[k, 0]) / (self.hair_place_m[k, 1] - self.hair_place_m[k, 0])
+            sp = self.sounding_point_m[k, 0] + b * (self.sounding_point_m[k, 1] - self.sounding_point_m[k, 0])
+        else:
+            sp = np.broadcast_to(np.asarray(sounding_point_m, dtype=float), u.shape).copy()
+        return self.penetration_at(k, u, sp, force_n)
 
     def penetration_at(self, k: int, u: NDArray[np.float64], sp: NDArray[np.float64],
                        force_n: ArrayLike | None = None) -> NDArray[np.float64]:
-        """What presses with force_n [N] (None: the plan's force) at places u on string k, sounding points sp."""
+        """What presses with force_n [N] (None: the plan's force; scalar or per place) at places u on
+        string k, sounding points sp."""
         sp4 = np.zeros(u.shape + (4,))
         sp4[..., k] = sp
         f = self.force_n if force_n is None else np.asarray(force_n, float)[..., None]
         return self.contact.penetration_m(f, u[..., None], self.bow.hair_length_m, sp4)[..., k]
 
-    def transforms(self, s: String, b: ArrayLike) -> NDArray[np.float64]:
+    def transforms(self, s: String, b: ArrayLike, force_n: float | None = None,
+                   sounding_point_m: float | None = None) -> NDArray[np.float64]:
         """T_base_tcp (n, 4, 4) at bow fractions b (n,) on s."""
-        c = self.coordinates(s, b)
+        c = self.coordinates(s, b, force_n, sounding_point_m)
         return self.bow.pose(s.order, c.hair_place_m, c.penetration_m, c.sounding_point_m, c.inclination_deg, c.skew_deg,
                              c.tilt_deg)
 
-    def double_stop_transforms(self, s: String, partner: String, b: ArrayLike,
-                               force_n: float | None = None) -> NDArray[np.float64]:
+    def double_stop_transforms(self, s: String, partner: String, b: ArrayLike, force_n: float | None = None,
+                               sounding_point_m: float | None = None) -> NDArray[np.float64]:
         """T_base_tcp (n, 4, 4) of a double stop on s and the adjacent `partner` at bow fractions b (n,)
         of s: s's hair place, sounding point, skew and tilt, rolled to the pair's double-stop
         inclination (`BowModel.double_stop_pose`: the rigid hair presses both by one penetration),
         pressed so that the two strings' forces, the hair's deflection shared between them
         (`ContactModel.contact`), average `force_n` (None: the plan's force)."""
-        return self._double_stop(s, partner, b, force_n)[0]
+        return self._double_stop(s, partner, b, force_n, sounding_point_m)[0]
 
-    def double_stop_poses(self, s: String, partner: String, b: ArrayLike) -> NDArray[np.float64]:
+    def double_stop_poses(self, s: String, partner: String, b: ArrayLike, force_n: float | None = None,
+                          sounding_point_m: float | None = None) -> NDArray[np.float64]:
         """`double_stop_transforms` as TCP poses (n, 6), rotation vectors near s's taught frog's."""
-        return matrix_to_pose(self.double_stop_transforms(s, partner, b), self.near_rotvec[s.order])
+        return matrix_to_pose(self.double_stop_transforms(s, partner, b, force_n, sounding_point_m),
+                              self.near_rotvec[s.order])
 
-    def _double_stop(self, s: String, partner: String, b: ArrayLike,
-                     force_n: float | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def _double_stop(self, s: String, partner: String, b: ArrayLike, force_n: float | None = None,
+                     sounding_point_m: float | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(T_base_tcp (n, 4, 4), the penetration of both strings (n,) [m]) of `double_stop_transforms`.
 
         Both strings pressed, the forces are linear in the common penetration (F = M⁻¹·p·1), so the
         penetration that presses one string with the force gives the scale."""
-        c = self.coordinates(s, b)
+        c = self.coordinates(s, b, sounding_point_m=sounding_point_m)
         pair = [s.order, partner.order]
 
         def pose(pen: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -173,25 +190,29 @@ class BowPlan:
         pen = c.penetration_m * (self.force_n if force_n is None else force_n) / trial.mean(axis=1)
         return pose(pen), pen
 
-    def poses(self, s: String, b: ArrayLike) -> NDArray[np.float64]:
+    def poses(self, s: String, b: ArrayLike, force_n: float | None = None,
+              sounding_point_m: float | None = None) -> NDArray[np.float64]:
         """TCP poses (n, 6) [m, rad] at bow fractions b (n,) on s, rotation vectors near the taught frog's."""
-        return matrix_to_pose(self.transforms(s, b), self.near_rotvec[s.order])
+        return matrix_to_pose(self.transforms(s, b, force_n, sounding_point_m), self.near_rotvec[s.order])
 
-    def chord_errors_m(self, s: String, b0: ArrayLike, b1: ArrayLike,
-                       partner: String | None = None) -> NDArray[np.float64]:
+    def chord_errors_m(self, s: String, b0: ArrayLike, b1: ArrayLike, force_n: float | None = None,
+                       sounding_point_m: float | None = None, partner: String | None = None) -> NDArray[np.float64]:
         """Largest |penetration - planned penetration| [m] (n,) along the straight tool moves
         (position linear, rotation slerped, as movel runs them) from bow fraction b0 to b1 (n,) on s
         (a double stop with `partner`: on both strings), at PIECE_SAMPLES points each."""
         b0, b1 = np.atleast_1d(np.asarray(b0, float)), np.atleast_1d(np.asarray(b1, float))
         if partner is None:
-            T0, T1 = self.transforms(s, b0), self.transforms(s, b1)
+            T0 = self.transforms(s, b0, force_n, sounding_point_m)
+            T1 = self.transforms(s, b1, force_n, sounding_point_m)
         else:
-            T0, T1 = self.double_stop_transforms(s, partner, b0), self.double_stop_transforms(s, partner, b1)
+            T0 = self.double_stop_transforms(s, partner, b0, force_n, sounding_point_m)
+            T1 = self.double_stop_transforms(s, partner, b1, force_n, sounding_point_m)
         T = interpolate_frames(T0, T1, np.linspace(0.0, 1.0, PIECE_SAMPLES))
-        errors = self.penetration_errors_m(s, T.reshape(-1, 4, 4), partner)
+        errors = self.penetration_errors_m(s, T.reshape(-1, 4, 4), force_n, sounding_point_m, partner)
         return errors.reshape(len(b0), PIECE_SAMPLES).max(axis=1)
 
-    def penetration_errors_m(self, s: String, T_base_tcp: ArrayLike,
+    def penetration_errors_m(self, s: String, T_base_tcp: ArrayLike, force_n: float | None = None,
+                             sounding_point_m: float | None = None,
                              partner: String | None = None) -> NDArray[np.float64]:
         """|penetration - planned penetration at the same hair place| [m] (n,) of TCP poses on s (a double
         stop with `partner`: the larger of both strings' errors from the double stop's planned one)."""
@@ -199,36 +220,39 @@ class BowPlan:
         k = s.order
         u = st.hair_place_m[:, k]
         if partner is None:
-            return np.abs(st.penetration_m[:, k] - self.planned_penetration_m(s, u))
+            return np.abs(st.penetration_m[:, k] - self.planned_penetration_m(s, u, force_n, sounding_point_m))
         b = (u - self.hair_place_m[k, 0]) / (self.hair_place_m[k, 1] - self.hair_place_m[k, 0])
-        planned = self._double_stop(s, partner, b)[1]
+        planned = self._double_stop(s, partner, b, force_n, sounding_point_m)[1]
         return np.abs(st.penetration_m[:, [k, partner.order]] - planned[:, None]).max(axis=1)
 
-    def span_m(self) -> float:
+    def span_m(self, force_n: float | None = None) -> float:
         """The hair span [m] over which a chord of the pure hair-compliance parabola strays the
         tolerance: F·span²/(4·T_h·L_h) = tolerance (the planned penetration's own curvature)."""
         c = self.contact
         return float(np.sqrt(4.0 * c.hair_tension_n * self.bow.hair_length_m * c.penetration_tolerance_m
-                             / self.force_n))
+                             / (self.force_n if force_n is None else float(force_n))))
 
-    def pieces_estimate(self, s: String, b0: ArrayLike, b1: ArrayLike, error_factor: float = 1.0) -> NDArray[np.int64]:
+    def pieces_estimate(self, s: String, b0: ArrayLike, b1: ArrayLike, error_factor: float = 1.0,
+                        force_n: float | None = None) -> NDArray[np.int64]:
         """The parts (n,) strokes b0 -> b1 (n,) on s need if each chord strayed error_factor times the
         parabola's sagitta (`span_m`): where `pieces` starts its search (on the reference rig the
         measured chords stray 0.88-1.09 times it)."""
         dh = np.abs(np.atleast_1d(np.asarray(b1, float)) - np.atleast_1d(np.asarray(b0, float))) * self.length_m(s)
-        return np.maximum(1, np.ceil(dh * np.sqrt(error_factor) / self.span_m() - 1e-12)).astype(np.int64)
+        return np.maximum(1, np.ceil(dh * np.sqrt(error_factor) / self.span_m(force_n) - 1e-12)).astype(np.int64)
 
-    def pieces(self, s: String, b0: ArrayLike, b1: ArrayLike, partner: String | None = None) -> NDArray[np.int64]:
+    def pieces(self, s: String, b0: ArrayLike, b1: ArrayLike, force_n: float | None = None,
+               sounding_point_m: float | None = None, partner: String | None = None) -> NDArray[np.int64]:
         """The fewest equal parts (n,) of the strokes b0 -> b1 (n,) on s whose chords each keep the
         hair within the tolerance of the planned penetration (see the module docstring): searched
         from `pieces_estimate`, each count measured (`chord_errors_m`) until n parts hold and
-        n - 1 do not. A double stop with `partner`: its chords on both strings."""
+        n - 1 do not; at a note's force and sounding point (None: the defaults). A double stop with
+        `partner`: its chords on both strings."""
         b0, b1 = np.atleast_1d(np.asarray(b0, float)), np.atleast_1d(np.asarray(b1, float))
         limit = self.contact.penetration_tolerance_m - PIECE_SAMPLING_MARGIN_M
         fails = np.zeros(len(b0), dtype=np.int64)  # the most parts known to stray
         holds = np.full(len(b0), MAX_PIECES + 1, dtype=np.int64)  # the fewest known to hold
         holds[b0 == b1] = 1
-        trial = np.where(b0 == b1, 1, np.minimum(self.pieces_estimate(s, b0, b1), MAX_PIECES))
+        trial = np.where(b0 == b1, 1, np.minimum(self.pieces_estimate(s, b0, b1, force_n=force_n), MAX_PIECES))
         while True:
             todo = np.flatnonzero(holds - fails > 1)
             if not todo.size:
@@ -240,7 +264,8 @@ class BowPlan:
             f0 = np.concatenate([np.arange(k) / k for k in n])
             f1 = np.concatenate([np.arange(1, k + 1) / k for k in n])
             span = (b1 - b0)[todo][owner]
-            err = self.chord_errors_m(s, b0[todo][owner] + f0 * span, b0[todo][owner] + f1 * span, partner)
+            err = self.chord_errors_m(s, b0[todo][owner] + f0 * span, b0[todo][owner] + f1 * span, force_n,
+                                      sounding_point_m, partner)
             worst = np.zeros(len(todo))
             np.maximum.at(worst, owner, err)
             ok = worst <= limit

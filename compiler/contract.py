@@ -131,7 +131,10 @@ RTDE_FIELDS = ("timestamp", "target_q", "target_qd", "actual_q", "actual_qd", "a
 # planned_onset_s may be left out (older scripts); double_stop (the second string of a double stop) is
 # written only in a double stop's row
 NOTE_COLUMNS = ("index", "pitch", "name", "string", "bowing", "onset_s", "duration_s", "bar", "beat",
-                "planned_onset_s", "double_stop")
+                "planned_onset_s", "dynamic", "slur", "articulation", "bow_speed_m_s", "force_n", "sounding_point_m",
+                "double_stop")
+# Scripts before the dynamics columns end at planned_onset_s (or before it): still read.
+NOTE_COLUMNS_BEFORE_DYNAMICS = 10
 REQUIRED_HEADER_KEYS = ("rtde-frequency-hz", "rtde-fields", "register-note-index", "register-event",
                         "duration-s", "program-start-s")
 

@@ -154,34 +154,42 @@ class Planner:
                            path=self.rig.path) from None
 
     # -- poses and joints --------------------------------------------------
-    def pose_on(self, s: String, u: float, partner: String | None = None) -> np.ndarray:
-        """TCP pose (6,) on string s at bow fraction u (a double stop with the adjacent `partner`:
-        BowPlan.double_stop_poses), planned in bow coordinates (`BowPlan`; memoised; callers must
-        not modify it)."""
-        return self.poses_on(s, [u], partner)[0]
+    def pose_on(self, s: String, u: float, force_n: float | None = None, sounding_point_m: float | None = None,
+                partner: String | None = None) -> np.ndarray:
+        """TCP pose (6,) on string s at bow fraction u, planned in bow coordinates (`BowPlan`; a
+        note's force and sounding point, None: the defaults; a double stop with the adjacent
+        `partner`: BowPlan.double_stop_poses; memoised; callers must not modify it)."""
+        return self.poses_on(s, [u], force_n, sounding_point_m, partner)[0]
 
-    def poses_on(self, s: String, u, partner: String | None = None) -> np.ndarray:
+    def poses_on(self, s: String, u, force_n: float | None = None, sounding_point_m: float | None = None,
+                 partner: String | None = None) -> np.ndarray:
         """`pose_on` for bow fractions u (n,): (n, 6), the ones not memoised yet in one batch."""
         u = [float(x) for x in u]
-        key = ("pose", s) if partner is None else ("pose", s, partner)
-        todo = sorted({x for x in u if key + (x,) not in self._cache})
+        at = (() if force_n is None and sounding_point_m is None else (force_n, sounding_point_m)) + \
+            (() if partner is None else (partner,))
+        todo = sorted({x for x in u if ("pose", s, x, *at) not in self._cache})
         if todo:
             b = np.array(todo)
-            poses = self.bow_plan.poses(s, b) if partner is None else self.bow_plan.double_stop_poses(s, partner, b)
+            poses = (self.bow_plan.poses(s, b, force_n, sounding_point_m) if partner is None else
+                     self.bow_plan.double_stop_poses(s, partner, b, force_n, sounding_point_m))
             for x, pose in zip(todo, poses):
                 pose.flags.writeable = False
-                self._cache[key + (x,)] = pose
-        return np.array([self._cache[key + (x,)] for x in u]).reshape(-1, 6)
+                self._cache[("pose", s, x, *at)] = pose
+        return np.array([self._cache[("pose", s, x, *at)] for x in u]).reshape(-1, 6)
 
-    def stroke_pieces(self, s: String, u0, u1, partner: String | None = None) -> np.ndarray:
+    def stroke_pieces(self, s: String, u0, u1, force_n: float | None = None,
+                      sounding_point_m: float | None = None, partner: String | None = None) -> np.ndarray:
         """The number of straight tool moves (n,) each stroke u0 -> u1 (n,) on s (a double stop with
-        `partner`) is lowered to (`BowPlan.pieces`; memoised, the ones not known yet in one batch)."""
+        `partner`) is lowered to (`BowPlan.pieces`, at a note's force and sounding point; memoised,
+        the ones not known yet in one batch)."""
         # a stroke and its reverse run the same chords
-        keys = [("pieces", s, partner, float(min(a, b)), float(max(a, b)))
+        at = (force_n, sounding_point_m, partner)
+        keys = [("pieces", s, float(min(a, b)), float(max(a, b)), *at)
                 for a, b in zip(np.atleast_1d(u0), np.atleast_1d(u1))]
-        todo = sorted({k for k in keys if k not in self._cache}, key=lambda k: k[3:])
+        todo = sorted({k for k in keys if k not in self._cache}, key=lambda k: k[2:4])
         if todo:
-            found = self.bow_plan.pieces(s, np.array([k[3] for k in todo]), np.array([k[4] for k in todo]), partner)
+            found = self.bow_plan.pieces(s, np.array([k[2] for k in todo]), np.array([k[3] for k in todo]),
+                                         force_n, sounding_point_m, partner)
             self._cache.update(zip(todo, found.tolist()))
         return np.array([self._cache[k] for k in keys], dtype=np.int64)
 
@@ -212,7 +220,7 @@ class Planner:
             return
         line = s.value + ("" if partner is None else f"+{partner.value} (double stop)")
         n = max(50, int(self.bow_length_m(s) * PATH_SAMPLES_PER_M))
-        res = self.model.ik_path(self.poses_on(s, np.linspace(0.0, 1.0, n), partner), self.q_ref(s))
+        res = self.model.ik_path(self.poses_on(s, np.linspace(0.0, 1.0, n), partner=partner), self.q_ref(s))
         if res.branch_flips:
             raise KinematicsError(f"string {line}: the IK branch flips along the bow line at "
                                   f"u={res.branch_flips[0] / (n - 1):.3f}", path=self.rig.path)
@@ -239,7 +247,7 @@ class Planner:
         full = np.asarray(c.paper_lift_m, dtype=float)
         length = float(np.linalg.norm(full))
         direction = full / length
-        base = self.pose_on(s, u, partner)
+        base = self.pose_on(s, u, partner=partner)
         margin = c.reach_margin_m
 
         def ok(dist: float) -> bool:
@@ -278,9 +286,9 @@ class Planner:
                     out.append(d)
         return out
 
-    def lifted(self, s: String, u: float, clearance_m: float | None = None,
+    def lifted(self, s: String, u: float, clearance_m: float | None = None, contact=(None, None),
                partner: String | None = None) -> np.ndarray:
-        p = self.pose_on(s, u, partner).copy()
+        p = self.pose_on(s, u, *contact, partner=partner).copy()
         p[:3] += self.lift_vector(s, u, clearance_m, partner)
         return p
 
@@ -459,13 +467,13 @@ class Planner:
 
     def _key(self, tr: Transition) -> tuple:
         return ("tr", self.profile, tr.from_string, tr.to_string, round(tr.u_from, 9), round(tr.u_to, 9),
-                tr.from_double_stop, tr.to_double_stop)
+                tr.from_double_stop, tr.to_double_stop, tr.from_contact, tr.to_contact)
 
     def bucket(self, tr: Transition) -> tuple:
         """The ANCHOR_CELL-wide cells of the bow both ends of tr fall in, with its strings."""
         return ("choice", self.profile, tr.from_string, tr.to_string,
                 round(round(tr.u_from, 9) / ANCHOR_CELL), round(round(tr.u_to, 9) / ANCHOR_CELL),
-                tr.from_double_stop, tr.to_double_stop)
+                tr.from_double_stop, tr.to_double_stop, tr.from_contact, tr.to_contact)
 
     def anchor(self, tr: Transition) -> Transition:
         """The transition between the same strings at the centres of tr's bucket."""
@@ -496,7 +504,8 @@ class Planner:
 
     def q_from(self, tr: Transition) -> np.ndarray:
         """Joints (6,) [rad] of the seated bow a transition leaves."""
-        return self.q_at(self.pose_on(tr.from_string, tr.u_from, tr.from_double_stop), self.q_ref(tr.from_string),
+        return self.q_at(self.pose_on(tr.from_string, tr.u_from, *tr.from_contact, partner=tr.from_double_stop),
+                         self.q_ref(tr.from_string),
                          f"{tr.kind.value} start")
 
     def _search(self, tr: Transition, q_from: np.ndarray):
@@ -594,21 +603,21 @@ class Planner:
         string would sweep the hair through another string, near the tip);
         cartesian: up, across as a straight tool move (the bow turns about its own
         place, as a cellist's does), down; paper: the paper's lift, across, reseat."""
-        down = self.pose_on(tr.to_string, tr.u_to, tr.to_double_stop)
+        down = self.pose_on(tr.to_string, tr.u_to, *tr.to_contact, partner=tr.to_double_stop)
         if family == "paper":
-            up = self.lifted(tr.from_string, tr.u_from, partner=tr.from_double_stop)
-            over = self.lifted(tr.to_string, tr.u_to, partner=tr.to_double_stop)
+            up = self.lifted(tr.from_string, tr.u_from, contact=tr.from_contact, partner=tr.from_double_stop)
+            over = self.lifted(tr.to_string, tr.u_to, contact=tr.to_contact, partner=tr.to_double_stop)
             q_up = self._tool_path_end(q_from, up, "lift")
             q_over = self.q_at(over, q_up, f"above {tr.to_string.value}")
             q_down = self._tool_path_end(q_over, down, "reseat")
             return [(MoveKind.MOVEL, q_up, up, "lift"), (MoveKind.MOVEJ, q_over, None, "across"),
                     (MoveKind.MOVEL, q_down, down, "reseat")]
-        over = self.lifted(tr.to_string, tr.u_to, lift_m, tr.to_double_stop)
+        over = self.lifted(tr.to_string, tr.u_to, lift_m, tr.to_contact, tr.to_double_stop)
         if family == "direct":
             q_over = self.q_at(over, q_from, f"above {tr.to_string.value}")
             q_down = self.q_at(down, q_over, f"reseat on {tr.to_string.value}")
             return [(MoveKind.MOVEJ, q_over, None, "across"), (MoveKind.MOVEJ, q_down, None, "reseat")]
-        up = self.lifted(tr.from_string, tr.u_from, lift_m, tr.from_double_stop)
+        up = self.lifted(tr.from_string, tr.u_from, lift_m, tr.from_contact, tr.from_double_stop)
         q_up = self.q_at(up, q_from, f"lift off {tr.from_string.value}")
         if family == "lift_first":
             q_over = self.q_at(over, q_up, f"above {tr.to_string.value}")

@@ -9,7 +9,7 @@ import hashlib
 from dataclasses import dataclass
 
 from compiler import contract
-from compiler.contract import HEADER_VERSION, NOTE_COLUMNS
+from compiler.contract import HEADER_VERSION, NOTE_COLUMNS, NOTE_COLUMNS_BEFORE_DYNAMICS
 from compiler.errors import ScriptError
 from compiler.ir.common import String
 
@@ -28,6 +28,13 @@ class NoteRow:
     bar: int
     beat: float
     planned_onset_s: float | None = None  # where the program starts the note, if not on the score's onset
+    # what the score wrote and how the note is bowed (contract.NOTE_COLUMNS; None in older scripts)
+    dynamic: str | None = None
+    slur: int | None = None
+    articulation: str | None = None
+    bow_speed_m_s: float | None = None
+    force_n: float | None = None
+    sounding_point_m: float | None = None
     double_stop: str | None = None  # a double stop's second string, sounding with `string`
 
     @property
@@ -142,16 +149,23 @@ def parse_header(text: str, path: str = "<script>") -> ScriptHeader:
         try:
             if key == "note":
                 cols = value.split()
-                if len(cols) not in (len(NOTE_COLUMNS) - 2, len(NOTE_COLUMNS) - 1, len(NOTE_COLUMNS)):
-                    raise ValueError(f"expected {len(NOTE_COLUMNS) - 1} or {len(NOTE_COLUMNS)} columns, "
-                                     f"got {len(cols)}")
-                planned = float(cols[9]) if len(cols) > 9 else None
-                double_stop = cols[10] if len(cols) > 10 else None
+                short = NOTE_COLUMNS_BEFORE_DYNAMICS
+                full = len(NOTE_COLUMNS) - 1  # the double stop's column is written in its rows only
+                if len(cols) not in (short - 1, short, full, full + 1):
+                    raise ValueError(f"expected {full} or {full + 1} columns, got {len(cols)}")
+                planned = float(cols[9]) if len(cols) >= short else None
+                more = ()
+                if len(cols) >= full:
+                    def word(x: str) -> str | None:
+                        return None if x == "-" else x
+                    more = (word(cols[10]), None if cols[11] == "-" else int(cols[11]), word(cols[12]),
+                            float(cols[13]), float(cols[14]), float(cols[15]))
+                double_stop = cols[full] if len(cols) > full else None
                 if double_stop is not None and double_stop not in {x.value for x in String}:
                     raise ValueError(f"double stop on {double_stop!r}, not a string (A, D, G, C)")
                 notes.append(NoteRow(int(cols[0]), int(cols[1]), cols[2], cols[3], cols[4],
-                                     float(cols[5]), float(cols[6]), int(cols[7]), float(cols[8]), planned,
-                                     double_stop))
+                                     float(cols[5]), float(cols[6]), int(cols[7]), float(cols[8]), planned, *more,
+                                     double_stop=double_stop))
             elif key == "event":
                 events.append(_event(value))
             else:

@@ -1,4 +1,4 @@
-"""Stroke sizing: the paper's stroke length rule and its three short-bow cases."""
+"""Stroke sizing: the bow speed of the dynamics pass (the paper's alpha rule in its profile) and the paper's three short-bow cases."""
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
@@ -12,6 +12,7 @@ from compiler.errors import Diagnostic, Level
 from compiler.ir.common import Bow, BowMark
 from compiler.ir.performance import Performance, PerfNote, PerfRest, SizingCase, Stage, Stroke
 from compiler.legato.rolls import RollGeometry, RollPolicy
+from compiler.planning import STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S
 from compiler.rig import Rig
 
 if TYPE_CHECKING:
@@ -33,19 +34,34 @@ RAMP_ACCEL_FACTOR = 16.0 / 3.0
 
 
 def stroke_fraction(written_s: float, bowed_s: float, bow_length_m: float, profile: str,
-                    min_bow_speed_m_s: float, max_bow_accel_m_s2: float) -> float:
+                    min_bow_speed_m_s: float, max_bow_accel_m_s2: float, bow_speed_m_s: float | None = None,
+                    moves: int = 1) -> float:
     """Bow fraction for one stroke written `written_s` long and bowed for `bowed_s` (shorter when a
     crossing takes time from its end).
 
-    paper: the paper's alpha of the written duration; default: alpha of the bowed time, at least
+    paper: the paper's alpha of the written duration; default: the note's bow speed (the dynamics
+    pass) times the bowed time between the ramps of its `moves` (each starts and ends at rest), or
+    without one alpha of the bowed time, at least
     `min_bow_speed_m_s` (alpha gives a 0.25 s note 7 mm). Both: never more than the bow can cover
     in the bowed time within `max_bow_accel_m_s2` (a very short stroke is kept short)."""
     if profile == "paper":
         frac = alpha(written_s)
+    elif bow_speed_m_s is not None:  # the speed between the moves' ramps (what verify's median sees)
+        ramp = min(STROKE_RAMP_FRACTION * bowed_s / moves, STROKE_RAMP_MAX_S)
+        frac = bow_speed_m_s * (bowed_s - moves * ramp) / bow_length_m
     else:
         frac = max(alpha(bowed_s), min_bow_speed_m_s * bowed_s / bow_length_m)
     frac = min(frac, max_bow_accel_m_s2 * bowed_s ** 2 / RAMP_ACCEL_FACTOR / bow_length_m)
     return min(frac, 1.0)
+
+
+def stroke_contact(pn: PerfNote) -> tuple[float | None, float | None]:
+    """(force [N], sounding point [m]) a note's strokes are checked at: its strongest force (as the
+    lowering cuts them into moves) and its sounding point; (None, None): the rig's defaults."""
+    p = pn.playing
+    if p is None:
+        return None, None
+    return max(p.force_start_n, p.force_end_n, p.attack_force_n), p.sounding_point_m
 
 
 def _left(u: float, bow: Bow) -> float:
@@ -115,7 +131,7 @@ class SizeStrokes:
                 if landing is not None:  # off the bow: the crossing lifts, and lands at the same place
                     u = landing
             strokes, u, last_bow = self._size_note(item, u, last_bow, rig, bow_len[item.string], perf.profile, diags,
-                                                   slurs.get(item.note.index))
+                                                   slurs.get(item.note.index), plan)
             prev = item.with_strokes(strokes)
             items.append(prev)
             after_rest = False
@@ -126,13 +142,13 @@ class SizeStrokes:
         if self.planner is None:
             return tuple(items)
         from compiler.checks import stroke_min_durations_s
-        where = [(i, k, it.string) for i, it in enumerate(items) if isinstance(it, PerfNote)
+        where = [(i, k, (it.string, *stroke_contact(it))) for i, it in enumerate(items) if isinstance(it, PerfNote)
                  for k in range(len(it.strokes))]
-        for s in {w[2] for w in where}:
-            mine = [(i, k) for i, k, ws in where if ws is s]
+        for group in {w[2] for w in where}:
+            mine = [(i, k) for i, k, wg in where if wg == group]
             st = [items[i].strokes[k] for i, k in mine]
-            t = stroke_min_durations_s(self.planner, s, np.array([x.u_start for x in st]),
-                                       np.array([x.u_end for x in st]))
+            t = stroke_min_durations_s(self.planner, group[0], np.array([x.u_start for x in st]),
+                                       np.array([x.u_end for x in st]), contact=group[1:])
             for (i, k), x, t_k in zip(mine, st, t.tolist()):
                 strokes = list(items[i].strokes)
                 strokes[k] = replace(x, min_duration_s=t_k)
@@ -150,15 +166,19 @@ class SizeStrokes:
         t = STROKE_TIME_SLACK * time_s
         # the screen takes more moves than the lowering will (twice the parabola's stray): the bound
         # grows with them, and the exact check below and the timing pass decide
-        pieces = int(self.planner.bow_plan.pieces_estimate(pn.string, u, end, error_factor=2.0)[0])
-        if stroke_line_bound(self.planner, pn.string, abs(end - u) * bow_len, t, pieces=pieces) <= 1.0:
+        contact = stroke_contact(pn)
+        pieces = int(self.planner.bow_plan.pieces_estimate(pn.string, u, end, error_factor=2.0,
+                                                           force_n=contact[0])[0])
+        if stroke_line_bound(self.planner, pn.string, abs(end - u) * bow_len, t, pieces=pieces,
+                             contact=contact) <= 1.0:
             return end
         cands = np.r_[end, u + (end - u) * SHORTEN_STEPS]
         cands = np.round(cands * U_GRID) / U_GRID
         # the whole stroke first: where the screen is only cautious, no shorter one is measured
-        if stroke_min_durations_s(self.planner, pn.string, np.array([u]), cands[:1])[0] <= t:
+        if stroke_min_durations_s(self.planner, pn.string, np.array([u]), cands[:1], contact=contact)[0] <= t:
             return end
-        need = stroke_min_durations_s(self.planner, pn.string, np.full(len(cands) - 1, u), cands[1:])
+        need = stroke_min_durations_s(self.planner, pn.string, np.full(len(cands) - 1, u), cands[1:],
+                                      contact=contact)
         ok = np.flatnonzero(need <= t) + 1
         new = float(cands[ok[0]]) if ok.size else u
         diags.append(Diagnostic(Level.INFO, "stroke-shortened",
@@ -166,9 +186,15 @@ class SizeStrokes:
                                 f"arm's joint limits: drawn {abs(new - u) * bow_len * 1000:.0f} mm", pn.where))
         return new
 
-    def _slur_times(self, notes: tuple[PerfNote, ...]) -> dict[int, tuple[float, float]]:
-        """Note index -> (written, bowed) seconds of the whole slur it is in: a slur's first note and the
-        SLURRED notes after it are one bow, sized together."""
+    def _bowed_s(self, pn: PerfNote) -> float:
+        """How long pn is bowed: the last timing round's, else its written sounding (staccato: shorter)."""
+        if self.bow_time_s is not None:
+            return self.bow_time_s[pn.note.index]
+        return pn.note.duration_s * (pn.playing.sounding_fraction if pn.playing is not None else 1.0)
+
+    def _slur_times(self, notes: tuple[PerfNote, ...]) -> dict[int, tuple[float, float, float | None]]:
+        """Note index -> (written, bowed seconds, bow [m] at the notes' speeds or None) of the whole slur
+        it is in: a slur's first note and the SLURRED notes after it are one bow, sized together."""
         groups: list[list[int]] = []
         for pn in notes:
             if pn.bow_mark is BowMark.SLURRED and groups:
@@ -178,24 +204,38 @@ class SizeStrokes:
         times = {}
         for g in (g for g in groups if len(g) > 1):
             written = sum(notes[i].note.duration_s for i in g)
-            bowed = written if self.bow_time_s is None else sum(self.bow_time_s[i] for i in g)
-            times.update({i: (written, bowed) for i in g})
+            bowed = sum(self._bowed_s(notes[i]) for i in g)
+            played = all(notes[i].playing is not None for i in g)
+            bow_m = sum(notes[i].playing.bow_speed_m_s * self._bowed_s(notes[i]) for i in g) if played else None
+            times.update({i: (written, bowed, bow_m) for i in g})
         return times
 
     def _size_note(self, pn: PerfNote, u: float | None, last_bow: Bow | None, rig: Rig, bow_len: float, profile: str,
-                   diags: list[Diagnostic], slur: tuple[float, float] | None = None
+                   diags: list[Diagnostic], slur: tuple[float, float, float | None] | None = None, plan=None
                    ) -> tuple[tuple[Stroke, ...], float, Bow]:
         tol = rig.bowing.finish_tolerance_m / bow_len
         written = pn.note.duration_s
-        d = written if self.bow_time_s is None else self.bow_time_s[pn.note.index]
+        d = self._bowed_s(pn)
+        speed = pn.playing.bow_speed_m_s if pn.playing is not None else None
         n_bows = max(1, math.ceil(written / DURATION_CAP_S - 1e-9)) if slur is None else 1
         frac = stroke_fraction(written / n_bows, d / n_bows, bow_len, profile, rig.bowing.min_bow_speed_m_s,
-                               rig.bowing.max_bow_accel_m_s2)
+                               rig.bowing.max_bow_accel_m_s2, speed)
+        if speed is not None and slur is None and plan is not None and profile != "paper":
+            # a long stroke is several moves, each with its ramps (lowering): the bow they need
+            p = pn.playing
+            f = max(p.force_start_n, p.force_end_n, p.attack_force_n)
+            moves = int(self.planner.stroke_pieces(pn.string, [0.0], [round(frac * U_GRID) / U_GRID], f,
+                                                   p.sounding_point_m)[0] if self.planner is not None
+                        else plan.pieces_estimate(pn.string, 0.0, frac, force_n=f)[0])
+            if moves > 1:
+                frac = stroke_fraction(written / n_bows, d / n_bows, bow_len, profile, rig.bowing.min_bow_speed_m_s,
+                                       rig.bowing.max_bow_accel_m_s2, speed, moves)
         need = frac  # what must be left in the bow direction: the whole slur at its first note
-        if slur is not None:  # a slur is one stroke shared by its notes in proportion to their bowed time
+        if slur is not None:  # a slur is one stroke shared by its notes in proportion to their bow
+            played = slur[2] is not None and profile != "paper"
             whole = stroke_fraction(slur[0], slur[1], bow_len, profile, rig.bowing.min_bow_speed_m_s,
-                                    rig.bowing.max_bow_accel_m_s2)
-            frac = whole * d / slur[1]
+                                    rig.bowing.max_bow_accel_m_s2, slur[2] / slur[1] if played else None)
+            frac = whole * (speed * d / slur[2] if played else d / slur[1])
             need = frac if pn.bow_mark is BowMark.SLURRED else whole
         if pn.bow_mark is BowMark.DOWN:
             bow = Bow.DOWN

@@ -171,7 +171,7 @@ class MotionFit:
                f"{self.default_residual_rms_rad * ms:.4f} mrad",
                f"a first-order lag with the delay (not in the model): lag {self.lag_s * ms:.2f} ms after "
                f"{self.lag_delay_s * ms:.2f} ms, rms {self.lag_residual_rms_rad * ms:.4f} mrad",
-               f"ramp rule (target_q steps by the trapezoid of target_qd): "
+               "ramp rule (target_q steps by the trapezoid of target_qd): "
                + ("not checked: the log period is not the control tick" if self.ramp_residual_rms_rad is None
                   else f"rms {self.ramp_residual_rms_rad * ms:.4f} mrad"),
                f"actual_qd against target_qd delayed alike: rms {self.qd_residual_rms_rad_s * ms:.4f} mrad/s"]

@@ -55,8 +55,9 @@ def test_the_shipped_rig_loads_and_the_schema_bounds_the_nesting():
     rig = load_rig(RIG)
     assert rig.name == "ur5e_cello_reference"
     assert MAX_DEPTH == 5  # root, cello, strings, A, bowing_point_m
-    # 479 before the contact section, 541 before fermata_factor, 543 before unmarked, jerk, controller, double_stop_tolerance_s
-    assert MAX_NODES == 4 * 571
+    # 479 before the contact section, 541 before fermata_factor, 543 before unmarked, jerk, controller,
+    # double_stop_tolerance_s and dynamics
+    assert MAX_NODES == 4 * 655
     assert set(DATA) <= set(SCHEMA.fields)
 
 

@@ -35,7 +35,7 @@ def test_a_legato_compile_plays_each_phrase_as_one_trajectory_on_the_score_clock
     res = compile_score(path, CompileOptions(motion="legato"))
     trajs = [i for i in res.motion.instrs if isinstance(i, Trajectory)]
     assert len(trajs) == 2  # the rest ends the first phrase
-    assert res.report["motion"] == "legato" and res.report["trajectories"] == 2
+    assert res.report["motion"] == "legato" and res.report["trajectories"]["count"] == 2
     assert not [d for d in res.diagnostics if d.code == "legato-fallback"]
     # every note starts on its written onset's tick, its START mark inside a trajectory
     prog, period = res.motion, res.motion.period_s
