@@ -94,7 +94,8 @@ def test_the_fixture_compiles_and_its_double_stops_sound_on_both_strings(compile
 
 def test_the_double_stop_is_drawn_at_the_pairs_inclination_with_the_force_shared(compiled, rig):
     """Every stroke move of a double stop ends on a pose of BowPlan.double_stop_transforms: both strings
-    pressed, inside their force windows, averaging the plan's force, rolled about 10 deg from seated."""
+    pressed, inside their force windows, averaging the note's planned force (its Playing, from the
+    dynamics pass), rolled about 10 deg from seated."""
     from compiler.bow_plan import BowPlan
     from compiler.contact_force import ContactModel  # noqa: F401  (the plan's contact model is the rig's)
     from compiler.ir.motion import Move
@@ -109,7 +110,8 @@ def test_the_double_stop_is_drawn_at_the_pairs_inclination_with_the_force_shared
     a, d = String.A.order, String.D.order
     assert np.all(f[:, [a, d]] > 0.0) and np.all(plan.contact.in_window(f)[:, [a, d]])
     assert np.all(f[:, [String.G.order, String.C.order]] == 0.0)
-    assert np.allclose(f[:, [a, d]].mean(axis=1), plan.force_n, rtol=0.02)
+    note = compiled.performance.notes[1]
+    assert np.allclose(f[:, [a, d]].mean(axis=1), note.playing.force_n, rtol=0.02)
     seated_incl = plan.coordinates(String.A, np.linspace(0, 1, 5)).inclination_deg
     assert np.all(np.abs(st.inclination_deg[:, a]) > np.abs(seated_incl).max() + 5.0)
 
@@ -117,7 +119,8 @@ def test_the_double_stop_is_drawn_at_the_pairs_inclination_with_the_force_shared
 def test_the_script_note_table_names_the_second_string(compiled):
     rows = [line.split(":", 1)[1].split() for line in compiled.script.splitlines() if line.strip().startswith("# note:")]
     assert [r[3] for r in rows] == ["D", "A", "D", "D", "A"]
-    assert [r[10] if len(r) > 10 else None for r in rows] == [None, "D", "G", "G", None]
+    assert {len(r) for r in rows} <= {16, 17}  # contract.NOTE_COLUMNS; the 17th in double stops' rows only
+    assert [r[16] if len(r) > 16 else None for r in rows] == [None, "D", "G", "G", None]
 
 
 # -- the frontends --------------------------------------------------------------------------------------

@@ -93,12 +93,14 @@ def test_a_roll_too_fast_for_the_joint_speeds_is_lifted_and_named(midi, rig):
     several times faster than their limits. The roll is lifted instead, and the diagnostic says so."""
     assert rig.crossing.double_stop_tolerance_s == 0.010  # the default: the shipped rig sets none
     res = compile_score(midi(CROSSING), CompileOptions(motion="legato"))
-    named = [d for d in res.diagnostics if d.code == "legato-fallback"]
+    named = [d for d in res.diagnostics if d.code == "legato-fallback" and "roll to" in d.message]
     assert len(named) == 1 and named[0].where.note == 2
     assert "lifted instead" in named[0].message and "rad/s (max 3.14159)" in named[0].message
     assert [t.kind for t in res.performance.transitions] == [TransitionKind.CROSSING]
     assert res.report["rolls"] == 0
-    assert sum(isinstance(i, Trajectory) for i in res.motion.instrs) == 2  # the phrases either side
+    # the phrases either side: a trajectory each, or moves where one is over a limit (named)
+    moved = [d for d in res.diagnostics if d.code == "legato-fallback" and "played with moves" in d.message]
+    assert sum(isinstance(i, Trajectory) for i in res.motion.instrs) + len(moved) == 2
 
 
 def test_a_roll_whose_trajectory_passes_the_limits_is_lifted_and_named(midi, loose_rig):
@@ -107,7 +109,7 @@ def test_a_roll_whose_trajectory_passes_the_limits_is_lifted_and_named(midi, loo
     all the coordinates after), so the joint speeds jump there. Lowering refuses it, the driver
     plans again with that roll lifted, and names it."""
     res = compile_score(midi(CROSSING), CompileOptions(motion="legato", target=str(loose_rig)))
-    named = [d for d in res.diagnostics if d.code == "legato-fallback"]
+    named = [d for d in res.diagnostics if d.code == "legato-fallback" and "roll to" in d.message]
     assert len(named) == 1 and named[0].where.note == 2
     assert "lifted instead" in named[0].message and "of the rig's limit" in named[0].message
     assert [t.kind for t in res.performance.transitions] == [TransitionKind.CROSSING]

@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 
 from compiler.backend import urscript
-from compiler.driver import CompileResult, _header
+from compiler.driver import CompileResult, _header, note_table
 from compiler.ir.motion import Mark, MotionProgram, Move, MoveKind, Trajectory, Wait
 from compiler.kinematics.pose import interpolate_frames, pose_to_matrix
 from compiler.kinematics.ur5e import UR5eModel
@@ -125,6 +125,9 @@ def stroke_index(prog: MotionProgram, note: int) -> int:
 
 def script(res: CompileResult, prog: MotionProgram, score_path, rig, opts) -> str:
     """The script of prog with the compile's header and note table (planned onsets from prog's marks)."""
-    header, notes = _header(score_path, res.performance.score, rig, res.performance, prog, opts)
+    from compiler.planning import Planner
+
+    table = note_table(res.performance, prog, Planner(rig, opts.profile))
+    header, notes = _header(score_path, res.performance.score, rig, res.performance, prog, opts, table)
     return urscript.render(prog, header, urscript.event_lines(), notes, [])
 

@@ -102,7 +102,7 @@ def test_too_fast_in_speed_is_refused_naming_the_joint(shipped_rig, planner, twi
 
 
 def test_too_fast_in_acceleration_is_refused_naming_the_joint_and_the_note(shipped_rig, planner, twinkle):
-    prog = stroke_as_trajectory(twinkle.motion, planner.model, stroke_index(twinkle.motion, 3), speed_up=4.0)
+    prog = stroke_as_trajectory(twinkle.motion, planner.model, stroke_index(twinkle.motion, 3), speed_up=3.0)
     tr = next(i for i in prog.instrs if isinstance(i, Trajectory))
     _, _, qd, qdd, _ = _dense(tr)
     assert (np.abs(qd).max(axis=0) < shipped_rig.limits.joint_speed_max_rad_s).all()  # only acceleration
