@@ -20,7 +20,9 @@ import yaml
 from compiler.cli import main
 from compiler.driver import compile_score
 from compiler.listen.loudness import LOUDNESS_GAIN_DB, fit_loudness
-from compiler.listen.render import Controls, Instrument, hear_notes, note_spans, render, rms_dbfs, to_pcm16
+from compiler.ir.performance import PerfNote
+from compiler.listen.render import (Controls, Instrument, hear_notes, note_spans, pitch_hz, render, rms_dbfs,
+                                     to_pcm16)
 from compiler.schelleng import (MU_DYNAMIC, MU_STATIC, RAUCOUS, SURFACE, WINDOW_R_OVER_Z0, force_limits_n,
                                        schelleng_note)
 from compiler.listen.synth import SAMPLE_RATE_HZ
@@ -28,6 +30,7 @@ from compiler.listen.synth import SAMPLE_RATE_HZ
 REPO = Path(__file__).resolve().parents[2]
 RIG_PATH = REPO / "targets" / "ur5e_cello.yaml"
 FS = SAMPLE_RATE_HZ
+HAS_DYNAMICS = "playing" in getattr(PerfNote, "__dataclass_fields__", {})  # issue 13 item 3
 HEAD_S = 6.6  # Twinkle's approach and its first eight notes (D D A A A A A D)
 
 
@@ -45,11 +48,15 @@ def twinkle(instrument):
     return header, controls
 
 
-def _head(controls: Controls, t_s: float) -> Controls:
-    k = int(t_s / controls.period_s)
-    return replace(controls, **{f: getattr(controls, f)[:k] for f in
+def _window(controls: Controls, a: int, b: int) -> Controls:
+    """Ticks a .. b - 1 of the controls."""
+    return replace(controls, **{f: getattr(controls, f)[a:b] for f in
                                 ("force_n", "bow_speed_m_s", "sounding_point_m", "pressed", "sounding", "note_index",
                                  "event")})
+
+
+def _head(controls: Controls, t_s: float) -> Controls:
+    return _window(controls, 0, int(t_s / controls.period_s))
 
 
 @pytest.fixture(scope="module")
@@ -69,10 +76,57 @@ def test_twinkle_notes_sound_at_their_open_strings_pitch(twinkle_head, instrumen
     for i in whole:
         ns = heard[i]
         assert ns.string == header.notes[i].string
-        if ns.end_s - ns.onset_s < 0.3:
-            continue  # a 0.15 s note before a crossing: see the README (its attack fills its middle half)
         assert abs(ns.pitch_hz / ns.expected_hz - 1.0) < 0.02, (i, ns.string, ns.pitch_hz)
-    assert sum(heard[i].end_s - heard[i].onset_s >= 0.3 for i in whole) >= 6
+    assert any(heard[i].end_s - heard[i].onset_s < 0.2 for i in whole)  # note 1: 0.164 s on D before a crossing
+
+
+@pytest.mark.xfail(not HAS_DYNAMICS, strict=True,
+                   reason="notes 15 and 22 (0.164 s on A before a crossing, bowed at 0.086 m/s) get the rig's 1.5 N, "
+                          "0.91 of F_max, where the strings' Helmholtz motion takes ~0.25 s to build: the force per "
+                          "note inside the window is the dynamics pass's (issue 13 item 3, h/dynamics)")
+def test_every_twinkle_note_sounds_at_its_open_strings_pitch(twinkle, instrument):
+    header, controls = twinkle
+    audio = render(controls, instrument.strings, 10 ** (np.asarray(LOUDNESS_GAIN_DB) / 20))
+    heard = hear_notes(controls, header, audio, instrument.strings)
+    assert len(heard) == len(header.notes) == 42
+    off = {ns.note: round(ns.pitch_hz, 1) for ns in heard if not abs(ns.pitch_hz / ns.expected_hz - 1.0) < 0.02}
+    assert not off, off
+
+
+def _short_a_notes(header, controls) -> list[tuple[int, int]]:
+    spans = note_spans(controls, header)
+    return [spans[r.index] for r in header.notes if r.string == "A" and r.index in spans
+            and (spans[r.index][1] - spans[r.index][0]) * controls.period_s < 0.2]
+
+
+def test_short_a_notes_sound_their_pitch_at_a_force_inside_the_window_not_at_the_rigs_default(twinkle, instrument):
+    """Why notes 15 and 22 miss: the operating point, not the measurement. Their replayed controls
+    (bow speed from the program; the bow change before, the crossing after) are rendered with the
+    force over the note replaced: the rig's 1.5 N (0.91 F_max at 0.086 m/s, 68 mm from the bridge)
+    leaves no pitch in the note's middle half; the geometric middle of Schelleng's window (about
+    0.95 N) sounds A within 2 %. (Steady synthetic bowing at 1.5 N settles only after ~0.25 s.)"""
+    header, controls = twinkle
+    short = _short_a_notes(header, controls)
+    assert len(short) == 2  # notes 15 and 22
+    s = instrument.strings
+    for k0, k1 in short:
+        a = max(k0 - 300, 0)  # from 0.6 s before: the A string already in motion
+        v = float(np.median(np.abs(controls.bow_speed_m_s[k0:k1, 0])))
+        sp = float(np.median(controls.sounding_point_m[k0:k1, 0]))
+        lo, hi = force_limits_n(s, 0, v, sp)
+        errors = []
+        for force in (1.5, float(np.sqrt(lo * hi))):
+            F = controls.force_n.copy()
+            F[k0:k1, 0] = np.where(F[k0:k1, 0] > 0, force, 0.0)
+            part = replace(_window(controls, a, k1 + 25), force_n=F[a:k1 + 25])
+            audio = render(part, s, np.ones(4), tail_s=0.0)
+            t0, t1 = (k0 - a) * part.period_s, (k1 - a) * part.period_s
+            mid = audio[int((t0 + 0.25 * (t1 - t0)) * FS):int((t0 + 0.75 * (t1 - t0)) * FS)]
+            errors.append(abs(pitch_hz(mid, FS) / s.f0_hz[0] - 1.0))
+        assert 0.85 < 1.5 / hi < 1.0  # 1.5 N is inside the window, near F_max
+        assert not errors[0] < 0.02, errors  # NaN (no pitch) or off
+        assert errors[1] < 0.02, errors
+
 
 
 def test_the_approach_before_the_first_note_is_silent(twinkle_head):
