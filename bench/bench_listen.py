@@ -12,7 +12,14 @@ machine may be shared), as in bench_compile.py.
 holds the ideal Helmholtz sawtooth's level within 1.5 dB, beside Schelleng's limits as
 compiler/schelleng.py computes them (the measurement WINDOW_R_OVER_Z0 comes from).
 
-    .venv/bin/python bench/bench_listen.py [--runs N] [--script PATH] [--window]
+--settle: how long the synthesis takes to reach the open string's pitch (every window of four periods,
+10 ms apart, from then to 0.6 s within 2 %) after a bow change, against the force as a fraction of F_max: the speed rising
+from rest at 2.15 m/s^2 (Twinkle's bow changes) to a steady 0.086 m/s (its 0.164 s notes before a
+crossing) or 0.15 m/s, 69 mm from the bridge. A note's middle half starts a quarter of it in.
+
+--fit: the loudness fit (compiler/listen/loudness.py) against the peer's model, row by row.
+
+    .venv/bin/python bench/bench_listen.py [--runs N] [--script PATH] [--window | --settle | --fit]
 """
 from __future__ import annotations
 
@@ -93,14 +100,65 @@ def window(_args) -> None:
             print(f"{name} {v:.2f} m/s beta {beta:.3f}: Helmholtz level at {seen}; Schelleng {lo:.2f}-{hi:.2f} N")
 
 
+def settle(_args) -> None:
+    from compiler.contact_force import ContactModel
+    from compiler.listen.render import pitch_hz
+    from compiler.listen.synth import SAMPLE_RATE_HZ, Bank
+    from compiler.schelleng import StringConstants, force_limits_n
+
+    s = StringConstants.from_contact(ContactModel.default())
+    fs, dt, sp, accel, dur = SAMPLE_RATE_HZ, 0.002, 0.069, 2.15, 0.6
+    m = int(dur / dt)
+    t = (np.arange(m) + 1) * dt
+    hop = 441  # 10 ms
+    fractions = (0.5, 0.6, 0.7, 0.8, 0.9, 0.95)
+    print("settle time [ms] after the bow change, by force / F_max (-: not within 0.6 s)")
+    print("string v [m/s]  F_min/F_max " + " ".join(f"{f:>6.2f}" for f in fractions))
+    for k, name in ((0, "A"), (1, "D"), (2, "G"), (3, "C")):
+        for v in (0.086, 0.15):
+            lo, hi = force_limits_n(s, k, v, sp)
+            win = int(4 * fs / s.f0_hz[k])
+            cells = []
+            for frac in fractions:
+                V, F = np.zeros((m, 4)), np.zeros((m, 4))
+                V[:, k], F[:, k] = np.minimum(t * accel, v), frac * hi
+                y = Bank(s, V, F, np.full((m, 4), sp / s.length_m[k]), 1 / (fs * dt)).run(0, int(dur * fs))[k]
+                starts = np.arange(0, len(y) - win, hop)
+                ok = np.array([abs(pitch_hz(y[a:a + win], fs, lo_hz=0.6 * s.f0_hz[k]) / s.f0_hz[k] - 1) < 0.02
+                               for a in starts])
+                bad = np.flatnonzero(~ok)
+                first = 0 if not len(bad) else bad[-1] + 1
+                cells.append("     -" if first >= len(starts) else f"{starts[first] / fs * 1000:6.0f}")
+            print(f"{name}      {v:.3f}   {lo / hi:10.2f}  " + " ".join(cells))
+
+
+def fit(_args) -> None:
+    import json
+
+    from compiler.listen.loudness import LOUDNESS_GAIN_DB, fit_loudness
+
+    rig = load_rig(REPO / "targets" / "ur5e_cello.yaml")
+    from compiler.listen.render import Instrument
+
+    inst = Instrument.from_rig_dict(rig.raw, rig.path)
+    result = fit_loudness(inst.contact, inst.bow.hair_length_m, inst.strings)
+    for r in result.rows:
+        print(f"{r[0]} {r[1]:.4f} m/s {r[2]:.3f} N depth {r[3]:.2f} mm: peer {r[4]:7.2f} dBFS, rendered {r[5]:7.2f} "
+              f"({r[5] - r[4]:+.2f} dB)")
+    print(f"gains {json.dumps(result.to_json()['gain_db'])} dB (shipped {list(LOUDNESS_GAIN_DB)}); "
+          f"max |residual| {result.max_residual_db:.2f} dB over {len(result.rows)} points")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--script", help="a compiled script instead of Twinkle")
     ap.add_argument("--window", action="store_true", help="measure the synthesis's Helmholtz window instead")
+    ap.add_argument("--settle", action="store_true", help="the time to pitch after a bow change, by force / F_max")
+    ap.add_argument("--fit", action="store_true", help="the loudness fit against the peer's model")
     args = ap.parse_args()
     print(f"calibration loop: {calibration_s():.3f} s (load average {os.getloadavg()[0]:.1f})")
-    (window if args.window else speed)(args)
+    (window if args.window else settle if args.settle else fit if args.fit else speed)(args)
     print(f"calibration loop: {calibration_s():.3f} s (load average {os.getloadavg()[0]:.1f})")
 
 
