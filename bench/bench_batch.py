@@ -13,10 +13,15 @@ MODES picks some (comma-separated). Every batch starts from an empty dataset. Th
 speed drifts, so the calibration loop of bench_compile.py is timed before and after each mode,
 and the CPU time of all the mode's processes is printed beside its wall time (on a machine
 whose cores others are using, wall-time scaling says little; CPU time says what the work costs).
+Before the modes, the machine's own scaling at that moment: the calibration loop alone, then in
+two processes at once (2 x alone / both at once: 2.0 on two free cores). --jobs 2 cannot scale
+better than that, so its scaling is printed beside it.
 Figures, not assertions.
 """
 from __future__ import annotations
 
+import json
+import os
 import resource
 import shutil
 import subprocess
@@ -38,6 +43,23 @@ def calibration_s() -> float:
     for i in range(5_000_000):
         total += i
     return time.perf_counter() - t0
+
+
+def machine_scaling() -> tuple[float, float]:
+    """(one calibration loop alone [s], the throughput of two at once in two processes over one alone)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(2) as pool:
+        list(pool.map(calibration_s_of, [0, 0]))  # the workers started
+        alone = pool.submit(calibration_s_of, 0).result()
+        t0 = time.perf_counter()
+        list(pool.map(calibration_s_of, [0, 0]))
+        both = time.perf_counter() - t0
+    return alone, 2.0 * alone / both
+
+
+def calibration_s_of(_: int) -> float:
+    return calibration_s()
 
 
 def corpus(folder: Path, n: int) -> list[Path]:
@@ -76,6 +98,9 @@ def main() -> None:
         if "dask2" in modes:
             print("dask2: skipped, the dask extra is not installed (pip install 'cellocc[dask]')")
             modes.remove("dask2")
+    alone, scaling = machine_scaling()
+    print(f"load average {os.getloadavg()[0]:.1f}; calibration loop {alone:.2f} s alone, two at once "
+          f"{scaling:.2f}x its throughput (the machine's 1 -> 2 scaling now)", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp) / "corpus"
         paths = corpus(folder, n)
@@ -101,15 +126,21 @@ def main() -> None:
             cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
             c1 = calibration_s()
             results[mode] = wall
+            summary = work / "dataset" / "summary.json"
+            if summary.is_file():  # the workers' own wall time per phase (busy machine: CPU is below it)
+                sm = json.loads(summary.read_text())
+                print(f"{'':9s} in the workers: compile {sm['compile_s']:.1f} s, verify and log {sm['verify_s']:.1f} s "
+                      f"(wall, summed over the scores)", flush=True)
             print(f"{mode:9s} {n} scores in {wall:7.1f} s = {n / wall * 60:6.1f} scores/min, CPU {cpu:6.1f} s "
-                  f"(calibration {c0:.2f} s before, {c1:.2f} s after)", flush=True)
+                  f"(calibration {c0:.2f} s before, {c1:.2f} s after; load average {os.getloadavg()[0]:.1f})",
+                  flush=True)
     base = results.get("separate")
     for mode, wall in results.items():
         parts = []
         if base and mode != "separate":
             parts.append(f"{wall / base:.2f}x the time of separate processes")
         if mode != "jobs1" and "jobs1" in results and mode.startswith(("jobs", "dask")):
-            parts.append(f"{results['jobs1'] / wall:.2f}x faster than --jobs 1")
+            parts.append(f"{results['jobs1'] / wall:.2f}x faster than --jobs 1 (the machine: {scaling:.2f}x)")
         if mode == "dask2" and "jobs2" in results:
             parts.append(f"{wall / results['jobs2']:.2f}x the time of the local pool's --jobs 2")
         if parts:

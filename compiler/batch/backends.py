@@ -183,6 +183,7 @@ def run_dask(specs: list[TaskSpec], jobs: int, on_line: OnLine, address: str | N
             raise CelloccError(f"--address {address}: cannot reach the Dask scheduler: {sanitise_line(exc)}") from None
     futures: dict[Any, TaskSpec] = {}
     try:
+        _warm_dask_workers(client, specs)
         futures = {client.submit(run_task, s, pure=False, key=f"cellocc-{i}-{s.name}"): s for i, s in enumerate(specs)}
         for f in as_completed(futures):
             try:
@@ -196,6 +197,17 @@ def run_dask(specs: list[TaskSpec], jobs: int, on_line: OnLine, address: str | N
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _warm_dask_workers(client, specs: list[TaskSpec]) -> None:
+    """task.warm_up on every worker at once, as the local pool's initializer (imports, the rig's scene,
+    the collector frozen), before any task: else each worker's first score pays it. A worker that
+    cannot warm up (another rig path on a cluster node) says so in its scores' lines instead."""
+    if specs:
+        try:
+            client.run(task_module.warm_up, specs[0].compile_options.get("target"))
+        except Exception:  # the tasks report what is wrong, score by score
+            pass
 
 
 # -- Ray ---------------------------------------------------------------------------------------

@@ -148,10 +148,17 @@ _VERIFIERS: dict[tuple[str, str], Any] = {}
 
 def warm_up(target: str | None = None) -> None:
     """Import what a compile and a verify need and build the rig's verifier (the local pool's worker
-    initializer calls it, so that neither counts against a score's --timeout-s)."""
+    initializer calls it, so that neither counts against a score's --timeout-s), then freeze what
+    exists: the ~65,000 objects of the imports and the scene leave the collector's generations, so
+    its full collections during a score walk only that score's objects (measured: 32 ms of CPU a
+    full collection before, ~0 after; a score triggers 0-2, so about 1-3 % of a short score's task)."""
+    import gc
+
     import compiler.driver  # noqa: F401
 
     _verifier(target)
+    gc.collect()
+    gc.freeze()
 
 
 def _verifier(target: str | None):

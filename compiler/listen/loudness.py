@@ -9,10 +9,16 @@ over that range, each bowed 6 cm from the bridge with the force in the (geometri
 Schelleng's window for its speed and string (a tone in Helmholtz motion), and measures the RMS of the
 last second. One gain per string [dB] (the string balance of a body the model does not have: its
 bridge forces go as Z0 ~ 1/f0 and the radiation filter levels them only partly) fits its seven
-speeds (least squares); `LOUDNESS_GAIN_DB` holds them, re-fitted by the tests. The peer's depth is held at the penetration of the rig's note force mid-bow on D (its
-depth is worth ~1 dB across its envelope; the synthesis needs more force as the bow speeds up, which
-the peer's depth term would count as 10-30 mm). One gain [dB] fits every string and speed (least squares); `LOUDNESS_GAIN_DB` is its
-value, re-fitted by the tests.
+speeds (least squares); `LOUDNESS_GAIN_DB` holds them, re-fitted by the tests. The peer's depth is
+held at the penetration of the rig's note force mid-bow (its depth is worth ~1 dB across its
+envelope; the synthesis needs more force as the bow speeds up, which the peer's depth term would
+count as 10-30 mm), so the fit checks the speed trend only: the depth term is not tested.
+
+What the fit does and does not show (`bench/bench_listen.py --fit`): the residuals are systematic,
++0.6 dB at 0.09 m/s to -0.6 dB at 0.25 m/s on every string (the synthesis's level follows v with
+slope 1.0, the peer's 1.131), within 2 dB because the range spans only 8.9 dB; the string balance
+is fitted, not predicted; and the middle of the window on G and C at 6 cm takes 2.5-10.8 N, more
+than the rig presses (1.5 N by default).
 """
 from __future__ import annotations
 
