@@ -126,14 +126,14 @@ def main() -> None:
             cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
             c1 = calibration_s()
             results[mode] = wall
+            print(f"{mode:9s} {n} scores in {wall:7.1f} s = {n / wall * 60:6.1f} scores/min, CPU {cpu:6.1f} s "
+                  f"(calibration {c0:.2f} s before, {c1:.2f} s after; load average {os.getloadavg()[0]:.1f})",
+                  flush=True)
             summary = work / "dataset" / "summary.json"
             if summary.is_file():  # the workers' own wall time per phase (busy machine: CPU is below it)
                 sm = json.loads(summary.read_text())
                 print(f"{'':9s} in the workers: compile {sm['compile_s']:.1f} s, verify and log {sm['verify_s']:.1f} s "
                       f"(wall, summed over the scores)", flush=True)
-            print(f"{mode:9s} {n} scores in {wall:7.1f} s = {n / wall * 60:6.1f} scores/min, CPU {cpu:6.1f} s "
-                  f"(calibration {c0:.2f} s before, {c1:.2f} s after; load average {os.getloadavg()[0]:.1f})",
-                  flush=True)
     base = results.get("separate")
     for mode, wall in results.items():
         parts = []
