@@ -32,12 +32,13 @@ from compiler.ir.performance import Performance, Stage, TransitionKind
 from compiler.ir.score import Score, ScoreNote
 from compiler.passes.bowing import AssignBowing
 from compiler.passes.crossings import InsertTransitions
+from compiler.passes.dynamics import AssignDynamics
 from compiler.passes.lowering import Lower, stroke_places
 from compiler.passes.stroke_sizing import SizeStrokes
 from compiler.passes.strings import AssignStrings
 from compiler.passes.timing import REPORT_THRESHOLD_S, ScheduleTiming, summarise
 from compiler.kinematics.ur5e import MANIPULABILITY_MIN_M3
-from compiler.planning import EstimatingTimer, Planner
+from compiler.planning import STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S, EstimatingTimer, Planner
 from compiler.resources import default_target
 from compiler.rig import Rig, load_rig
 from compiler.timing.bounds import trapezoid_time
@@ -166,10 +167,12 @@ def _compile(score_path: str | Path, opts: CompileOptions,
     timings["checks"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    header, notes = _header(score_path, score, rig, perf, prog, opts)
+    table = note_table(perf, prog, planner)
+    header, notes = _header(score_path, score, rig, perf, prog, opts, table)
     script = urscript.render(prog, header, urscript.event_lines(), notes, diags, refuse_large=opts.refuse_large)
     timings["backend"] = time.perf_counter() - t0
     report = build_report(score_path, score, rig, perf, prog, check, diags, opts, held_scale, planner, search)
+    report["note_table"] = table
     return CompileResult(script, report, diags, dumps, timings, perf, prog)
 
 
@@ -204,7 +207,11 @@ def _bowed(score_path, opts: CompileOptions, rig: Rig, bowings, diags: list[Diag
     bowed = AssignBowing(bowings).run(perf, rig, diags)
     bowed.verify(Stage.BOWING)
     after("bowing", bowed, t0)
-    return score, bowed
+    t0 = time.perf_counter()
+    played = AssignDynamics().run(bowed, rig, diags)
+    played.verify(Stage.DYNAMICS)
+    after("dynamics", played, t0)
+    return score, played
 
 
 def _plan(score_path, opts: CompileOptions, rig: Rig, bowings, planner: Planner, diags: list[Diagnostic],
@@ -456,15 +463,55 @@ def _fmt_scale(x: float) -> str:
     return f"{x:.2f}".rstrip("0").rstrip(".")
 
 
-def _note_rows(perf: Performance, prog: MotionProgram) -> list[list[str]]:
-    f = urscript.fmt_num
+def note_table(perf: Performance, prog: MotionProgram, planner: Planner) -> list[dict]:
+    """The report's `note_table`: one entry per note (what the score wrote, how it is bowed: bow speed
+    between the strokes' ramps as planned, the note's force and sounding point, or the rig's defaults
+    where no dynamics chose them); the script's note table carries the same columns."""
     planned = _onsets_s(prog)
-    return [[str(pn.note.index), str(pn.note.pitch), note_name(pn.note.pitch), pn.string.value,
-             pn.strokes[0].bow.value, f"{pn.note.onset_s:.6f}", f"{pn.note.duration_s:.6f}", str(pn.note.bar),
-             f(pn.note.beat, 4), f"{planned[pn.note.index]:.6f}"] for pn in perf.notes]
+    rows = []
+    for pn in perf.notes:
+        n, p = pn.note, pn.playing
+        if p is None:
+            force = planner.bow_plan.force_n
+            sp = float(planner.bow_plan.coordinates(pn.string, [pn.u_start]).sounding_point_m[0])
+        else:
+            force, sp = p.force_n, p.sounding_point_m
+        rows.append({"index": n.index, "pitch": n.pitch, "name": note_name(n.pitch), "string": pn.string.value,
+                     "bowing": pn.strokes[0].bow.value, "onset_s": round(n.onset_s, 6),
+                     "duration_s": round(n.duration_s, 6), "bar": n.bar, "beat": n.beat,
+                     "dynamic": None if n.dynamic is None else n.dynamic.value, "slur": n.slur,
+                     "articulation": "+".join(a.value for a in n.articulations) or None,
+                     "bow_speed_m_s": round(_stroke_speed_m_s(pn, planner), 4), "force_n": round(force, 4),
+                     "sounding_point_m": round(sp, 5), "planned_onset_s": round(planned[n.index], 6)})
+    return rows
 
 
-def _header(score_path, score, rig: Rig, perf: Performance, prog: MotionProgram, opts: CompileOptions):
+def _stroke_speed_m_s(pn, planner: Planner) -> float:
+    """The bow's planned speed between the ramps of its moves [m/s], over the note's strokes (each
+    move of a stroke, lowering.stroke_places, starts and ends at rest)."""
+    bow = cruise = 0.0
+    for st in pn.strokes:
+        places = [st.u_start] + stroke_places(planner, pn, st)
+        d = st.share * pn.sounding.duration_s
+        bow += st.length_m
+        for a, b in zip(places, places[1:]):
+            t = d * (abs(b - a) / abs(st.u_end - st.u_start) if st.u_end != st.u_start else 1.0 / (len(places) - 1))
+            cruise += t - min(STROKE_RAMP_FRACTION * t, STROKE_RAMP_MAX_S)
+    return bow / cruise if cruise > 0 else 0.0
+
+
+def _note_rows(table: list[dict]) -> list[list[str]]:
+    """The script's note table: the report's columns (contract.NOTE_COLUMNS), numbers formatted,
+    names from closed vocabularies (note names, strings, enums): no text of the score's own."""
+    f = urscript.fmt_num
+    return [[str(r["index"]), str(r["pitch"]), r["name"], r["string"], r["bowing"], f"{r['onset_s']:.6f}",
+             f"{r['duration_s']:.6f}", str(r["bar"]), f(r["beat"], 4), f"{r['planned_onset_s']:.6f}",
+             r["dynamic"] or "-", "-" if r["slur"] is None else str(int(r["slur"])), r["articulation"] or "-",
+             f(r["bow_speed_m_s"], 4), f(r["force_n"], 4), f(r["sounding_point_m"], 5)] for r in table]
+
+
+def _header(score_path, score, rig: Rig, perf: Performance, prog: MotionProgram, opts: CompileOptions,
+            table: list[dict]):
     p = prog.period_s
     planned_end = perf.notes[-1].sounding.end_s
     header = [
@@ -487,7 +534,7 @@ def _header(score_path, score, rig: Rig, perf: Performance, prog: MotionProgram,
         ("register-note-index", str(contract.REGISTER_NOTE_INDEX)),
         ("register-event", str(contract.REGISTER_EVENT)),
     ]
-    return header, _note_rows(perf, prog)
+    return header, _note_rows(table)
 
 
 def _onsets_s(prog: MotionProgram) -> dict[int, float]:
@@ -555,17 +602,20 @@ def build_report(score_path, score, rig: Rig, perf: Performance, prog: MotionPro
 def _stroke_moves(perf: Performance, planner: Planner) -> tuple[int, float]:
     """(extra moves, largest |penetration - planned| [m]) over the straight moves every stroke is
     lowered to (lowering.stroke_places; BowPlan.chord_errors_m at each move's samples)."""
-    chords: dict[String, list[tuple[float, float]]] = {}
+    chords: dict[tuple, list[tuple[float, float]]] = {}  # (string, force, sounding point): chords
     splits = 0
     for pn in perf.notes:
+        p = pn.playing
+        at = (None, None) if p is None else (max(p.force_start_n, p.force_end_n, p.attack_force_n),
+                                             p.sounding_point_m)
         for st in pn.strokes:
             places = [st.u_start] + stroke_places(planner, pn, st)
             splits += len(places) - 2
-            chords.setdefault(pn.string, []).extend(zip(places, places[1:]))
+            chords.setdefault((pn.string, *at), []).extend(zip(places, places[1:]))
     worst = 0.0
-    for s, pairs in chords.items():
+    for (s, f, sp), pairs in chords.items():
         a = np.array(pairs)
-        worst = max(worst, float(planner.bow_plan.chord_errors_m(s, a[:, 0], a[:, 1]).max()))
+        worst = max(worst, float(planner.bow_plan.chord_errors_m(s, a[:, 0], a[:, 1], f, sp).max()))
     return splits, worst
 
 
