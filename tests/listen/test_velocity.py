@@ -6,7 +6,8 @@ Each note's level is its RMS over the middle half of its span (`hear_notes`); th
 are the mean power of their notes, in dB.
 
 The loudness comes from the motion: bow speed, force and sounding point per note are the dynamics
-pass's (issue 13 item 3: `PerfNote.playing`). Without it, 110 and 30 compile to the same motion.
+pass's (issue 13 item 3: `PerfNote.playing`). Without it, 110 and 30 compiled to the same motion
+(0.39 dB apart); with it, 6.5 dB (ff: 2.5 N at 0.126 m/s, 78 mm; pp: 0.68 N at 0.071 m/s, 86 mm).
 """
 from __future__ import annotations
 
@@ -18,14 +19,12 @@ import yaml
 
 from compiler.driver import compile_score
 from compiler.frontend.midi_build import Track, build_midi
-from compiler.ir.performance import PerfNote
 from compiler.listen.render import Instrument, listen
 
 REPO = Path(__file__).resolve().parents[2]
 RIG_PATH = REPO / "targets" / "ur5e_cello.yaml"
 LOUD, SOFT = 110, 30
 NOTES = tuple((0.5 * i, 0.5, 50, LOUD if i < 4 else SOFT) for i in range(8))  # tempo 120: 0.5 s a note
-HAS_DYNAMICS = "playing" in getattr(PerfNote, "__dataclass_fields__", {})
 
 
 def _group_db(levels_dbfs: list[float]) -> float:
@@ -50,9 +49,6 @@ def test_the_fixture_is_heard_whole_at_its_open_strings_pitch(heard):
         assert abs(ns.pitch_hz / ns.expected_hz - 1.0) < 0.02, (ns.note, ns.pitch_hz)
 
 
-@pytest.mark.xfail(not HAS_DYNAMICS, strict=True,
-                   reason="no dynamics pass on this branch (issue 13 item 3, h/dynamics): velocity 110 and 30 "
-                          "compile to the same bow speed, force and sounding point, so they sound alike")
 def test_velocity_110_renders_at_least_6_db_louder_than_velocity_30(heard):
     levels = [ns.rms_dbfs for ns in heard.notes]
     loud, soft = _group_db(levels[:4]), _group_db(levels[4:])
