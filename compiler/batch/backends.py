@@ -169,12 +169,14 @@ def run_dask(specs: list[TaskSpec], jobs: int, on_line: OnLine, address: str | N
     runs a score, Dask's own threads in it too)."""
     import logging
 
+    import dask
     from dask.distributed import Client, LocalCluster, as_completed
 
     cluster = None
     if address is None:
-        cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None,
-                               silence_logs=logging.ERROR)
+        with dask.config.set({"distributed.nanny.pre-spawn-environ": _local_worker_environ()}):
+            cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None,
+                                   silence_logs=logging.ERROR)
         client = Client(cluster)
     else:
         try:
@@ -197,6 +199,19 @@ def run_dask(specs: list[TaskSpec], jobs: int, on_line: OnLine, address: str | N
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _local_worker_environ() -> dict[str, Any]:
+    """Dask's environment for the workers its nannies spawn, without MALLOC_TRIM_THRESHOLD_: setting
+    it (Dask sets 65536, against unmanaged memory) also fixes glibc's mmap threshold, so every
+    numpy array above 128 KiB is mapped and unmapped again, page faults and all. Measured on
+    Twinkle's task in one warm worker: 1.8-2.6 s of the task thread's CPU with it, 1.5-1.7 s
+    without, as in the local pool (1.5-2.3 s); a score's memory is a few hundred MB."""
+    import dask
+
+    env = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
+    env.pop("MALLOC_TRIM_THRESHOLD_", None)
+    return env
 
 
 def _warm_dask_workers(client, specs: list[TaskSpec]) -> None:
