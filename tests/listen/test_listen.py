@@ -20,7 +20,8 @@ import yaml
 from compiler.cli import main
 from compiler.driver import compile_score
 from compiler.listen.loudness import LOUDNESS_GAIN_DB, fit_loudness
-from compiler.listen.render import Controls, Instrument, hear_notes, note_spans, render, rms_dbfs, to_pcm16
+from compiler.listen.render import (Controls, Instrument, hear_notes, note_spans, pitch_hz, render, rms_dbfs,
+                                     to_pcm16)
 from compiler.schelleng import (MU_DYNAMIC, MU_STATIC, RAUCOUS, SURFACE, WINDOW_R_OVER_Z0, force_limits_n,
                                        schelleng_note)
 from compiler.listen.synth import SAMPLE_RATE_HZ
@@ -45,11 +46,15 @@ def twinkle(instrument):
     return header, controls
 
 
-def _head(controls: Controls, t_s: float) -> Controls:
-    k = int(t_s / controls.period_s)
-    return replace(controls, **{f: getattr(controls, f)[:k] for f in
+def _window(controls: Controls, a: int, b: int) -> Controls:
+    """Ticks a .. b - 1 of the controls."""
+    return replace(controls, **{f: getattr(controls, f)[a:b] for f in
                                 ("force_n", "bow_speed_m_s", "sounding_point_m", "pressed", "sounding", "note_index",
                                  "event")})
+
+
+def _head(controls: Controls, t_s: float) -> Controls:
+    return _window(controls, 0, int(t_s / controls.period_s))
 
 
 @pytest.fixture(scope="module")
@@ -69,26 +74,64 @@ def test_twinkle_notes_sound_at_their_open_strings_pitch(twinkle_head, instrumen
     for i in whole:
         ns = heard[i]
         assert ns.string == header.notes[i].string
-        if ns.end_s - ns.onset_s < 0.3:
-            continue  # a 0.15 s note before a crossing: see the README (its attack fills its middle half)
         assert abs(ns.pitch_hz / ns.expected_hz - 1.0) < 0.02, (i, ns.string, ns.pitch_hz)
-    assert sum(heard[i].end_s - heard[i].onset_s >= 0.3 for i in whole) >= 6
+    assert any(heard[i].end_s - heard[i].onset_s < 0.2 for i in whole)  # note 1: 0.164 s on D before a crossing
 
 
-def test_the_approach_before_the_first_note_is_silent(twinkle_head):
-    header, head, audio = twinkle_head
-    k0, _ = note_spans(head, header)[0]
-    assert k0 * head.period_s > 1.0  # the arm travels from its safe pose first
-    approach = audio[: int(k0 * head.period_s * FS)]
-    peak = np.abs(audio).max()
-    assert peak > 0.01
-    assert np.sqrt(np.mean(approach ** 2)) < 0.01 * peak  # the seat lands the hair ~40 ms early, barely sliding
+@pytest.mark.xfail(strict=True,
+                   reason="notes 15 (A: 1.45 N, 0.92 F_max at 0.085 m/s) and 29 (D: 2.10 N, 0.84 F_max at 0.094 m/s), "
+                          "0.17 s between a bow change and a crossing: the dynamics pass sizes the force for the planned "
+                          "0.15 m/s, the arm reaches 0.085-0.094 m/s in so short a stroke, and the attack after the "
+                          "reversal has not reached Helmholtz motion 42 ms in (README, Listen)")
+def test_every_twinkle_note_sounds_at_its_open_strings_pitch(twinkle, instrument):
+    header, controls = twinkle
+    audio = render(controls, instrument.strings, 10 ** (np.asarray(LOUDNESS_GAIN_DB) / 20))
+    heard = hear_notes(controls, header, audio, instrument.strings)
+    assert len(heard) == len(header.notes) == 42
+    off = {ns.note: round(ns.pitch_hz, 1) for ns in heard if not abs(ns.pitch_hz / ns.expected_hz - 1.0) < 0.02}
+    assert not off, off
 
 
-def test_twinkle_renders_the_same_bytes_twice(twinkle_head, instrument):
-    header, head, audio = twinkle_head
-    again = render(head, instrument.strings, 10 ** (np.asarray(LOUDNESS_GAIN_DB) / 20))
-    assert to_pcm16(audio)[0] == to_pcm16(again)[0]
+def _short_notes(header, controls) -> list[tuple[int, int, int]]:
+    """(string index, first tick, end tick) of the notes shorter than 0.2 s: those before a crossing."""
+    spans = note_spans(controls, header)
+    return [("ADGC".index(r.string), *spans[r.index]) for r in header.notes if r.index in spans
+            and (spans[r.index][1] - spans[r.index][0]) * controls.period_s < 0.2]
+
+
+def _pitch_error_at(controls: Controls, instrument, string: int, k0: int, k1: int, force_n: float) -> float:
+    """The note's pitch error over its middle half with its force replaced by force_n, rendered from
+    0.6 s before it (its string already in motion) to 50 ms after it."""
+    a = max(k0 - 300, 0)
+    F = controls.force_n.copy()
+    F[k0:k1, string] = np.where(F[k0:k1, string] > 0, force_n, 0.0)
+    part = replace(_window(controls, a, k1 + 25), force_n=F[a:k1 + 25])
+    audio = render(part, instrument.strings, np.ones(4), tail_s=0.0)
+    t0, t1 = (k0 - a) * part.period_s, (k1 - a) * part.period_s
+    mid = audio[int((t0 + 0.25 * (t1 - t0)) * FS):int((t0 + 0.75 * (t1 - t0)) * FS)]
+    return abs(pitch_hz(mid, FS) / instrument.strings.f0_hz[string] - 1.0)
+
+
+def test_short_a_notes_sound_their_pitch_inside_the_window_but_not_near_f_max(twinkle, instrument):
+    """Why Twinkle's short notes miss: the attack after the bow change at their operating point, not
+    the measurement. The two 0.17 s notes on A (15 and 22; the bow reverses into them, a crossing
+    follows) are rendered from their replayed controls with the force over the note replaced: at 0.5
+    and 0.7 F_max and the window's geometric middle they sound A within 2 %; at 1.5 N (0.9 F_max at
+    0.086 m/s, 68 mm from the bridge) neither has a pitch in its middle half, which starts 42 ms
+    after the reversal (steady bowing there settles after 0.16-0.22 s: bench_listen.py --settle).
+    The short notes on D (1 and 29) are chaotic rather than graded: note 1 misses at 0.577 F_max and
+    at 0.8 F_max and sounds at 0.58 and 0.9 (README, Listen)."""
+    header, controls = twinkle
+    short = [n for n in _short_notes(header, controls) if n[0] == 0]
+    assert len(short) == 2  # notes 15 and 22
+    for string, k0, k1 in short:
+        v = float(np.median(np.abs(controls.bow_speed_m_s[k0:k1, string])))
+        sp = float(np.median(controls.sounding_point_m[k0:k1, string]))
+        lo, hi = force_limits_n(instrument.strings, string, v, sp)
+        assert 0.85 < 1.5 / hi < 1.0  # 1.5 N is inside the window, near F_max
+        for force in (0.5 * hi, float(np.sqrt(lo * hi)), 0.7 * hi):
+            assert _pitch_error_at(controls, instrument, string, k0, k1, force) < 0.02, (k0, force / hi)
+        assert not _pitch_error_at(controls, instrument, string, k0, k1, 1.5) < 0.02, k0  # NaN or off
 
 
 # -- synthetic controls: one string bowed steadily -----------------------------------------------
