@@ -97,7 +97,6 @@ def test_the_double_stop_is_drawn_at_the_pairs_inclination_with_the_force_shared
     pressed, inside their force windows, averaging the note's planned force (its Playing, from the
     dynamics pass), rolled about 10 deg from seated."""
     from compiler.bow_plan import BowPlan
-    from compiler.contact_force import ContactModel  # noqa: F401  (the plan's contact model is the rig's)
     from compiler.ir.motion import Move
     from compiler.kinematics.pose import pose_to_matrix
 

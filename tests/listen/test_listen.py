@@ -20,8 +20,7 @@ import yaml
 from compiler.cli import main
 from compiler.driver import compile_score
 from compiler.listen.loudness import LOUDNESS_GAIN_DB, fit_loudness
-from compiler.listen.render import (Controls, Instrument, hear_notes, note_spans, pitch_hz, render, rms_dbfs,
-                                     to_pcm16)
+from compiler.listen.render import Controls, Instrument, hear_notes, note_spans, pitch_hz, render, rms_dbfs
 from compiler.schelleng import (MU_DYNAMIC, MU_STATIC, RAUCOUS, SURFACE, WINDOW_R_OVER_Z0, force_limits_n,
                                        schelleng_note)
 from compiler.listen.synth import SAMPLE_RATE_HZ
