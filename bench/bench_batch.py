@@ -29,20 +29,13 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from bench_compile import calibration_s  # noqa: E402  (the bench folder is on sys.path)
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = ("twinkle", "conductor", "lightly_row", "long_long_ago")
 CELLOCC = [sys.executable, "-c", "import sys; from compiler.cli import main; sys.exit(main(sys.argv[1:]))"]
 MODES = ("separate", "jobs1", "jobs2", "dask2")
 
-
-def calibration_s() -> float:
-    """Seconds for 5 million Python additions (as bench_compile.py): how fast the machine runs now."""
-    t0 = time.perf_counter()
-    total = 0
-    for i in range(5_000_000):
-        total += i
-    return time.perf_counter() - t0
 
 
 def machine_scaling() -> tuple[float, float]:

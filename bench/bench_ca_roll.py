@@ -46,6 +46,7 @@ from compiler.roll import crossing_place, double_stop_band, roll_transforms  # n
 from compiler.sounding import sounding_samples  # noqa: E402
 from compiler.timing.limits import JointLimits  # noqa: E402
 from compiler.timing.topp import min_time  # noqa: E402
+from bench_compile import calibration_s  # noqa: E402  (the bench folder is on sys.path)
 
 PLACES = (("frog", 0.0), ("middle", 0.5), ("tip", 1.0))
 # Samples of each adjacent roll's phase -1..1.
@@ -58,14 +59,6 @@ MAX_ROLL_PIECES = 12
 GRIDPOINTS = 800
 MARGINS = (0.95, 0.9, 0.85, 0.8)
 
-
-def calibration_s() -> float:
-    """Seconds for 5 million Python additions (as bench_compile.py): how fast the machine runs now."""
-    t0 = time.perf_counter()
-    total = 0
-    for i in range(5_000_000):
-        total += i
-    return time.perf_counter() - t0
 
 
 def chain(a: String, b: String) -> list[String]:

@@ -166,6 +166,18 @@ class PerfNote:
                         self.sounding, playing, self.double_stop)
 
 
+def bow_groups(notes: tuple[PerfNote, ...] | list[PerfNote]) -> list[list[int]]:
+    """The notes' indices grouped by bow: a slur's first note and the SLURRED notes after it, every
+    other note alone (what stroke sizing sizes as one stroke, and the dynamics pass bounds as one bow)."""
+    groups: list[list[int]] = []
+    for pn in notes:
+        if pn.bow_mark is BowMark.SLURRED and groups:
+            groups[-1].append(pn.note.index)
+        else:
+            groups.append([pn.note.index])
+    return groups
+
+
 class BowReason(enum.Enum):
     """Why a note is bowed the way it is (the bowing pass; shown by --dump-ir-after bowing and the report)."""
 

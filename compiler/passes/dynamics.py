@@ -6,8 +6,7 @@ from dataclasses import dataclass, replace
 
 from compiler.dynamics import Bowed, DynamicsTable, bowed_at, force_in_window_n, ACCENT_POSITION_MAX
 from compiler.errors import Diagnostic, Level
-from compiler.ir.common import BowMark
-from compiler.ir.performance import Performance, PerfNote, Playing, Stage
+from compiler.ir.performance import Performance, PerfNote, Playing, Stage, bow_groups
 from compiler.ir.score import Articulation, Dynamic, ScoreNote
 from compiler.passes.stroke_sizing import DURATION_CAP_S
 from compiler.rig import Rig
@@ -55,12 +54,7 @@ class AssignDynamics:
         plan = BowPlan.from_rig(rig)
         notes = perf.notes
         # the notes bowed in one stroke: a slur's first note and the SLURRED ones after it
-        groups: list[list[int]] = []
-        for pn in notes:
-            if pn.bow_mark is BowMark.SLURRED and groups:
-                groups[-1].append(pn.note.index)
-            else:
-                groups.append([pn.note.index])
+        groups = bow_groups(notes)
         playing: dict[int, Playing] = {}
         for g in groups:
             # the bow's bound: the group's bow at the levels' speeds fits in usable_bow of the bow

@@ -10,7 +10,7 @@ import numpy as np
 
 from compiler.errors import Diagnostic, Level
 from compiler.ir.common import Bow, BowMark
-from compiler.ir.performance import Performance, PerfNote, PerfRest, SizingCase, Stage, Stroke
+from compiler.ir.performance import Performance, PerfNote, PerfRest, SizingCase, Stage, Stroke, bow_groups
 from compiler.legato.rolls import RollGeometry, RollPolicy
 from compiler.planning import STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S
 from compiler.rig import Rig
@@ -195,12 +195,7 @@ class SizeStrokes:
     def _slur_times(self, notes: tuple[PerfNote, ...]) -> dict[int, tuple[float, float, float | None]]:
         """Note index -> (written, bowed seconds, bow [m] at the notes' speeds or None) of the whole slur
         it is in: a slur's first note and the SLURRED notes after it are one bow, sized together."""
-        groups: list[list[int]] = []
-        for pn in notes:
-            if pn.bow_mark is BowMark.SLURRED and groups:
-                groups[-1].append(pn.note.index)
-            else:
-                groups.append([pn.note.index])
+        groups = bow_groups(notes)
         times = {}
         for g in (g for g in groups if len(g) > 1):
             written = sum(notes[i].note.duration_s for i in g)

@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from refusal import refused
+
 from compiler.cli import main
 from compiler.driver import CompileOptions, compile_score
 from compiler.errors import ScoreError
@@ -187,18 +189,11 @@ def test_midi_notes_starting_together_are_a_double_stop_or_a_broken_chord(tmp_pa
 
 # -- bad chords -----------------------------------------------------------------------------------------
 
-def _refused(capsys, tmp_path, path, *extra) -> str:
-    out = tmp_path / "out.script"
-    assert main([str(path), "-o", str(out), *extra]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("cellocc: error: ") and "Traceback" not in err, err
-    assert not out.exists()
-    return err.strip()
 
 
 def test_two_notes_on_one_string_are_the_one_line_error_naming_the_measure(tmp_path, capsys):
     path = _xml(tmp_path, _note("D3", 16, "whole"), _note("D3", 4, "quarter") + _chord("D3", "E3"))
-    assert _refused(capsys, tmp_path, path, "--chords", "double") == (
+    assert refused(capsys, tmp_path, path, "--chords", "double") == (
         f"cellocc: error: {path}:bar 2 beat 2: chord D3, E3: D3 and E3 both fall on the D string (first position), "
         "and one string sounds one note; rewrite the chord, or use --chords top or --chords bottom to keep one note")
 
@@ -206,13 +201,13 @@ def test_two_notes_on_one_string_are_the_one_line_error_naming_the_measure(tmp_p
 def test_a_midi_chord_on_one_string_names_its_bar(tmp_path, capsys):
     path = tmp_path / "bad.mid"
     build_midi([Track("Cello", ((0, 4, 50), (5, 1, 57), (5, 1, 60)))]).save(str(path))
-    err = _refused(capsys, tmp_path, path, "--chords", "double")
+    err = refused(capsys, tmp_path, path, "--chords", "double")
     assert err.startswith(f"cellocc: error: {path}:bar 2 beat 2") and "A3 and C4 both fall on the A string" in err
 
 
 def test_without_a_policy_the_chord_error_offers_double(tmp_path, capsys):
     path = _xml(tmp_path, _chord("D3", "A3"))
-    err = _refused(capsys, tmp_path, path)
+    err = refused(capsys, tmp_path, path)
     assert "--chords double" in err and "--chords top" in err and f"{path}:bar 1 " in err
 
 

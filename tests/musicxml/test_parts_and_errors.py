@@ -5,9 +5,9 @@ import zipfile
 
 import pytest
 
+from refusal import refused
 from xmlfix import items, note, score
 
-from compiler.cli import main
 from compiler.errors import MusicXmlError, ScoreError
 from compiler.frontend import musicxml
 from compiler.frontend.musicxml import read_musicxml
@@ -17,13 +17,6 @@ CELLO = [items("D3 h, A3 h"), items("D3 w")]
 VIOLIN = [items("A4 h, E5 h"), items("A4 w")]
 
 
-def refused(capsys, tmp_path, path, *extra) -> str:
-    out = tmp_path / "out.script"
-    assert main([str(path), "-o", str(out), *extra]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("cellocc: error: ") and "Traceback" not in err, err
-    assert not out.exists()
-    return err.strip()
 
 
 def test_the_only_single_staff_part_is_chosen_over_a_two_staff_part(xml):
