@@ -34,6 +34,8 @@ from compiler.kinematics.ur5e_urdf import (JOINT_NAMES, UR5E_Q_MAX_RAD, UR5E_Q_M
 MIN_STROKE_LENGTH_M = 0.05
 # crossing.double_stop_tolerance_s where the rig has none (issue 12's 10 ms)
 DOUBLE_STOP_TOLERANCE_S = 0.010
+# crossing.crossing_force_n where the rig has none: near the bottom of the shipped 0.3-6 N window
+CROSSING_FORCE_N = 0.4
 # Controller periods: e-Series (2 ms) and CB3 (8 ms).
 CONTROL_PERIODS_S = (0.002, 0.008)
 ORIENTATION_MODES = ("interpolate", "hold_frog")
@@ -182,6 +184,9 @@ SCHEMA = Section({
         # A rolled crossing touches the new string at most this long before the next note's onset and
         # leaves the old one at most this long after it [s] (issue 12: about 10 ms; the double stop heard).
         "double_stop_tolerance_s": _num(0.001, 0.1, required=False),
+        # Inside a roll the bow lightens to this force [N] at the double stop (the band where both
+        # strings are pressed narrows with it); inside every string's contact force window.
+        "crossing_force_n": _num(0.01, 50.0, required=False),
     }),
     "safe_joints_rad": _vec(6),
     # Read by the frontend (longest note, longest program, most notes); each has a default.
@@ -461,6 +466,7 @@ class CrossingSettings:
     paper_lift_m: np.ndarray  # (3,) the paper's Delta_out position part [m]
     reach_margin_m: float
     double_stop_tolerance_s: float
+    crossing_force_n: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -645,6 +651,8 @@ def rig_from_dict(data: Mapping[str, Any], *, path: str = "<rig>", sha256: str =
         reach_margin_m=num("crossing.reach_margin_m"),
         double_stop_tolerance_s=(DOUBLE_STOP_TOLERANCE_S if _get(data, "crossing.double_stop_tolerance_s") is None
                                  else num("crossing.double_stop_tolerance_s")),
+        crossing_force_n=(CROSSING_FORCE_N if _get(data, "crossing.crossing_force_n") is None
+                          else num("crossing.crossing_force_n")),
     )
     safe = vec("safe_joints_rad")
     if np.any(safe < qmin) or np.any(safe > qmax):
@@ -652,6 +660,12 @@ def rig_from_dict(data: Mapping[str, Any], *, path: str = "<rig>", sha256: str =
     _check_reach(strings, tool, limits, safe, path)
     if _get(data, "cello") is not None:
         _check_rigid(vec("cello.T_base_cello"), "cello.T_base_cello", path)
+    contact = _contact(data, path)
+    lo, hi = contact.force_window_n[:, 0].max(), contact.force_window_n[:, 1].min()
+    if not lo <= crossing.crossing_force_n <= hi:
+        raise RigError(f"crossing.crossing_force_n = {crossing.crossing_force_n:g} N lies outside a string's "
+                       f"contact force window (every string plays {lo:g}-{hi:g} N): the notes must keep sounding",
+                       path=path)
     return Rig(path=path, sha256=sha256, name=_get(data, "name"), limits=limits, tool=tool, strings=strings,
                bowing=bowing, rests=rests, crossing=crossing, safe_joints_rad=_ro(safe), raw=data,
-               score_limits=read_score_limits(data), contact=_contact(data, path))
+               score_limits=read_score_limits(data), contact=contact)

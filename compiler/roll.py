@@ -71,7 +71,7 @@ _INVERSE_TOLERANCE = 1e-12
 # deeper; blended, the string the hair is on stays within 0.061 mm of its penetration on the
 # shipped rig (0.05: 0.015 mm, 0.1: 0.030 mm; the wider, the faster the roll at the arm's limits:
 # D->G at mid-bow rest to rest 0.405, 0.395, 0.381 s for 0.05, 0.1, 0.2).
-CORNER_PHASE = 0.2
+CORNER_PHASE = 0.3
 # Bisection steps for the band's edges: 2^-40 of a phase.
 _BAND_STEPS = 40
 # How far a rock keeps the string it leaves clear (the issue: 0.5 mm) [m].
@@ -181,15 +181,18 @@ def _to_side(plan: BowPlan, to_s: String, b_to: NDArray[np.float64], phase: NDAr
     pressing with the force wherever the sounding point is on the way."""
     j = to_s.order
     c = _coordinates(plan, to_s, b_to, force_n, sp)
-    st, w = ds.state, phase
+    st = ds.state
+    # the inclination goes linearly; the rest (sounding point, skew, tilt) starts with zero slope, so
+    # that leaving the double stop the bow only rolls, as it arrives (the corner stays a pivot's)
+    lin, slow = phase, phase * phase * phase
 
-    def blend(at_ds: NDArray[np.float64], planned: NDArray[np.float64]) -> NDArray[np.float64]:
+    def blend(at_ds: NDArray[np.float64], planned: NDArray[np.float64], w: NDArray[np.float64]) -> NDArray[np.float64]:
         return (1.0 - w) * at_ds + w * planned
 
-    sounding = blend(st.sounding_point_m[:, j], c.sounding_point_m)
+    sounding = blend(st.sounding_point_m[:, j], c.sounding_point_m, slow)
     return plan.bow.pose(j, c.hair_place_m, plan.penetration_at(j, c.hair_place_m, sounding, force_n), sounding,
-                         blend(st.inclination_deg[:, j], c.inclination_deg), blend(st.skew_deg[:, j], c.skew_deg),
-                         blend(st.tilt_deg[:, j], c.tilt_deg))
+                         blend(st.inclination_deg[:, j], c.inclination_deg, lin),
+                         blend(st.skew_deg[:, j], c.skew_deg, slow), blend(st.tilt_deg[:, j], c.tilt_deg, slow))
 
 
 def _landing_on(plan: BowPlan, from_s: String, to_s: String, b_to: NDArray[np.float64],

@@ -84,6 +84,11 @@ crossing:
   paper_lift_m: [0.1, 0.0, 0.5]
   # Reach margin kept inside the workspace when a lift is clipped [m].
   reach_margin_m: 0.05
+  # A roll lightens the bow from the note's force to this at the double stop [N]: the band where
+  # both strings are pressed narrows about in proportion (at mid-bow 5.5-6.5 deg at 1.5 N), so the
+  # arm can cross it within double_stop_tolerance_s. Near the bottom of the 0.3-6 N window: the
+  # notes keep sounding.
+  crossing_force_n: 0.4
 
 # What one score may ask (optional; these are the defaults): a longer note, a longer
 # program or more notes is refused, naming the note, before anything is planned.

@@ -114,9 +114,10 @@ class RollPlan:
     """How a roll turns the bow about the strings around the next note's onset (compiler.legato.rolls).
 
     The roll phase (compiler.roll: -1 on the string left at its planned inclination, 0 the double
-    stop, +1 on the string reached) starts lead_s before the onset and ends trail_s after it, in
-    the notes either side. It is 0 at the onset and crosses [band_lo, band_hi] (a band around 0
-    holding the phases where both strings are pressed) at the constant rate speed_per_s, so the
+    stop, +1 on the string reached) goes from phase_from, lead_s before the onset, to phase_to,
+    trail_s after it, in the notes either side. It is 0 at the onset, where its rate peaks at
+    speed_per_s, and crosses [band_lo, band_hi] (a band around 0 holding the phases where both
+    strings are pressed, at rig.crossing.crossing_force_n), so the
     new string is touched at most the rig's double-stop tolerance before the onset and the old one
     left at most that long after."""
 
@@ -124,7 +125,9 @@ class RollPlan:
     trail_s: float
     band_lo: float
     band_hi: float
-    speed_per_s: float  # phase units per second through the band
+    speed_per_s: float  # phase units per second at the onset (the peak)
+    phase_from: float = -1.0  # where the roll starts: -1 from the planned inclination, else a rock's
+    phase_to: float = 1.0
 
     def __post_init__(self) -> None:
         if not (self.lead_s > 0 and self.trail_s > 0 and self.speed_per_s > 0):
@@ -132,6 +135,8 @@ class RollPlan:
         if not -1.0 < self.band_lo <= 0.0 <= self.band_hi < 1.0:
             raise IRVerificationError(f"roll plan's double-stop band {self.band_lo}..{self.band_hi} "
                                       "does not hold 0 inside (-1, 1)")
+        if not (-1.0 <= self.phase_from <= self.band_lo and self.band_hi <= self.phase_to <= 1.0):
+            raise IRVerificationError(f"roll plan's ends {self.phase_from}..{self.phase_to} do not hold its band")
 
 
 @dataclass(frozen=True, slots=True)

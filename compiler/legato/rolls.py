@@ -50,6 +50,7 @@ class RollGeometry:
     of SCREEN_PLACES places of the bow, no trajectory can play the roll and it is lifted."""
 
     plan: BowPlan
+    force_n: float | None = None  # at the double stop (rig.crossing.crossing_force_n); None: the plan's
     model: object = None  # UR5eModel: the IK of the screen
     speed_max_rad_s: np.ndarray | None = None
     q_near: dict = field(default_factory=dict)  # String -> joints to start the screen's IK near
@@ -74,7 +75,7 @@ class RollGeometry:
         lo, hi = self.band(from_s, to_s, b)
         rate = max(-lo, hi) / tolerance_s
         phase = np.linspace(lo, hi, SCREEN_PHASES)
-        T = roll_transforms(self.plan, from_s, to_s, np.where(phase <= 0.0, b, landing), phase)
+        T = roll_transforms(self.plan, from_s, to_s, np.where(phase <= 0.0, b, landing), phase, force_n=self.force_n)
         from compiler.errors import KinematicsError
         try:
             q = self.model.ik_path(T, self.model.ik_near(T[0], self.q_near[from_s])).q
@@ -94,7 +95,8 @@ class RollGeometry:
         key = (from_s, to_s, float(b_from))
         if key not in self._places:
             from compiler.roll import crossing_place
-            b = float(np.asarray(crossing_place(self.plan, from_s, to_s, np.array([b_from]))).reshape(-1)[0])
+            b = float(np.asarray(crossing_place(self.plan, from_s, to_s, np.array([b_from]),
+                                                force_n=self.force_n)).reshape(-1)[0])
             self._places[key] = b if math.isfinite(b) and 0.0 <= b <= 1.0 else None
         return self._places[key]
 
@@ -113,7 +115,7 @@ class RollGeometry:
             from compiler.roll import double_stop_band
             for (a, b), us in todo.items():
                 us = sorted(set(us))
-                lo, hi = double_stop_band(self.plan, a, b, np.array(us))
+                lo, hi = double_stop_band(self.plan, a, b, np.array(us), force_n=self.force_n)
                 self._bands.update({(a, b, u): (float(x), float(y)) for u, x, y in zip(us, lo, hi)})
         return [self._bands[k] for k in keys]
 
@@ -131,38 +133,68 @@ def geometry_of(planner) -> RollGeometry:
     if g is None or g.plan is not plan:
         while len(_GEOMETRIES) >= _KEEP_GEOMETRIES:
             _GEOMETRIES.pop(next(iter(_GEOMETRIES)))
-        g = _GEOMETRIES[id(plan)] = RollGeometry(plan, planner.model, planner.rig.limits.joint_speed_max_rad_s,
+        g = _GEOMETRIES[id(plan)] = RollGeometry(plan, planner.rig.crossing.crossing_force_n, planner.model,
+                                                 planner.rig.limits.joint_speed_max_rad_s,
                                                  {s: planner.q_ref(s) for s in String})
     return g
 
 
-def plan_roll(band: tuple[float, float], tolerance_s: float, before_s: float, after_s: float) -> RollPlan:
-    """The gentlest roll whose double stop lies within tolerance_s either side of the onset.
+def _reached(w: float, half_s: float, t_s: float) -> float:
+    """|phase| t_s from the onset under the law of `roll_phase` (peak rate w, half-length half_s)."""
+    t = min(t_s, half_s)
+    return w * (0.5 * t + half_s / (2.0 * math.pi) * math.sin(math.pi * t / half_s))
 
-    The phase moves at a constant rate w through the band [lo, hi] and 0 (the double stop, at the
-    onset), and speeds up from rest at -1 (slows to rest at +1) with a raised-cosine speed ramp:
-    from -1 to c_lo = min(lo, 0) takes 2 (1 + c_lo) / w, so the roll starts (2 + c_lo) / w before
-    the onset and ends (2 - c_hi) / w after it. w is the least that keeps the band within the
-    tolerance (-c_lo / w and c_hi / w at most tolerance_s) and the roll within ROLL_NOTE_SHARE of
-    the notes either side (before_s, after_s: their sounding lengths)."""
+
+def plan_roll(band: tuple[float, float], tolerance_s: float, before_s: float, after_s: float,
+              phase_from: float = -1.0, phase_to: float = 1.0) -> RollPlan:
+    """The gentlest roll from phase_from to phase_to whose double stop lies within tolerance_s
+    either side of the onset.
+
+    The phase's rate peaks at w at the onset (the double stop, phase 0: the band is passed fast)
+    and falls to 0 at the roll's ends, a raised cosine: rate w cos^2(pi t / (2 h)) over each half
+    of length h, which covers w h / 2; so h = 2 |end| / w, the acceleration is 0 at the onset and
+    at the ends and peaks at pi w / (2 h). w is the least that crosses the band within the
+    tolerance either side and keeps each half within ROLL_NOTE_SHARE of its note (before_s,
+    after_s: their sounding lengths); the trajectory checks the joint limits it leads to."""
     lo, hi = band
     c_lo, c_hi = min(lo, 0.0), max(hi, 0.0)
-    w = max(-c_lo / tolerance_s, c_hi / tolerance_s,
-            (2.0 + c_lo) / (ROLL_NOTE_SHARE * before_s), (2.0 - c_hi) / (ROLL_NOTE_SHARE * after_s))
-    return RollPlan(lead_s=(2.0 + c_lo) / w, trail_s=(2.0 - c_hi) / w, band_lo=c_lo, band_hi=c_hi, speed_per_s=w)
+    ends = (-phase_from, phase_to)
+    w = max(2.0 * ends[0] / (ROLL_NOTE_SHARE * before_s), 2.0 * ends[1] / (ROLL_NOTE_SHARE * after_s))
+    for end, edge in zip(ends, (-c_lo, c_hi)):
+        if _reached(w, 2.0 * end / w, tolerance_s) < edge:  # faster, by bisection on the monotone reach
+            a, b = w, max(w, 2.0 * edge / tolerance_s) * 2.0
+            for _ in range(60):
+                m = 0.5 * (a + b)
+                a, b = (m, b) if _reached(m, 2.0 * end / m, tolerance_s) < edge else (a, m)
+            w = b
+    return RollPlan(lead_s=2.0 * ends[0] / w, trail_s=2.0 * ends[1] / w, band_lo=c_lo, band_hi=c_hi, speed_per_s=w,
+                    phase_from=phase_from, phase_to=phase_to)
 
 
 def roll_phase(plan: RollPlan, t_s: np.ndarray) -> np.ndarray:
-    """The roll phase at times t_s [s] from the onset (clipped to -1 before the roll, +1 after)."""
+    """The roll phase at times t_s [s] from the onset (phase_from before the roll, phase_to after)."""
     t = np.asarray(t_s, dtype=float)
     w = plan.speed_per_s
-    r1, r2 = 2.0 * (1.0 + plan.band_lo) / w, 2.0 * (1.0 - plan.band_hi) / w
-    t_lo, t_hi = plan.band_lo / w, plan.band_hi / w  # the cruise through the band, from the onset
-    out = w * t
-    # the ramp up: speed w (1 - cos(pi x / r1)) / 2 from x = 0 at the roll's start
-    x = np.clip(t - (t_lo - r1), 0.0, r1)
-    up = -1.0 + 0.5 * w * (x - r1 / math.pi * np.sin(math.pi * x / r1))
-    out = np.where(t < t_lo, up, out)
-    y = np.clip((t_hi + r2) - t, 0.0, r2)
-    down = 1.0 - 0.5 * w * (y - r2 / math.pi * np.sin(math.pi * y / r2))
-    return np.where(t > t_hi, down, out)
+    h = np.where(t < 0.0, plan.lead_s, plan.trail_s)
+    x = np.clip(np.abs(t), 0.0, h)
+    reach = w * (0.5 * x + h / (2.0 * math.pi) * np.sin(math.pi * x / h))
+    out = np.where(t < 0.0, np.maximum(-reach, plan.phase_from), np.minimum(reach, plan.phase_to))
+    return np.where(np.abs(t) >= h, np.where(t < 0.0, plan.phase_from, plan.phase_to), out)
+
+
+# The taper holds the crossing force out to this multiple of the band's edge on each side, then
+# returns to the note's force (smootherstep) by the roll's end.
+TAPER_HOLD = 2.0
+
+
+def roll_force(plan: RollPlan, phase: np.ndarray, note_force_n: np.ndarray, crossing_force_n: float) -> np.ndarray:
+    """The force [N] at roll phases (n,): the crossing force at the double stop and out to TAPER_HOLD
+    times the band's edge, the note's force (n,) at the roll's ends, a smootherstep between."""
+    ph = np.asarray(phase, dtype=float)
+    neg = ph < 0.0
+    edge = np.where(neg, -plan.band_lo, plan.band_hi) * TAPER_HOLD
+    end = np.where(neg, -plan.phase_from, plan.phase_to)
+    edge = np.minimum(edge, 0.5 * end)
+    x = np.clip((np.abs(ph) - edge) / (end - edge), 0.0, 1.0)
+    back = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
+    return crossing_force_n + (np.asarray(note_force_n, dtype=float) - crossing_force_n) * back

@@ -6,7 +6,8 @@ inside), timed on the score's clock. It is built in bow coordinates and mapped t
 1. each stroke's bow fraction b(t) (time_law.StrokeLaw: ramps at rest at the phrase's ends,
    through zero speed at a bow change, continuous through a slur);
 2. around each roll, the roll phase (rolls.roll_phase, from the transition's RollPlan) and
-   compiler.roll.roll_transforms; elsewhere BowPlan.transforms on the note's string;
+   compiler.roll.roll_transforms, the force tapered to the rig's crossing force at the double
+   stop (rolls.roll_force); elsewhere BowPlan.transforms on the note's string;
 3. TCP poses every KNOT_TICKS ticks (ROLL_KNOT_TICKS inside a roll), IK along them near the
    previous sample (UR5eModel.ik_path, the controller's incremental rule);
 4. a quintic interpolating B-spline of the joints through them with speed and acceleration 0 at
@@ -26,7 +27,7 @@ from compiler.errors import KinematicsError
 from compiler.ir.common import String
 from compiler.ir.motion import Mark, Trajectory
 from compiler.ir.performance import PerfNote, Transition, TransitionKind
-from compiler.legato.rolls import roll_phase
+from compiler.legato.rolls import roll_force, roll_phase
 from compiler.legato.time_law import End, StrokeLaw
 
 KNOT_TICKS = 8
@@ -191,8 +192,10 @@ def _poses(pieces: list[_Piece], rolls: list[Transition], pl, t_s: np.ndarray) -
             # from the onset on, b is the next stroke's (of to_s): the phase side roll_transforms reads it on
             phase = roll_phase(r.roll, t_s[sel] - on)
             phase = np.where(t_s[sel] >= on, np.maximum(phase, 1e-12), np.minimum(phase, 0.0))
-            out[sel] = roll_transforms(pl.bow_plan, r.from_string, r.to_string, b[sel], phase,
-                                       force_n=None if force is None else force[sel],
+            # the bow lightens to the crossing force at the double stop, from the note's own force
+            note_force = np.full(int(sel.sum()), pl.bow_plan.force_n) if force is None else force[sel]
+            taper = roll_force(r.roll, phase, note_force, pl.rig.crossing.crossing_force_n)
+            out[sel] = roll_transforms(pl.bow_plan, r.from_string, r.to_string, b[sel], phase, force_n=taper,
                                        sounding_point_m=None if point is None else point[sel])
             rolled |= sel
     for k, p in enumerate(pieces):
