@@ -211,6 +211,15 @@ def _landing_on(plan: BowPlan, from_s: String, to_s: String, b_to: NDArray[np.fl
     return ds
 
 
+def departure_place(plan: BowPlan, from_s: String, to_s: String, b_to: ArrayLike, *,
+                    force_n: ArrayLike | None = None, sounding_point_m: ArrayLike | None = None) -> NDArray[np.float64]:
+    """crossing_place inverted: the bow fractions (n,) on from_s whose double stops land on b_to (n,) of to_s."""
+    _adjacent(from_s, to_s)
+    b, f, sp = _batch(b_to, force_n, sounding_point_m)
+    u0, u1 = plan.hair_place_m[from_s.order]
+    return (_landing_on(plan, from_s, to_s, b, f, sp).on_from.hair_place_m - u0) / (u1 - u0)
+
+
 def _part(a: NDArray[np.float64] | None, m: NDArray[np.bool_]) -> NDArray[np.float64] | None:
     return None if a is None else a[m]
 

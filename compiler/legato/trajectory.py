@@ -112,7 +112,8 @@ def build(items: list, pl, rig, start_tick: int, q_start: np.ndarray, label: str
     t0, t1 = tick(pieces[0].t0_s), tick(pieces[-1].t1_s)
     ticks = set(range(t0, t1, KNOT_TICKS)) | {t1}
     for r in rolls:
-        a, b = tick(r.span.start_s - r.roll.lead_s - ahead_s), tick(r.span.start_s + r.roll.trail_s - ahead_s) + 1
+        zero = r.span.start_s + SOUNDING_LEAD_S
+        a, b = tick(zero - r.roll.lead_s - ahead_s), tick(zero + r.roll.trail_s - ahead_s) + 1
         ticks |= set(range(max(t0, a), min(t1, b) + 1, ROLL_KNOT_TICKS))
     if len(ticks) < MIN_KNOTS:
         ticks = set(range(t0, t1 + 1))
@@ -185,18 +186,27 @@ def _poses(pieces: list[_Piece], rolls: list[Transition], pl, t_s: np.ndarray) -
     out = np.empty((len(t_s), 4, 4))
     rolled = np.zeros(len(t_s), dtype=bool)
     for r in rolls:
-        on = r.span.start_s
-        sel = (t_s > on - r.roll.lead_s) & (t_s < on + r.roll.trail_s)
+        # the double stop where the arm is at the onset: the clock runs SOUNDING_LEAD_S ahead of it
+        on, zero = r.span.start_s, r.span.start_s + SOUNDING_LEAD_S
+        sel = (t_s > zero - r.roll.lead_s) & (t_s < zero + r.roll.trail_s)
         if sel.any():
-            from compiler.roll import roll_transforms
-            # from the onset on, b is the next stroke's (of to_s): the phase side roll_transforms reads it on
-            phase = roll_phase(r.roll, t_s[sel] - on)
-            phase = np.where(t_s[sel] >= on, np.maximum(phase, 1e-12), np.minimum(phase, 0.0))
+            from compiler.roll import crossing_place, departure_place, roll_transforms
+            phase = roll_phase(r.roll, t_s[sel] - zero)
+            phase = np.where(t_s[sel] >= zero, np.maximum(phase, 1e-12), np.minimum(phase, 0.0))
             # the bow lightens to the crossing force at the double stop, from the note's own force
             note_force = np.full(int(sel.sum()), pl.bow_plan.force_n) if force is None else force[sel]
             taper = roll_force(r.roll, phase, note_force, pl.rig.crossing.crossing_force_n)
-            out[sel] = roll_transforms(pl.bow_plan, r.from_string, r.to_string, b[sel], phase, force_n=taper,
-                                       sounding_point_m=None if point is None else point[sel])
+            sp = None if point is None else point[sel]
+            # roll_transforms reads b on the string the phase is on; from the clock's onset on, the
+            # strokes' b is of to_s: between it and the double stop, mapped back (and the other way)
+            bs, after = b[sel], t_s[sel] >= on
+            back, ahead = after & (phase <= 0.0), ~after & (phase > 0.0)
+            for m, place in ((back, departure_place), (ahead, crossing_place)):
+                if m.any():
+                    bs[m] = place(pl.bow_plan, r.from_string, r.to_string, bs[m], force_n=taper[m],
+                                  sounding_point_m=None if sp is None else sp[m])
+            out[sel] = roll_transforms(pl.bow_plan, r.from_string, r.to_string, bs, phase, force_n=taper,
+                                       sounding_point_m=sp)
             rolled |= sel
     for k, p in enumerate(pieces):
         sel = (which == k) & ~rolled

@@ -81,6 +81,7 @@ MAX_KEPT_COLLISIONS = 1000
 
 # From the contract table: START flags only (an END is between events, like a rest).
 NOTE_START_CODES = {e.code: e.strings[0].value for e in EVENTS if e.kind is EventKind.NOTE and not e.end}
+NOTE_END_CODES = frozenset(e.code for e in EVENTS if e.kind is EventKind.NOTE and e.end)
 CROSSING_CODES = {e.code: tuple(s.value for s in e.strings) for e in EVENTS
                   if e.kind is EventKind.CROSSING and not e.end}
 BOW_CHANGE_CODE = BOW_CHANGE.code
@@ -411,6 +412,8 @@ class _Open:
     min_d_m: NDArray[np.float64] = field(default_factory=lambda: np.full(4, np.inf))
     passing_m: float = np.inf  # crossing: nearest string in between while off both ends
     closest_m: float = np.inf  # crossing: nearest string while off both ends
+    masks: list[NDArray[np.int64]] = field(default_factory=list)  # a note's pressed strings per sample
+    rolled_from: int | None = None  # a note straight after one on an adjacent string: that string
 
     @property
     def string(self) -> str | None:
@@ -432,6 +435,9 @@ class _Run:
     last_regs: tuple[int, int] | None = None  # (event, note) of the previous sample
     last_string: str | None = None
     pending_idle: list[tuple[_Open, str | None]] = field(default_factory=list)
+    last_note: _Open | None = None  # the note closed last, if nothing but its END flag followed it
+    last_k1: int = -1  # where the segment closed last ends
+    pending_note: _Open | None = None  # a note whose strings are judged once the next segment is known
     segments: list[Segment] = field(default_factory=list)
     onsets: dict[int, float] = field(default_factory=dict)
     ends: dict[int, float] = field(default_factory=dict)
@@ -658,6 +664,13 @@ class Verifier:
     def _open(self, st: _Run, seg: _Open, header: ScriptHeader) -> None:
         st.open = seg
         dt = self.rig.limits.control_period_s
+        prev = st.last_note
+        if seg.code in NOTE_START_CODES and prev is not None and st.last_k1 == seg.k0:
+            k, j = STRING_NAMES.index(prev.string), STRING_NAMES.index(NOTE_START_CODES[seg.code])
+            if abs(k - j) == 1:  # no lift between: the bow rolled across
+                seg.rolled_from = k
+        if st.pending_note is not None and not (seg.code in NOTE_END_CODES and seg.note == st.pending_note.note):
+            self._strings(st, st.pending_note, seg if seg.rolled_from is not None else None, header)
         if seg.string is not None:
             for idle, before in st.pending_idle:
                 self._idle(st, idle, before, seg.string, header)
@@ -678,6 +691,7 @@ class Verifier:
         seg.k1 = k0 + len(D)
         seg.touches.add(k0, mask)
         if seg.sound is not None:
+            seg.masks.append(mask)
             seg.sound.add(k0, snd, a, b, self.contact.force_window_n[seg.sound.string])
         elif seg.code in CROSSING_CODES:
             a, b = CROSSING_CODES[seg.code]
@@ -701,6 +715,11 @@ class Verifier:
         st.open = None
         st.segments.append(seg.segment())
         if seg.code in NOTE_START_CODES:
+            st.last_note = seg
+        elif not (seg.code in NOTE_END_CODES and st.last_note is not None and seg.note == st.last_note.note):
+            st.last_note = None  # a lift, a rest, another event: not a roll
+        st.last_k1 = seg.k1
+        if seg.code in NOTE_START_CODES:
             self._note(st, seg, header)
         elif seg.code in CROSSING_CODES:
             self._crossing(st, seg, header)
@@ -718,15 +737,37 @@ class Verifier:
         t0 = header.program_start_s
         st.onsets.setdefault(seg.note, seg.k0 * dt - t0)
         st.ends[seg.note] = seg.k1 * dt - t0
-        s = STRING_NAMES.index(seg.string)
-        wrong, k, m = seg.touches.other(1 << s)
-        if wrong:
-            st.fails.add("wrong_string", self._where(header, seg.note, k * dt),
-                         f"bow on {_lowest_string(m & ~(1 << s))} while note wants {row.string}")
-        st.wrong_s += wrong * dt
+        st.pending_note = seg  # its strings: once the next segment shows whether the bow rolls on
         sound = self._sound(seg.sound, row, header)
         before = st.notes.get(seg.note)
         st.notes[seg.note] = sound if before is None else _merged(before, sound, row.duration_s)
+
+    def _strings(self, st: _Run, seg: _Open, after: _Open | None, header: ScriptHeader) -> None:
+        """A note's touches of another string: wrong, but for the double stop of a roll (no lift between
+        notes on adjacent strings), the string left pressed at most crossing.double_stop_tolerance_s
+        after the onset and the next one at most that long before the next onset (`after`: that note's
+        segment, or None). Those samples are silent (they count against the sounding fraction)."""
+        st.pending_note = None
+        row = _row(header, seg.note)
+        dt = self.rig.limits.control_period_s
+        s = STRING_NAMES.index(seg.string)
+        masks = np.concatenate(seg.masks) if seg.masks else np.zeros(0, dtype=np.int64)
+        window = int(round(self.rig.crossing.double_stop_tolerance_s / dt))
+        bad = (masks & ~(1 << s)) != 0
+        if seg.rolled_from is not None:
+            head = np.arange(len(masks)) < window
+            bad &= ~(head & ((masks & ~((1 << s) | (1 << seg.rolled_from))) == 0))
+        if after is not None:
+            nxt = STRING_NAMES.index(after.string)
+            tail = seg.k0 + np.arange(len(masks)) >= after.k0 - window
+            bad &= ~(tail & ((masks & ~((1 << s) | (1 << nxt))) == 0))
+        wrong = int(bad.sum())
+        if wrong:
+            k = int(np.flatnonzero(bad)[0])
+            st.fails.add("wrong_string", self._where(header, seg.note, (seg.k0 + k) * dt),
+                         f"bow on {_lowest_string(int(masks[k]) & ~(1 << s))} while note wants {row.string}")
+        st.wrong_s += wrong * dt
+        seg.masks = []
 
     def _sound(self, acc: _Sound, row: NoteRow, header: ScriptHeader) -> NoteSound:
         """A note's accumulated sound, summed up (its per-sample forces and speeds are dropped)."""
@@ -843,6 +884,8 @@ class Verifier:
                 planned: dict[int, float]) -> Measurements:
         """Close the last segment, then the per-note checks, the contact events and the runtime error."""
         self._close(st, header)
+        if st.pending_note is not None:
+            self._strings(st, st.pending_note, None, header)
         for idle, before in st.pending_idle:
             self._idle(st, idle, before, None, header)
         fails, dt = st.fails, self.rig.limits.control_period_s
