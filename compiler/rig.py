@@ -9,6 +9,8 @@ SCHEMA), and every taught waypoint must be reachable with margin.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import difflib
 import enum
 import hashlib
@@ -34,8 +36,6 @@ from compiler.kinematics.ur5e_urdf import (JOINT_NAMES, UR5E_Q_MAX_RAD, UR5E_Q_M
 MIN_STROKE_LENGTH_M = 0.05
 # crossing.double_stop_tolerance_s where the rig has none (issue 12's 10 ms)
 DOUBLE_STOP_TOLERANCE_S = 0.010
-# crossing.crossing_force_n where the rig has none: near the bottom of the shipped 0.3-6 N window
-CROSSING_FORCE_N = 0.4
 # Controller periods: e-Series (2 ms) and CB3 (8 ms).
 CONTROL_PERIODS_S = (0.002, 0.008)
 ORIENTATION_MODES = ("interpolate", "hold_frog")
@@ -651,7 +651,7 @@ def rig_from_dict(data: Mapping[str, Any], *, path: str = "<rig>", sha256: str =
         reach_margin_m=num("crossing.reach_margin_m"),
         double_stop_tolerance_s=(DOUBLE_STOP_TOLERANCE_S if _get(data, "crossing.double_stop_tolerance_s") is None
                                  else num("crossing.double_stop_tolerance_s")),
-        crossing_force_n=(CROSSING_FORCE_N if _get(data, "crossing.crossing_force_n") is None
+        crossing_force_n=(np.nan if _get(data, "crossing.crossing_force_n") is None
                           else num("crossing.crossing_force_n")),
     )
     safe = vec("safe_joints_rad")
@@ -662,6 +662,8 @@ def rig_from_dict(data: Mapping[str, Any], *, path: str = "<rig>", sha256: str =
         _check_rigid(vec("cello.T_base_cello"), "cello.T_base_cello", path)
     contact = _contact(data, path)
     lo, hi = contact.force_window_n[:, 0].max(), contact.force_window_n[:, 1].min()
+    if np.isnan(crossing.crossing_force_n):  # none set: the least force every string sounds at
+        crossing = dataclasses.replace(crossing, crossing_force_n=float(lo))
     if not lo <= crossing.crossing_force_n <= hi:
         raise RigError(f"crossing.crossing_force_n = {crossing.crossing_force_n:g} N lies outside a string's "
                        f"contact force window (every string plays {lo:g}-{hi:g} N): the notes must keep sounding",

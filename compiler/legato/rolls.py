@@ -139,10 +139,22 @@ def geometry_of(planner) -> RollGeometry:
     return g
 
 
+# The roll's rate over each half, g(x) for x = t / h in [0, 1]: 1 at the onset, 0 at the end, with
+# zero slope at both; its deceleration is flat but for raised-cosine ramps over RAMP_SHARE of the half
+# at each end (the peak deceleration 1 / (1 - RAMP_SHARE) times the least, w^2 / (2 |end|); a raised
+# cosine rate, cos^2, would need pi / 2 times it). The covered share of the half, G(x) = int g, by table.
+RAMP_SHARE = 0.1
+_X = np.linspace(0.0, 1.0, 4097)
+_DG = np.where(_X < RAMP_SHARE, 0.5 * (1.0 - np.cos(np.pi * _X / RAMP_SHARE)),
+               np.where(_X > 1.0 - RAMP_SHARE, 0.5 * (1.0 - np.cos(np.pi * (1.0 - _X) / RAMP_SHARE)), 1.0))
+_G_RATE = 1.0 - np.concatenate(([0.0], np.cumsum(0.5 * (_DG[1:] + _DG[:-1]) * np.diff(_X)))) / np.trapezoid(_DG, _X)
+_G_COVER = np.concatenate(([0.0], np.cumsum(0.5 * (_G_RATE[1:] + _G_RATE[:-1]) * np.diff(_X))))
+_AREA = float(_G_COVER[-1])  # 1/2: the rate is symmetric about the half's middle
+
+
 def _reached(w: float, half_s: float, t_s: float) -> float:
     """|phase| t_s from the onset under the law of `roll_phase` (peak rate w, half-length half_s)."""
-    t = min(t_s, half_s)
-    return w * (0.5 * t + half_s / (2.0 * math.pi) * math.sin(math.pi * t / half_s))
+    return float(w * half_s * np.interp(min(t_s, half_s) / half_s, _X, _G_COVER))
 
 
 def plan_roll(band: tuple[float, float], tolerance_s: float, before_s: float, after_s: float,
@@ -151,23 +163,23 @@ def plan_roll(band: tuple[float, float], tolerance_s: float, before_s: float, af
     either side of the onset.
 
     The phase's rate peaks at w at the onset (the double stop, phase 0: the band is passed fast)
-    and falls to 0 at the roll's ends, a raised cosine: rate w cos^2(pi t / (2 h)) over each half
-    of length h, which covers w h / 2; so h = 2 |end| / w, the acceleration is 0 at the onset and
-    at the ends and peaks at pi w / (2 h). w is the least that crosses the band within the
+    and falls to 0 at the roll's ends: w g(t / h) over each half of length h (g: see RAMP_SHARE),
+    which covers w h / 2; so h = 2 |end| / w, the acceleration is 0 at the onset and at the ends.
+    w is the least that crosses the band within the
     tolerance either side and keeps each half within ROLL_NOTE_SHARE of its note (before_s,
     after_s: their sounding lengths); the trajectory checks the joint limits it leads to."""
     lo, hi = band
     c_lo, c_hi = min(lo, 0.0), max(hi, 0.0)
     ends = (-phase_from, phase_to)
-    w = max(2.0 * ends[0] / (ROLL_NOTE_SHARE * before_s), 2.0 * ends[1] / (ROLL_NOTE_SHARE * after_s))
+    w = max(ends[0] / (_AREA * ROLL_NOTE_SHARE * before_s), ends[1] / (_AREA * ROLL_NOTE_SHARE * after_s))
     for end, edge in zip(ends, (-c_lo, c_hi)):
-        if _reached(w, 2.0 * end / w, tolerance_s) < edge:  # faster, by bisection on the monotone reach
+        if _reached(w, end / (_AREA * w), tolerance_s) < edge:  # faster, by bisection on the monotone reach
             a, b = w, max(w, 2.0 * edge / tolerance_s) * 2.0
             for _ in range(60):
                 m = 0.5 * (a + b)
-                a, b = (m, b) if _reached(m, 2.0 * end / m, tolerance_s) < edge else (a, m)
+                a, b = (m, b) if _reached(m, end / (_AREA * m), tolerance_s) < edge else (a, m)
             w = b
-    return RollPlan(lead_s=2.0 * ends[0] / w, trail_s=2.0 * ends[1] / w, band_lo=c_lo, band_hi=c_hi, speed_per_s=w,
+    return RollPlan(lead_s=ends[0] / (_AREA * w), trail_s=ends[1] / (_AREA * w), band_lo=c_lo, band_hi=c_hi, speed_per_s=w,
                     phase_from=phase_from, phase_to=phase_to)
 
 
@@ -176,8 +188,7 @@ def roll_phase(plan: RollPlan, t_s: np.ndarray) -> np.ndarray:
     t = np.asarray(t_s, dtype=float)
     w = plan.speed_per_s
     h = np.where(t < 0.0, plan.lead_s, plan.trail_s)
-    x = np.clip(np.abs(t), 0.0, h)
-    reach = w * (0.5 * x + h / (2.0 * math.pi) * np.sin(math.pi * x / h))
+    reach = w * h * np.interp(np.clip(np.abs(t) / h, 0.0, 1.0), _X, _G_COVER)
     out = np.where(t < 0.0, np.maximum(-reach, plan.phase_from), np.minimum(reach, plan.phase_to))
     return np.where(np.abs(t) >= h, np.where(t < 0.0, plan.phase_from, plan.phase_to), out)
 
