@@ -184,8 +184,11 @@ SCHEMA = Section({
         # A rolled crossing touches the new string at most this long before the next note's onset and
         # leaves the old one at most this long after it [s] (issue 12: about 10 ms; the double stop heard).
         "double_stop_tolerance_s": _num(0.001, 0.1, required=False),
-        # Inside a roll the bow lightens to this force [N] at the double stop (the band where both
-        # strings are pressed narrows with it); inside every string's contact force window.
+        # Inside a roll the bow lightens to this force [N] at the double stop; inside every string's
+        # contact force window (default: its bottom, 0.3 N on the shipped rig). The band where both
+        # strings are pressed narrows with it: at the frog D-A it spans -0.105..0.096 of the roll's
+        # phase at 0.3 N, -0.124..0.118 at 0.4 N; crossing it within the 10 ms tolerance then peaks
+        # the wrist's acceleration at 92 %, 102 % (0.32 N), 132 % (0.4 N) of its cap (Twinkle).
         "crossing_force_n": _num(0.01, 50.0, required=False),
     }),
     "safe_joints_rad": _vec(6),

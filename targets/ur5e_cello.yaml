@@ -84,13 +84,6 @@ crossing:
   paper_lift_m: [0.1, 0.0, 0.5]
   # Reach margin kept inside the workspace when a lift is clipped [m].
   reach_margin_m: 0.05
-  # A roll lightens the bow from the note's force to this at the double stop [N] (optional; default
-  # the bottom of the strings' force windows). The band where both strings are pressed narrows with
-  # it: at the frog D-A it spans -0.105..0.096 of the roll's phase at 0.3 N, -0.124..0.118 at 0.4 N.
-  # Crossing it within double_stop_tolerance_s (10 ms) then peaks the wrist's acceleration at 92 %
-  # of its limit at 0.3 N, 102 % at 0.32 N, 132 % at 0.4 N (Twinkle, --motion legato): the bottom of
-  # the 0.3-6 N window, where the notes still sound.
-  crossing_force_n: 0.3
 
 # What one score may ask (optional; these are the defaults): a longer note, a longer
 # program or more notes is refused, naming the note, before anything is planned.

@@ -46,3 +46,17 @@ def slow_rig(tmp_path):
     path = tmp_path / "slow.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
+
+
+@pytest.fixture
+def rig_with(tmp_path):
+    """rig_with(**crossing settings) -> the path of a copy of the shipped rig with them set."""
+    import yaml
+
+    def make(**crossing):
+        data = yaml.safe_load(open(default_target()).read())
+        data["crossing"].update(crossing)
+        path = tmp_path / f"rig{len(list(tmp_path.glob('rig*.yaml')))}.yaml"
+        path.write_text(yaml.safe_dump(data))
+        return path
+    return make

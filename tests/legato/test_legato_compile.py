@@ -68,7 +68,7 @@ def test_a_roll_takes_no_time_on_the_score_clock_and_the_onset_holds(midi, loose
     assert roll.span.duration_s == 0.0 and roll.span.start_s == after.note.onset_s == after.sounding.start_s
     assert before.sounding.end_s == before.note.end_s  # the note before keeps its whole length
     # the next note starts where the double stop lands, not at the same bow fraction
-    geo = RollGeometry(pl.bow_plan)
+    geo = RollGeometry(pl.bow_plan, rig.crossing.crossing_force_n)
     assert after.u_start == geo.landing_place(roll.from_string, roll.to_string, before.u_end) != before.u_end
     # the double stop lies within the rig's tolerance either side of the onset
     lo, hi = geo.band(roll.from_string, roll.to_string, roll.u_from)
@@ -87,12 +87,76 @@ def test_moves_and_lifts_choose_no_roll(midi, rig):
         assert [t.kind for t in perf.transitions] == [TransitionKind.CROSSING], opts
 
 
-def test_a_roll_too_fast_for_the_joint_speeds_is_lifted_and_named(midi, rig):
-    """On the shipped rig the double-stop band (both strings pressed) spans about 0.3-0.45 of the roll's
-    phase either side of the double stop, and the tolerance is 10 ms: the joints would have to turn
-    several times faster than their limits. The roll is lifted instead, and the diagnostic says so."""
-    assert rig.crossing.double_stop_tolerance_s == 0.010  # the default: the shipped rig sets none
+def test_a_roll_on_the_shipped_rig_survives_and_verifies(midi, rig):
+    """At the shipped 10 ms tolerance the bow lightens to crossing.crossing_force_n (0.3 N) at the
+    double stop, which narrows the band where both strings are pressed enough for the joints'
+    speed and acceleration limits; the roll is played, and verify hears the double stop as a
+    short silence, not a wrong string."""
+    assert rig.crossing.double_stop_tolerance_s == 0.010 and rig.crossing.crossing_force_n == 0.3
     res = compile_score(midi(CROSSING), CompileOptions(motion="legato"))
+    assert not [d for d in res.diagnostics if d.code == "legato-fallback"]
+    assert [t.kind for t in res.performance.transitions] == [TransitionKind.ROLL] and res.report["rolls"] == 1
+    assert sum(isinstance(i, Trajectory) for i in res.motion.instrs) == 1 and res.report["late_notes"] == 0
+    out = Verifier(rig.raw, rig.path).verify(res.script, "score.script")
+    assert out.ok, [f.line("score.script") for f in out.failures]
+    assert out.report["wrong_string_contact_s"] == 0.0
+    notes = out.report["note_results"]
+    # both strings pressed for at most the tolerance either side of the onset: silence, at most twice it
+    assert 0.0 < notes[2]["silent_before_s"] <= 2 * rig.crossing.double_stop_tolerance_s + 1e-9
+    assert min(n["sounding_fraction"] for n in notes) >= 0.9
+
+
+def test_the_roll_crosses_the_double_stop_band_at_the_crossing_force_within_the_tolerance(midi, rig):
+    from compiler.roll import double_stop_band
+
+    pl = Planner(rig, "default")
+    _, perf = _plan(midi(CROSSING), CompileOptions(motion="legato"), rig, None, pl, [], lambda *a: None)
+    roll = next(t for t in perf.transitions if t.kind is TransitionKind.ROLL)
+    f, tol = rig.crossing.crossing_force_n, rig.crossing.double_stop_tolerance_s
+    lo, hi = (float(x[0]) for x in double_stop_band(pl.bow_plan, roll.from_string, roll.to_string, [roll.u_from],
+                                                     force_n=f))
+    wide = double_stop_band(pl.bow_plan, roll.from_string, roll.to_string, [roll.u_from])  # at the note's force
+    assert float(wide[1][0]) - float(wide[0][0]) > 1.5 * (hi - lo)  # the lighter bow narrows the band
+    assert (roll.roll.band_lo, roll.roll.band_hi) == pytest.approx((lo, hi))
+    assert roll_phase(roll.roll, np.array([-tol]))[0] <= lo + 1e-12
+    assert roll_phase(roll.roll, np.array([tol]))[0] >= hi - 1e-12
+
+
+def test_the_force_tapers_to_the_crossing_force_inside_the_strings_window(midi, rig):
+    from compiler.legato.rolls import roll_force
+
+    pl = Planner(rig, "default")
+    _, perf = _plan(midi(CROSSING), CompileOptions(motion="legato"), rig, None, pl, [], lambda *a: None)
+    plan = next(t for t in perf.transitions if t.kind is TransitionKind.ROLL).roll
+    t = np.linspace(-plan.lead_s, plan.trail_s, 2001)
+    phase = roll_phase(plan, t)
+    for note_force in (pl.bow_plan.force_n, 0.8, 4.0):  # the rig's default, and a note's own (dynamics)
+        f = roll_force(plan, phase, np.full(len(t), note_force), rig.crossing.crossing_force_n)
+        assert f[0] == pytest.approx(note_force) and f[-1] == pytest.approx(note_force)
+        assert np.all(f[np.abs(phase) <= max(-plan.band_lo, plan.band_hi)] == rig.crossing.crossing_force_n)
+        window = rig.contact.force_window_n
+        assert np.all(f >= window[:, 0].max()) and np.all(f <= window[:, 1].min())
+        assert np.all(np.abs(np.diff(f)) <= abs(note_force - rig.crossing.crossing_force_n) * 0.01)  # smooth
+
+
+def test_a_double_stop_longer_than_the_tolerance_is_a_wrong_string(midi, rig, rig_with):
+    """The same rolled script, judged with a tolerance of a third of the one it was planned for:
+    its double stop lasts about 3 times that, and is a wrong string again."""
+    res = compile_score(midi(CROSSING), CompileOptions(motion="legato"))
+    assert res.report["rolls"] == 1
+    tight = load_rig(rig_with(double_stop_tolerance_s=rig.crossing.double_stop_tolerance_s / 3))
+    out = Verifier(tight.raw, tight.path).verify(res.script, "score.script")
+    lines = [f.line("score.script") for f in out.failures]
+    assert not out.ok and {f.kind for f in out.failures} == {"wrong_string"}, lines
+    assert any("bow on A while note wants D" in x for x in lines) or any("bow on D while note wants A" in x
+                                                                        for x in lines)
+
+
+def test_a_roll_too_fast_for_the_joint_speeds_is_lifted_and_named(midi, rig_with):
+    """Without the lighter bow (crossing force = the note's 1.5 N) the double-stop band spans about
+    0.3-0.45 of the roll's phase either side of the double stop: within 10 ms the joints would have
+    to turn several times faster than their limits. The roll is lifted instead, and named."""
+    res = compile_score(midi(CROSSING), CompileOptions(motion="legato", target=str(rig_with(crossing_force_n=1.5))))
     named = [d for d in res.diagnostics if d.code == "legato-fallback"]
     assert len(named) == 1 and named[0].where.note == 2
     assert "lifted instead" in named[0].message and "rad/s (max 3.14159)" in named[0].message
@@ -101,15 +165,15 @@ def test_a_roll_too_fast_for_the_joint_speeds_is_lifted_and_named(midi, rig):
     assert sum(isinstance(i, Trajectory) for i in res.motion.instrs) == 2  # the phrases either side
 
 
-def test_a_roll_whose_trajectory_passes_the_limits_is_lifted_and_named(midi, loose_rig):
-    """At a 50 ms tolerance the roll passes the speed screen, but its trajectory does not: the roll's
-    path turns a corner at the double stop (compiler.roll: the inclination alone moves before it,
-    all the coordinates after), so the joint speeds jump there. Lowering refuses it, the driver
-    plans again with that roll lifted, and names it."""
-    res = compile_score(midi(CROSSING), CompileOptions(motion="legato", target=str(loose_rig)))
+def test_a_roll_whose_trajectory_passes_the_limits_is_lifted_and_named(midi, rig_with):
+    """At a 0.4 N crossing force the roll passes the speed screen, but its trajectory does not: the
+    wider band needs a faster roll, whose deceleration after the onset peaks the wrist's
+    acceleration over its cap. Lowering refuses it, the driver plans again with that roll lifted,
+    and names it."""
+    res = compile_score(midi(CROSSING), CompileOptions(motion="legato", target=str(rig_with(crossing_force_n=0.4))))
     named = [d for d in res.diagnostics if d.code == "legato-fallback"]
     assert len(named) == 1 and named[0].where.note == 2
-    assert "lifted instead" in named[0].message and "of the rig's limit" in named[0].message
+    assert "lifted instead" in named[0].message and "acceleration" in named[0].message
     assert [t.kind for t in res.performance.transitions] == [TransitionKind.CROSSING]
 
 
