@@ -19,6 +19,10 @@ from compiler.ir.performance import RollPlan
 # A roll takes at most this share of each of the notes it lies in (so the roll out of a note
 # and the roll into it never overlap).
 ROLL_NOTE_SHARE = 0.45
+# The roll's peak rate is at least this [phase/s]: slower, the instants the strings are touched and
+# left are the more sensitive to a small error of the arm's pose (etude_crossings at 4.3/s: the new
+# string touched 12 ms before the onset, planned 10).
+MIN_RATE_PER_S = 8.0
 
 
 @dataclass(frozen=True)
@@ -167,11 +171,12 @@ def plan_roll(band: tuple[float, float], tolerance_s: float, before_s: float, af
     which covers w h / 2; so h = 2 |end| / w, the acceleration is 0 at the onset and at the ends.
     w is the least that crosses the band within the
     tolerance either side and keeps each half within ROLL_NOTE_SHARE of its note (before_s,
-    after_s: their sounding lengths); the trajectory checks the joint limits it leads to."""
+    after_s: their sounding lengths), and at least MIN_RATE_PER_S; the trajectory checks the joint
+    limits it leads to."""
     lo, hi = band
     c_lo, c_hi = min(lo, 0.0), max(hi, 0.0)
     ends = (-phase_from, phase_to)
-    w = max(ends[0] / (_AREA * ROLL_NOTE_SHARE * before_s), ends[1] / (_AREA * ROLL_NOTE_SHARE * after_s))
+    w = max(MIN_RATE_PER_S, ends[0] / (_AREA * ROLL_NOTE_SHARE * before_s), ends[1] / (_AREA * ROLL_NOTE_SHARE * after_s))
     for end, edge in zip(ends, (-c_lo, c_hi)):
         if _reached(w, end / (_AREA * w), tolerance_s) < edge:  # faster, by bisection on the monotone reach
             a, b = w, max(w, 2.0 * edge / tolerance_s) * 2.0
