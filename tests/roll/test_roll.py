@@ -205,7 +205,9 @@ def test_the_pivot_is_blended_so_the_path_has_no_corner(shipped_plan, monkeypatc
     blended = [tangent_jump(f, t) for f, t in PAIRS]
     monkeypatch.setattr(roll_module, "CORNER_PHASE", 1e-9)
     cornered = [tangent_jump(f, t) for f, t in PAIRS]
-    assert max(blended) < 1e-3 and min(cornered) > 0.05, (blended, cornered)
+    # unblended, the pivot's corner alone (the other coordinates leave the double stop with zero
+    # slope): the tangent turns by 1.2-11 % on the shipped rig
+    assert max(blended) < 1e-3 and min(cornered) > 0.01, (blended, cornered)
 
 
 def test_a_rock_clears_the_other_string_by_the_clearance(plan):
@@ -226,7 +228,10 @@ def test_a_rock_clears_the_other_string_by_the_clearance(plan):
             c = plan.contact.contact(plan.bow.state(T), plan.bow.hair_length_m)
             assert (c.force_n > 0).tolist() == [[x == s for x in range(4)] for s in (k, k, j, j)]
             gap_other = c.deflected_gap_m[[0, 1, 2, 3], [j, j, k, k]]
-            assert gap_other[0] >= ROCK_CLEARANCE_M and gap_other[2] >= ROCK_CLEARANCE_M
+            # rock_phases bisects on the still bow at its landing, roll_transforms lands by Newton
+            # steps (1e-12 of the bow): the gaps differ by 1e-16 m
+            rounding_m = 1e-15
+            assert gap_other[0] >= ROCK_CLEARANCE_M - rounding_m and gap_other[2] >= ROCK_CLEARANCE_M - rounding_m
             assert gap_other[1] < ROCK_CLEARANCE_M and gap_other[3] < ROCK_CLEARANCE_M
             light_from, light_to = (e[0] for e in rock_phases(plan, from_s, to_s, b, force_n=0.8))
             assert on_from < light_from and light_to < on_to
