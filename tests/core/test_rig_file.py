@@ -55,7 +55,7 @@ def test_the_shipped_rig_loads_and_the_schema_bounds_the_nesting():
     rig = load_rig(RIG)
     assert rig.name == "ur5e_cello_reference"
     assert MAX_DEPTH == 5  # root, cello, strings, A, bowing_point_m
-    assert MAX_NODES == 4 * 545  # 479 before the contact section, 541 before score_limits.fermata_factor, 543 before crossing.double_stop_tolerance_s
+    assert MAX_NODES == 4 * 547  # 479 before the contact section, 541 before score_limits.fermata_factor, 543 before crossing.double_stop_tolerance_s, 545 before crossing.crossing_force_n
     assert set(DATA) <= set(SCHEMA.fields)
 
 

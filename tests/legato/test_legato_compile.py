@@ -194,3 +194,11 @@ def test_motion_moves_is_the_default_and_writes_the_golden_script():
     moves = compile_score(ROOT / "scores/twinkle.mid", CompileOptions(motion="moves", crossings="roll")).script
     assert default == moves == golden
     assert "cellocc_spline" not in default
+
+
+def test_a_crossing_force_outside_a_strings_window_is_refused(rig_with):
+    from compiler.errors import RigError
+
+    with pytest.raises(RigError, match=r"crossing.crossing_force_n = 0.2 N lies outside a string's contact force window"):
+        load_rig(rig_with(crossing_force_n=0.2))
+    assert load_rig(rig_with(crossing_force_n=0.5)).crossing.crossing_force_n == 0.5
