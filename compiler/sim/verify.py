@@ -23,7 +23,10 @@ Tolerances (module constants and the rig, see docs/verify.md):
   must sound for the rig's `bowing.min_sounding_fraction` of its written
   length (a hair 0.5 mm above its string is silent);
 - a note, crossing or rest that presses a string it should not is a
-  wrong-string contact;
+  wrong-string contact, but for a roll's double stop (notes on adjacent
+  strings, no lift between): the string left pressed at most
+  `crossing.double_stop_tolerance_s` after the onset and the new one at
+  most that long before it, silent samples of the notes;
 - a crossing must, at some instant, hold the hair CROSSING_CLEARANCE_M off
   every string, and never pass closer than that to a string it crosses over;
 - onsets within ONSET_TOLERANCE_S of the plan (the note table, or the
