@@ -9,6 +9,8 @@ SCHEMA), and every taught waypoint must be reachable with margin.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import difflib
 import enum
 import hashlib
@@ -188,6 +190,12 @@ SCHEMA = Section({
         # A rolled crossing touches the new string at most this long before the next note's onset and
         # leaves the old one at most this long after it [s] (issue 12: about 10 ms; the double stop heard).
         "double_stop_tolerance_s": _num(0.001, 0.1, required=False),
+        # Inside a roll the bow lightens to this force [N] at the double stop; inside every string's
+        # contact force window (default: its bottom, 0.3 N on the shipped rig). The band where both
+        # strings are pressed narrows with it: at the frog D-A it spans -0.105..0.096 of the roll's
+        # phase at 0.3 N, -0.124..0.118 at 0.4 N; crossing it within the 10 ms tolerance then peaks
+        # the wrist's acceleration at 92 %, 102 % (0.32 N), 132 % (0.4 N) of its cap (Twinkle).
+        "crossing_force_n": _num(0.01, 50.0, required=False),
     }),
     "safe_joints_rad": _vec(6),
     # Read by the frontend (longest note, longest program, most notes); each has a default.
@@ -502,6 +510,7 @@ class CrossingSettings:
     paper_lift_m: np.ndarray  # (3,) the paper's Delta_out position part [m]
     reach_margin_m: float
     double_stop_tolerance_s: float
+    crossing_force_n: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -692,14 +701,23 @@ def rig_from_dict(data: Mapping[str, Any], *, path: str = "<rig>", sha256: str =
         reach_margin_m=num("crossing.reach_margin_m"),
         double_stop_tolerance_s=(DOUBLE_STOP_TOLERANCE_S if _get(data, "crossing.double_stop_tolerance_s") is None
                                  else num("crossing.double_stop_tolerance_s")),
+        crossing_force_n=(np.nan if _get(data, "crossing.crossing_force_n") is None
+                          else num("crossing.crossing_force_n")),
     )
     safe = vec("safe_joints_rad")
     if np.any(safe < qmin) or np.any(safe > qmax):
         raise RigError("'safe_joints_rad' is outside the joint position limits", path=path)
     _check_reach(strings, tool, limits, safe, path)
-    contact = _contact(data, path)
     if _get(data, "cello") is not None:
         _check_rigid(vec("cello.T_base_cello"), "cello.T_base_cello", path)
+    contact = _contact(data, path)
+    lo, hi = contact.force_window_n[:, 0].max(), contact.force_window_n[:, 1].min()
+    if np.isnan(crossing.crossing_force_n):  # none set: the least force every string sounds at
+        crossing = dataclasses.replace(crossing, crossing_force_n=float(lo))
+    if not lo <= crossing.crossing_force_n <= hi:
+        raise RigError(f"crossing.crossing_force_n = {crossing.crossing_force_n:g} N lies outside a string's "
+                       f"contact force window (every string plays {lo:g}-{hi:g} N): the notes must keep sounding",
+                       path=path)
     return Rig(path=path, sha256=sha256, name=_get(data, "name"), limits=limits, tool=tool, strings=strings,
                bowing=bowing, rests=rests, crossing=crossing, safe_joints_rad=_ro(safe), raw=data,
                score_limits=read_score_limits(data), contact=contact,

@@ -23,7 +23,10 @@ Tolerances (module constants and the rig, see docs/verify.md):
   must sound for the rig's `bowing.min_sounding_fraction` of its written
   length (a hair 0.5 mm above its string is silent);
 - a note, crossing or rest that presses a string it should not is a
-  wrong-string contact;
+  wrong-string contact, but for a roll's double stop (notes on adjacent
+  strings, no lift between): the string left pressed at most
+  `crossing.double_stop_tolerance_s` after the onset and the new one at
+  most that long before it, silent samples of the notes;
 - a crossing must, at some instant, hold the hair CROSSING_CLEARANCE_M off
   every string, and never pass closer than that to a string it crosses over;
 - onsets within ONSET_TOLERANCE_S of the plan (the note table, or the
@@ -81,6 +84,7 @@ MAX_KEPT_COLLISIONS = 1000
 
 # From the contract table: START flags only (an END is between events, like a rest).
 NOTE_START_CODES = {e.code: e.strings[0].value for e in EVENTS if e.kind is EventKind.NOTE and not e.end}
+NOTE_END_CODES = frozenset(e.code for e in EVENTS if e.kind is EventKind.NOTE and e.end)
 CROSSING_CODES = {e.code: tuple(s.value for s in e.strings) for e in EVENTS
                   if e.kind is EventKind.CROSSING and not e.end}
 BOW_CHANGE_CODE = BOW_CHANGE.code
@@ -436,6 +440,8 @@ class _Open:
     lands: tuple[str, ...] = ()  # the strings a note plays, or a crossing lands on (double stops: two)
     ends: tuple[int, ...] = ()  # crossing: the strings it leaves and lands on (0 A .. 3 C), double stops' too
     near_ends: bool = False  # crossing: the hair has been within CROSSING_CLEARANCE_M of them
+    masks: list[NDArray[np.int64]] = field(default_factory=list)  # a note's pressed strings per sample
+    rolled_from: int | None = None  # a note straight after one on an adjacent string: that string
 
     @property
     def string(self) -> str | None:
@@ -457,6 +463,9 @@ class _Run:
     last_regs: tuple[int, int] | None = None  # (event, note) of the previous sample
     last_strings: tuple[str, ...] = ()  # what the last note or crossing played or landed on
     pending_idle: list[tuple[_Open, str | None]] = field(default_factory=list)
+    last_note: _Open | None = None  # the note closed last, if nothing but its END flag followed it
+    last_k1: int = -1  # where the segment closed last ends
+    pending_note: _Open | None = None  # a note whose strings are judged once the next segment is known
     segments: list[Segment] = field(default_factory=list)
     onsets: dict[int, float] = field(default_factory=dict)
     ends: dict[int, float] = field(default_factory=dict)
@@ -684,6 +693,13 @@ class Verifier:
     def _open(self, st: _Run, seg: _Open, header: ScriptHeader) -> None:
         st.open = seg
         dt = self.rig.limits.control_period_s
+        prev = st.last_note
+        if seg.code in NOTE_START_CODES and prev is not None and st.last_k1 == seg.k0:
+            k, j = STRING_NAMES.index(prev.string), STRING_NAMES.index(NOTE_START_CODES[seg.code])
+            if abs(k - j) == 1:  # no lift between: the bow rolled across
+                seg.rolled_from = k
+        if st.pending_note is not None and not (seg.code in NOTE_END_CODES and seg.note == st.pending_note.note):
+            self._strings(st, st.pending_note, seg if seg.rolled_from is not None else None, header)
         if seg.string is not None:
             row, before = _row(header, seg.note), _row(header, seg.note - 1)
             seg.lands = tuple(dict.fromkeys(
@@ -712,6 +728,7 @@ class Verifier:
         seg.k1 = k0 + len(D)
         seg.touches.add(k0, mask)
         if seg.sound is not None:
+            seg.masks.append(mask)
             seg.sound.add(k0, snd, a, b, self.contact.force_window_n, self.contact.min_bow_speed_m_s)
         elif seg.code in CROSSING_CODES:
             ends = list(seg.ends)
@@ -738,6 +755,11 @@ class Verifier:
         st.open = None
         st.segments.append(seg.segment())
         if seg.code in NOTE_START_CODES:
+            st.last_note = seg
+        elif not (seg.code in NOTE_END_CODES and st.last_note is not None and seg.note == st.last_note.note):
+            st.last_note = None  # a lift, a rest, another event: not a roll
+        st.last_k1 = seg.k1
+        if seg.code in NOTE_START_CODES:
             self._note(st, seg, header)
         elif seg.code in CROSSING_CODES:
             self._crossing(st, seg, header)
@@ -755,15 +777,37 @@ class Verifier:
         t0 = header.program_start_s
         st.onsets.setdefault(seg.note, seg.k0 * dt - t0)
         st.ends[seg.note] = seg.k1 * dt - t0
-        allowed = sum(1 << j for j in seg.sound.strings)
-        wrong, k, m = seg.touches.other(allowed)
-        if wrong:
-            st.fails.add("wrong_string", self._where(header, seg.note, k * dt),
-                         f"bow on {_lowest_string(m & ~allowed)} while note wants {'+'.join(row.strings)}")
-        st.wrong_s += wrong * dt
+        st.pending_note = seg  # its strings: once the next segment shows whether the bow rolls on
         sound = self._sound(seg.sound, row, header)
         before = st.notes.get(seg.note)
         st.notes[seg.note] = sound if before is None else _merged(before, sound, row.duration_s)
+
+    def _strings(self, st: _Run, seg: _Open, after: _Open | None, header: ScriptHeader) -> None:
+        """A note's touches of another string: wrong, but for the double stop of a roll (no lift between
+        notes on adjacent strings), the string left pressed at most crossing.double_stop_tolerance_s
+        after the onset and the next one at most that long before the next onset (`after`: that note's
+        segment, or None). Those samples are silent (they count against the sounding fraction)."""
+        st.pending_note = None
+        row = _row(header, seg.note)
+        dt = self.rig.limits.control_period_s
+        allowed = sum(1 << j for j in seg.sound.strings)  # a double stop's two
+        masks = np.concatenate(seg.masks) if seg.masks else np.zeros(0, dtype=np.int64)
+        window = int(round(self.rig.crossing.double_stop_tolerance_s / dt))
+        bad = (masks & ~allowed) != 0
+        if seg.rolled_from is not None:
+            head = np.arange(len(masks)) < window
+            bad &= ~(head & ((masks & ~(allowed | (1 << seg.rolled_from))) == 0))
+        if after is not None:
+            nxt = STRING_NAMES.index(after.string)
+            tail = seg.k0 + np.arange(len(masks)) >= after.k0 - window
+            bad &= ~(tail & ((masks & ~(allowed | (1 << nxt))) == 0))
+        wrong = int(bad.sum())
+        if wrong:
+            k = int(np.flatnonzero(bad)[0])
+            st.fails.add("wrong_string", self._where(header, seg.note, (seg.k0 + k) * dt),
+                         f"bow on {_lowest_string(int(masks[k]) & ~allowed)} while note wants {'+'.join(row.strings)}")
+        st.wrong_s += wrong * dt
+        seg.masks = []
 
     def _sound(self, acc: _Sound, row: NoteRow, header: ScriptHeader) -> NoteSound:
         """A note's accumulated sound, summed up (its per-sample forces and speeds are dropped)."""
@@ -880,6 +924,8 @@ class Verifier:
                 planned: dict[int, float]) -> Measurements:
         """Close the last segment, then the per-note checks, the contact events and the runtime error."""
         self._close(st, header)
+        if st.pending_note is not None:
+            self._strings(st, st.pending_note, None, header)
         for idle, before in st.pending_idle:
             self._idle(st, idle, before, (), header)
         fails, dt = st.fails, self.rig.limits.control_period_s
