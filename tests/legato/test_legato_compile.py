@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from compiler import contract
 from compiler.driver import CompileOptions, _plan, compile_score
