@@ -1,4 +1,5 @@
-"""Fixtures shared by every test folder: the shipped rig (as parsed YAML) and its arm model."""
+"""Fixtures shared by every test folder: the shipped rig (as parsed YAML), its arm model, and MIDI files written
+on the fly."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -7,6 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
+from compiler.frontend.midi_build import Track, build_midi
 from compiler.kinematics.ur5e import UR5eModel
 
 RIG_PATH = Path(__file__).resolve().parents[1] / "targets" / "ur5e_cello.yaml"
@@ -25,3 +27,13 @@ def model(rig) -> UR5eModel:
 @pytest.fixture(scope="session")
 def safe_q(rig) -> np.ndarray:
     return np.array(rig["safe_joints_rad"])
+
+
+@pytest.fixture
+def midi(tmp_path):
+    """midi(notes, name="x.mid", **build_midi options) -> path of a one-track file."""
+    def make(notes, name="score.mid", track_name="line", **kw):
+        path = tmp_path / name
+        build_midi([Track(track_name, tuple(notes))], **kw).save(str(path))
+        return path
+    return make

@@ -62,24 +62,29 @@ class RollGeometry:
     _bands: dict = field(default_factory=dict)
     _screens: dict = field(default_factory=dict)
 
-    def too_fast(self, from_s: String, to_s: String, b_from: float, tolerance_s: float) -> str | None:
-        """Why the roll from b_from on from_s cannot meet the tolerance within the joint speed limits, or None."""
-        key = (from_s, to_s, round(float(b_from) * (SCREEN_PLACES - 1)), tolerance_s)
+    def too_fast(self, from_s: String, to_s: String, b_from: float, tolerance_s: float,
+                 sounding_point_m: float | None = None) -> str | None:
+        """Why the roll from b_from on from_s (at the note's sounding point; None: the plan's) cannot meet
+        the tolerance within the joint speed limits, or None."""
+        key = (from_s, to_s, round(float(b_from) * (SCREEN_PLACES - 1)), tolerance_s, sounding_point_m)
         if key not in self._screens:
-            self._screens[key] = self._screen(from_s, to_s, key[2] / (SCREEN_PLACES - 1), tolerance_s)
+            self._screens[key] = self._screen(from_s, to_s, key[2] / (SCREEN_PLACES - 1), tolerance_s,
+                                              sounding_point_m)
         return self._screens[key]
 
-    def _screen(self, from_s: String, to_s: String, b: float, tolerance_s: float) -> str | None:
+    def _screen(self, from_s: String, to_s: String, b: float, tolerance_s: float,
+                sounding_point_m: float | None) -> str | None:
         if self.model is None:
             return None
         from compiler.roll import roll_transforms
-        landing = self.landing_place(from_s, to_s, b)
+        landing = self.landing_place(from_s, to_s, b, sounding_point_m)
         if landing is None:
             return None  # lifted anyway: the landing is off the bow
-        lo, hi = self.band(from_s, to_s, b)
+        lo, hi = self.band(from_s, to_s, b, sounding_point_m)
         rate = max(-lo, hi) / tolerance_s
         phase = np.linspace(lo, hi, SCREEN_PHASES)
-        T = roll_transforms(self.plan, from_s, to_s, np.where(phase <= 0.0, b, landing), phase, force_n=self.force_n)
+        T = roll_transforms(self.plan, from_s, to_s, np.where(phase <= 0.0, b, landing), phase, force_n=self.force_n,
+                            sounding_point_m=sounding_point_m)
         from compiler.errors import KinematicsError
         try:
             q = self.model.ik_path(T, self.model.ik_near(T[0], self.q_near[from_s])).q
@@ -94,33 +99,37 @@ class RollGeometry:
                 f"{tolerance_s * 1000:.0f} ms of the onset needs joint {j + 1} at {need[j]:.1f} rad/s "
                 f"(max {self.speed_max_rad_s[j]:g})")
 
-    def landing_place(self, from_s: String, to_s: String, b_from: float) -> float | None:
-        """The bow fraction on to_s where the double stop from b_from on from_s lands, or None off the bow."""
-        key = (from_s, to_s, float(b_from))
+    def landing_place(self, from_s: String, to_s: String, b_from: float,
+                      sounding_point_m: float | None = None) -> float | None:
+        """The bow fraction on to_s where the double stop from b_from on from_s (at that sounding point;
+        None: the plan's) lands, or None off the bow."""
+        key = (from_s, to_s, float(b_from), sounding_point_m)
         if key not in self._places:
             from compiler.roll import crossing_place
-            b = float(np.asarray(crossing_place(self.plan, from_s, to_s, np.array([b_from]),
-                                                force_n=self.force_n)).reshape(-1)[0])
+            b = float(np.asarray(crossing_place(self.plan, from_s, to_s, np.array([b_from]), force_n=self.force_n,
+                                                sounding_point_m=sounding_point_m)).reshape(-1)[0])
             self._places[key] = b if math.isfinite(b) and 0.0 <= b <= 1.0 else None
         return self._places[key]
 
-    def band(self, from_s: String, to_s: String, b_from: float) -> tuple[float, float]:
+    def band(self, from_s: String, to_s: String, b_from: float,
+             sounding_point_m: float | None = None) -> tuple[float, float]:
         """(phase_lo, phase_hi): the roll phases in which both strings are pressed."""
-        return self.bands([(from_s, to_s, b_from)])[0]
+        return self.bands([(from_s, to_s, b_from, sounding_point_m)])[0]
 
-    def bands(self, rolls: list[tuple[String, String, float]]) -> list[tuple[float, float]]:
-        """`band` of each (from, to, b_from), the ones not known yet in one batch per pair of strings."""
-        keys = [(a, b, float(u)) for a, b, u in rolls]
-        todo: dict[tuple[String, String], list[float]] = {}
-        for a, b, u in keys:
-            if (a, b, u) not in self._bands:
-                todo.setdefault((a, b), []).append(u)
+    def bands(self, rolls: list[tuple]) -> list[tuple[float, float]]:
+        """`band` of each (from, to, b_from, sounding point or None), the ones not known yet in one batch
+        per pair of strings and sounding point."""
+        keys = [(a, b, float(u), sp) for a, b, u, sp in rolls]
+        todo: dict[tuple, list[float]] = {}
+        for a, b, u, sp in keys:
+            if (a, b, u, sp) not in self._bands:
+                todo.setdefault((a, b, sp), []).append(u)
         if todo:
             from compiler.roll import double_stop_band
-            for (a, b), us in todo.items():
+            for (a, b, sp), us in todo.items():
                 us = sorted(set(us))
-                lo, hi = double_stop_band(self.plan, a, b, np.array(us), force_n=self.force_n)
-                self._bands.update({(a, b, u): (float(x), float(y)) for u, x, y in zip(us, lo, hi)})
+                lo, hi = double_stop_band(self.plan, a, b, np.array(us), force_n=self.force_n, sounding_point_m=sp)
+                self._bands.update({(a, b, u, sp): (float(x), float(y)) for u, x, y in zip(us, lo, hi)})
         return [self._bands[k] for k in keys]
 
 

@@ -62,10 +62,11 @@ class InsertTransitions:
     def _rolls(self, prev: PerfNote, item: PerfNote, after_rest: bool, rig: Rig, diags: list[Diagnostic]) -> bool:
         if self.geometry is None or not self.rolls.allows(prev.string, item.string, item.note.index, after_rest):
             return False
-        why = self.geometry.too_fast(prev.string, item.string, prev.u_end, rig.crossing.double_stop_tolerance_s)
+        sp = _contact(prev, end=True)[1]  # the double stop at the note's own sounding point
+        why = self.geometry.too_fast(prev.string, item.string, prev.u_end, rig.crossing.double_stop_tolerance_s, sp)
         if why is not None:
             diags.append(Diagnostic(Level.INFO, "legato-fallback",
                                     f"the roll to {item.note.name} is lifted instead: {why}", item.where))
             return False
-        landing = self.geometry.landing_place(prev.string, item.string, prev.u_end)
+        landing = self.geometry.landing_place(prev.string, item.string, prev.u_end, sp)
         return landing is not None and abs(landing - item.u_start) <= SAME_PLACE

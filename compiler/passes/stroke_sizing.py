@@ -91,6 +91,11 @@ def first_place(bow: Bow, need: float) -> float:
     return 0.0 if bow is Bow.DOWN else min(1.0, math.ceil(need * U_GRID - 1e-9) / U_GRID)
 
 
+def _sounding_point(pn: PerfNote) -> float | None:
+    """The note's own sounding point [m] (its Playing), or None: the plan's."""
+    return None if pn.playing is None else pn.playing.sounding_point_m
+
+
 @dataclass(frozen=True)
 class SizeStrokes:
     """Needs bowing; guarantees every note has strokes within the bow, shares summing to 1.
@@ -125,9 +130,9 @@ class SizeStrokes:
                 continue
             if (prev is not None and self.roll_geometry is not None and item.string is not prev.string
                     and self.rolls.allows(prev.string, item.string, item.note.index, after_rest)
-                    and self.roll_geometry.too_fast(prev.string, item.string, u,
-                                                    rig.crossing.double_stop_tolerance_s) is None):
-                landing = self.roll_geometry.landing_place(prev.string, item.string, u)
+                    and self.roll_geometry.too_fast(prev.string, item.string, u, rig.crossing.double_stop_tolerance_s,
+                                                    _sounding_point(prev)) is None):
+                landing = self.roll_geometry.landing_place(prev.string, item.string, u, _sounding_point(prev))
                 if landing is not None:  # off the bow: the crossing lifts, and lands at the same place
                     u = landing
             strokes, u, last_bow = self._size_note(item, u, last_bow, rig, bow_len[item.string], perf.profile, diags,

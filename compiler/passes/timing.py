@@ -164,8 +164,8 @@ class ScheduleTiming:
                     found.append((j, k))
         if not found:
             return
-        bands = self.roll_geometry.bands([(items[j].from_string, items[j].to_string, items[j].u_from)
-                                          for j, _ in found])
+        bands = self.roll_geometry.bands([(items[j].from_string, items[j].to_string, items[j].u_from,
+                                           items[j].from_contact[1]) for j, _ in found])
         for (j, k), band in zip(found, bands):
             roll = plan_roll(band, rig.crossing.double_stop_tolerance_s,
                              items[note_pos[k]].sounding.duration_s, items[note_pos[k + 1]].sounding.duration_s)

@@ -7,7 +7,6 @@ from pathlib import Path
 import pytest
 import yaml
 
-from compiler.frontend.midi_build import Track, build_midi
 from compiler.resources import default_target
 from compiler.rig import load_rig
 
@@ -30,16 +29,6 @@ def rig_file(tmp_path_factory):
         out = tmp_path_factory.mktemp("rig") / f"rig_{unmarked}.yaml"
         out.write_text(yaml.safe_dump(data, sort_keys=False))
         return str(out)
-    return make
-
-
-@pytest.fixture
-def midi(tmp_path):
-    """midi(notes, time_signatures=..., tempi=...) -> path of a one-track file; notes (onset, length, pitch[, vel])."""
-    def make(notes, name="score.mid", **kw):
-        path = tmp_path / name
-        build_midi([Track("line", tuple(notes))], **kw).save(str(path))
-        return path
     return make
 
 

@@ -2,7 +2,6 @@ from __future__ import annotations
 
 import pytest
 
-from compiler.frontend.midi_build import Track, build_midi
 from compiler.resources import default_target
 from compiler.rig import load_rig
 
@@ -10,16 +9,6 @@ from compiler.rig import load_rig
 @pytest.fixture(scope="session")
 def rig():
     return load_rig(default_target())
-
-
-@pytest.fixture
-def midi(tmp_path):
-    """midi(notes, name="x.mid", **build_midi options) -> path of a one-track file."""
-    def make(notes, name="score.mid", **kw):
-        path = tmp_path / name
-        build_midi([Track("line", tuple(notes))], **kw).save(str(path))
-        return path
-    return make
 
 
 @pytest.fixture
