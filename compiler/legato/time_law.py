@@ -27,7 +27,10 @@ import numpy as np
 # start is silent twice as long as a bow change's).
 RAMP_SHARE = 0.25
 REST_SHARE = 0.15
-CHANGE_RAMP_S = 0.05
+# A bow change's ramp: with 50 ms, Twinkle at mf (the dynamics pass's 0.15 m/s) needs 110-127 % of
+# the wrist's 30 rad/s^2 at its bow changes and rolls; with 100 ms every roll fits (27.5 rad/s^2),
+# the bow below 0.01 m/s about 6 ms either side of the change.
+CHANGE_RAMP_S = 0.1
 REST_RAMP_S = 0.06
 CONT_RAMP_S = 0.05
 

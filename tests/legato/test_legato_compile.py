@@ -88,7 +88,6 @@ def test_moves_and_lifts_choose_no_roll(midi, rig):
         assert [t.kind for t in perf.transitions] == [TransitionKind.CROSSING], opts
 
 
-@pytest.mark.xfail(strict=True, reason="with the dynamics pass (mf: 0.15 m/s, 2.1 N at 69 mm from the bridge) the roll of this D-D-A-A line needs 127 % of the wrist's 30 rad/s^2 and is lifted; on h/rollfix, before the dynamics merge (1.5 N at the taught sounding points), it took 92 % and verified")
 def test_a_roll_on_the_shipped_rig_survives_and_verifies(midi, rig):
     """At the shipped 10 ms tolerance the bow lightens to crossing.crossing_force_n (0.3 N) at the
     double stop, which narrows the band where both strings are pressed enough for the joints'
@@ -143,7 +142,6 @@ def test_the_force_tapers_to_the_crossing_force_inside_the_strings_window(midi, 
         assert np.all(np.abs(np.diff(f)) <= abs(note_force - rig.crossing.crossing_force_n) * 0.01)  # smooth
 
 
-@pytest.mark.xfail(strict=True, reason="with the dynamics pass (mf: 0.15 m/s, 2.1 N at 69 mm from the bridge) the roll of this D-D-A-A line needs 127 % of the wrist's 30 rad/s^2 and is lifted; on h/rollfix, before the dynamics merge (1.5 N at the taught sounding points), it took 92 % and verified")
 def test_a_double_stop_longer_than_the_tolerance_is_a_wrong_string(midi, rig, rig_with):
     """The same rolled script, judged with a tolerance of a third of the one it was planned for:
     its double stop lasts about 3 times that, and is a wrong string again."""
@@ -174,13 +172,13 @@ def test_a_roll_too_fast_for_the_joint_speeds_is_lifted_and_named(midi, rig_with
 
 def test_a_roll_whose_trajectory_passes_the_limits_is_lifted_and_named(midi, rig_with):
     """At a 0.4 N crossing force the roll passes the speed screen, but its trajectory does not: the
-    wider band needs a faster roll, whose deceleration after the onset peaks the wrist's
-    acceleration over its cap. Lowering refuses it, the driver plans again with that roll lifted,
+    wider band needs a faster roll, whose deceleration after the onset takes the wrist's
+    acceleration or jerk over its cap. Lowering refuses it, the driver plans again with that roll lifted,
     and names it."""
     res = compile_score(midi(CROSSING), CompileOptions(motion="legato", target=str(rig_with(crossing_force_n=0.4))))
     named = [d for d in res.diagnostics if d.code == "legato-fallback" and "roll to" in d.message]
     assert len(named) == 1 and named[0].where.note == 2
-    assert "lifted instead" in named[0].message and "acceleration" in named[0].message
+    assert "lifted instead" in named[0].message and ("acceleration" in named[0].message or "jerk" in named[0].message)
     assert [t.kind for t in res.performance.transitions] == [TransitionKind.CROSSING]
 
 

@@ -30,7 +30,8 @@ def test_a_bow_change_passes_zero_speed_at_a_non_zero_acceleration_and_is_silent
     v = law.speed_m_s(t)
     assert (v[1] - v[0]) / dt > 1.0  # m/s^2: it goes through zero, it does not stop there
     slow = t[v < 0.01]  # contact.min_bow_speed_m_s on the shipped rig
-    assert np.sum(slow < 0.25) * dt < 0.005 and np.sum(slow > 0.25) * dt < 0.005  # each side: a few ms
+    # each side a few ms: the two sides of a bow change together within issue 12's 20 ms of silence
+    assert np.sum(slow < 0.25) * dt < 0.010 and np.sum(slow > 0.25) * dt < 0.010
 
 
 def test_a_rest_end_starts_at_rest_with_no_acceleration():
