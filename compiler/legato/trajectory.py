@@ -223,12 +223,12 @@ def _poses(pieces: list[_Piece], rolls: list[Transition], pl, t_s: np.ndarray) -
 def _playing(pieces: list[_Piece], which: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Per sample, the force [N] and sounding point [m] of its note's `playing` (NaN where a note has
     none), or (None, None) where no note of the phrase has them."""
-    plays = [getattr(p.note, "playing", None) for p in pieces]
+    plays = [p.note.playing for p in pieces]
     if all(x is None for x in plays):
         return None, None
 
     def col(name: str) -> np.ndarray:
-        v = np.array([np.nan if x is None or getattr(x, name) is None else getattr(x, name) for x in plays])
+        v = np.array([np.nan if x is None else getattr(x, name) for x in plays])
         return v[which]
 
     return col("force_n"), col("sounding_point_m")

@@ -246,7 +246,7 @@ class Lower:
             item = group[0]
             if isinstance(item, PerfNote):
                 # double stops are drawn with moves (the trajectory's poses are single-string ones)
-                legato = self.motion == "legato" and not any(getattr(x, "double_stop", None) for x in group)
+                legato = self.motion == "legato" and not any(x.double_stop for x in group if isinstance(x, PerfNote))
                 if legato and self._phrase(b, group, at, pl, rig, diags, too_fast):
                     continue
                 for pn in group:
