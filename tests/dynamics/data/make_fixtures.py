@@ -78,6 +78,21 @@ def etude() -> stream.Score:
                  [spanner.Slur(*slur), dynamics.Crescendo(slur[0], slur[3])])
 
 
+def sf_fp() -> stream.Score:
+    """In a p bar on D: a plain note, an sf, a plain note, an fp; then the same at f on A (where f is
+    below the force cap); then p on D: sf and fp act on their note only (fp leaves p behind it)."""
+    bar1 = [_n("D3"), _n("D3"), _n("D3"), _n("D3")]
+    bar2 = [_n("A3"), _n("A3"), _n("A3"), _n("A3")]
+    score = _part("sf and fp", [bar1, bar2, [_n("D3", 2), _n("D3", 2)]], {1: "p"})
+    m1, m2 = score.parts[0].getElementsByClass("Measure")[:2]
+    m1.insert(1.0, dynamics.Dynamic("sf"))
+    m1.insert(3.0, dynamics.Dynamic("fp"))
+    m2.insert(0.0, dynamics.Dynamic("f"))
+    m2.insert(1.0, dynamics.Dynamic("sfz"))
+    m2.insert(3.0, dynamics.Dynamic("fp"))
+    return score
+
+
 def velocities(path: Path) -> None:
     """Four D3 quarter notes at 60 bpm: two at velocity 110, two at 30."""
     mid = mido.MidiFile(ticks_per_beat=480)
@@ -90,12 +105,18 @@ def velocities(path: Path) -> None:
     mid.save(str(path))
 
 
-def main() -> None:
+def main(names: list[str]) -> None:
+    """Writes the named fixtures (all when none is named)."""
     for name, make in (("levels", levels), ("crescendo", crescendo), ("slur_crescendo", slur_crescendo),
-                       ("staccato", staccato), ("accents", accents), ("etude_dynamics", etude)):
+                       ("staccato", staccato), ("accents", accents), ("etude_dynamics", etude), ("sf_fp", sf_fp)):
+        if names and name not in names:
+            continue
         make().write("musicxml", str(HERE / f"{name}.musicxml"))
-    velocities(HERE / "velocity_110_30.mid")
+    if not names or "velocity_110_30" in names:
+        velocities(HERE / "velocity_110_30.mid")
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    main(sys.argv[1:])
