@@ -28,12 +28,13 @@ class Dynamic(enum.Enum):
     F = "f"
     FF = "ff"
     FFF = "fff"
-    SF = "sf"  # sforzando (sfz, fz, rfz, rf too): a forte accent on one note
+    SF = "sf"  # sforzando (sfz, fz, rfz, rf too): an accent on one note, played ff
     FP = "fp"  # forte then at once piano
 
     @property
     def level(self) -> float:
-        """Loudness step on the ppp (1) .. fff (8) scale; sf and fp count as their attack, f."""
+        """Loudness step on the ppp (1) .. fff (8) scale; sf counts as ff (MuseScore plays it at ff's
+        velocity, so an sf stands out of an f passage too), fp as its attack, f."""
         return _LEVEL[self]
 
     @property
@@ -52,7 +53,7 @@ class Dynamic(enum.Enum):
 _LADDER = (Dynamic.PPP, Dynamic.PP, Dynamic.P, Dynamic.MP, Dynamic.MF, Dynamic.F, Dynamic.FF, Dynamic.FFF)
 _VELOCITY = {Dynamic.PPP: 16, Dynamic.PP: 33, Dynamic.P: 49, Dynamic.MP: 64, Dynamic.MF: 80, Dynamic.F: 96,
              Dynamic.FF: 112, Dynamic.FFF: 126, Dynamic.SF: 112, Dynamic.FP: 96}
-_LEVEL = {**{d: float(i + 1) for i, d in enumerate(_LADDER)}, Dynamic.SF: 6.0, Dynamic.FP: 6.0}
+_LEVEL = {**{d: float(i + 1) for i, d in enumerate(_LADDER)}, Dynamic.SF: 7.0, Dynamic.FP: 6.0}
 VELOCITY_LEVELS = tuple((d, _VELOCITY[d]) for d in _LADDER)
 
 

@@ -69,15 +69,17 @@ class AssignDynamics:
                                         f"{need_m * 1000:.0f} mm of bow at the written dynamic in "
                                         f"{sum(written) / n_bows:.2f} s: bowed {scale:.0%} as fast to fit in the bow",
                                         notes[g[0]].where))
+            # the bow change after an sf returns to the level at once (sf acts on its note only)
+            after_sf = g[0] > 0 and notes[g[0] - 1].note.dynamic is Dynamic.SF
             for i, v in zip(g, speeds):
-                playing[i] = self._playing(notes[i], table, strings, contact, v * scale)
+                playing[i] = self._playing(notes[i], table, strings, contact, v * scale, after_sf and i == g[0])
         items = tuple(it.with_playing(playing[it.note.index]) if isinstance(it, PerfNote) else it
                       for it in perf.items)
         return replace(perf, items=items)
 
     @staticmethod
-    def _playing(pn: PerfNote, table: DynamicsTable, strings: StringConstants, contact, max_speed_m_s: float
-                 ) -> Playing:
+    def _playing(pn: PerfNote, table: DynamicsTable, strings: StringConstants, contact, max_speed_m_s: float,
+                 after_sf: bool = False) -> Playing:
         n, k = pn.note, pn.string.order
         lv0, lv1 = note_levels(n)
         mid = bowed_at(table, strings, contact, k, (lv0 + lv1) / 2, max_speed_m_s)
@@ -99,5 +101,8 @@ class AssignDynamics:
         return Playing(level=(lv0 + lv1) / 2, bow_speed_m_s=mid.bow_speed_m_s, force_n=mid.force_n,
                        sounding_point_m=mid.sounding_point_m, bow_speed_start_m_s=at(lv0).bow_speed_m_s,
                        bow_speed_end_m_s=at(lv1).bow_speed_m_s, force_start_n=f0, force_end_n=f1,
-                       attack_force_n=attack, attack_s=table.accent_time_s if attack > f0 else 0.0,
+                       attack_force_n=attack,
+                       # sf, and the note after it, reach their force in the attack's move (at once, as a
+                       # cellist bites and releases), not over the note's whole first move from the last force
+                       attack_s=table.accent_time_s if attack > f0 or n.dynamic is Dynamic.SF or after_sf else 0.0,
                        sounding_fraction=sounding_fraction(n, table))

@@ -79,17 +79,19 @@ def etude() -> stream.Score:
 
 
 def sf_fp() -> stream.Score:
-    """In a p bar on D: a plain note, an sf, a plain note, an fp; then the same at f on A (where f is
-    below the force cap); then p on D: sf and fp act on their note only (fp leaves p behind it)."""
+    """In a p bar on D: a plain note, an sf, an fp, a plain note; an f bar on A (where f is below the
+    force cap) with an sf on its second beat; then an fp on D: sf and fp act on their note only (fp
+    leaves p behind it)."""
     bar1 = [_n("D3"), _n("D3"), _n("D3"), _n("D3")]
     bar2 = [_n("A3"), _n("A3"), _n("A3"), _n("A3")]
     score = _part("sf and fp", [bar1, bar2, [_n("D3", 2), _n("D3", 2)]], {1: "p"})
     m1, m2 = score.parts[0].getElementsByClass("Measure")[:2]
     m1.insert(1.0, dynamics.Dynamic("sf"))
-    m1.insert(3.0, dynamics.Dynamic("fp"))
+    m1.insert(2.0, dynamics.Dynamic("fp"))
     m2.insert(0.0, dynamics.Dynamic("f"))
     m2.insert(1.0, dynamics.Dynamic("sfz"))
-    m2.insert(3.0, dynamics.Dynamic("fp"))
+    m3 = score.parts[0].getElementsByClass("Measure")[2]
+    m3.insert(0.0, dynamics.Dynamic("fp"))
     return score
 
 

@@ -1,0 +1,172 @@
+"""Issue 13's remaining features, each on a fixture the project writes: sf and fp (read, then played and
+heard as planned), crossings inside a slur rolled under legato, and the open-string étude that uses every
+feature together (compiled with --chords double and verified)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from compiler.driver import CompileOptions, compile_score
+from compiler.frontend.musicxml import read_musicxml
+from compiler.ir.common import Bow
+from compiler.ir.performance import TransitionKind, bow_groups
+from compiler.ir.score import Articulation, Dynamic
+from compiler.resources import default_target
+from compiler.sim.verify import Verifier
+
+ROOT = Path(__file__).resolve().parents[2]
+SF_FP = ROOT / "tests" / "dynamics" / "data" / "sf_fp.musicxml"
+SLURRED_CROSSINGS = ROOT / "tests" / "musicxml" / "data" / "slurred_crossings.musicxml"
+ETUDE = ROOT / "scores" / "etude_open_strings.musicxml"
+
+
+@pytest.fixture(scope="module")
+def verifier(rig) -> Verifier:
+    return Verifier(rig, default_target())
+
+
+@pytest.fixture(scope="module")
+def compiled():
+    """(path, options) -> CompileResult, each compiled once."""
+    cache = {}
+
+    def get(path: Path, **opts):
+        key = (path, tuple(sorted(opts.items())))
+        if key not in cache:
+            cache[key] = compile_score(path, CompileOptions(**opts))
+        return cache[key]
+    return get
+
+
+def _loudness(pn) -> float:
+    return pn.playing.bow_speed_m_s * pn.playing.force_n
+
+
+# ---- sf and fp -------------------------------------------------------------------------------------------
+
+def test_sf_and_fp_are_read_on_their_note_only(shipped_rig):
+    score, _ = read_musicxml(str(SF_FP), limits=shipped_rig.score_limits)
+    P, F, SF, FP = Dynamic.P, Dynamic.F, Dynamic.SF, Dynamic.FP
+    assert [n.dynamic for n in score.notes] == [P, SF, FP, P, F, SF, F, F, FP, P]
+    assert [n.velocity for n in score.notes][:4] == [49, 112, 96, 49]  # MuseScore's velocities (sf is ff's)
+
+
+def test_sf_is_louder_than_the_music_around_it_and_fp_attacks_forte_then_plays_piano(compiled):
+    notes = compiled(SF_FP).performance.notes
+    p_d, sf_in_p, fp_d, f_a, sf_in_f, fp_a = notes[0], notes[1], notes[2], notes[4], notes[5], notes[8]
+    # sf is ff: in a p passage 6x its neighbours in speed x force, in an f passage still louder
+    assert sf_in_p.playing.level == sf_in_f.playing.level == Dynamic.FF.level
+    assert _loudness(sf_in_p) >= 2 * _loudness(p_d)
+    assert sf_in_f.playing.bow_speed_m_s > f_a.playing.bow_speed_m_s
+    assert sf_in_f.playing.force_n > f_a.playing.force_n  # on A, f (2.0 N) is below the 2.5 N cap
+    assert sf_in_f.playing.attack_force_n > sf_in_f.playing.force_n  # an accent, as far as the cap allows
+    # sf reaches its force in the attack's move, and so does the note after it (back at once)
+    assert sf_in_p.playing.attack_s > 0 and sf_in_f.playing.attack_s > 0 and notes[6].playing.attack_s > 0
+    assert notes[7].playing.attack_s == 0 and notes[6].playing.force_n == f_a.playing.force_n
+    # fp: its body plays p (as the p note on its string), its attack presses more, toward f's force
+    for fp, p_here in ((fp_d, p_d), (fp_a, notes[9])):
+        assert fp.playing.level == Dynamic.P.level
+        assert fp.playing.force_n == pytest.approx(p_here.playing.force_n)
+        assert fp.playing.bow_speed_m_s == pytest.approx(p_here.playing.bow_speed_m_s)
+        assert fp.playing.attack_force_n >= 1.4 * fp.playing.force_n
+        assert fp.playing.attack_s > 0
+    assert notes[3].playing.level == notes[9].playing.level == Dynamic.P.level  # fp leaves p
+
+
+def _follows_the_plan(pn, nr, arriving_n: float) -> None:
+    """verify's median speed and force over the note's sounding samples follow its Playing: the force
+    inside the note's line (start to end of a hairpin); with an attack, its highest is the attack's (or
+    the force the bow arrives with, arriving_n, which the attack's move leaves)."""
+    p = pn.playing
+    assert nr["bow_speed_m_s"]["median"] == pytest.approx(p.bow_speed_m_s, rel=0.05)
+    lo, hi = min(p.force_start_n, p.force_end_n), max(p.force_start_n, p.force_end_n)
+    if p.attack_s > 0:
+        hi = max(p.attack_force_n, hi)
+        assert 0.95 * hi <= nr["force_n"]["max"] <= 1.05 * max(hi, arriving_n)
+    assert 0.9 * lo <= nr["force_n"]["median"] <= 1.1 * hi
+
+
+def test_verify_hears_sf_and_fp_as_planned(compiled, verifier):
+    r = compiled(SF_FP)
+    res = verifier.verify(r.script, "sf_fp.script")
+    assert res.ok, res.failures
+    results = res.report["note_results"]
+    notes = r.performance.notes
+    for pn, nr in zip(notes, results):
+        assert nr["sounding_s"] >= 0.9 * pn.sounding.duration_s  # of what the plan bows (crossings shorten)
+        _follows_the_plan(pn, nr, notes[pn.note.index - 1].playing.force_end_n if pn.note.index else 0.0)
+    # the sf is heard at its force (not a crescendo over the note), the f after it at f's
+    assert results[1]["force_n"]["median"] == pytest.approx(2.5, rel=0.05)
+    assert results[6]["force_n"]["median"] == pytest.approx(r.performance.notes[4].playing.force_n, rel=0.05)
+
+
+# ---- crossings inside a slur ----------------------------------------------------------------------------
+
+def test_crossings_inside_a_slur_roll_in_one_bow_under_legato(compiled, verifier):
+    r = compiled(SLURRED_CROSSINGS, motion="legato")
+    perf = r.performance
+    slurs = [g for g in bow_groups(perf.notes) if len(g) > 1]
+    assert [len(g) for g in slurs] == [3, 3]
+    kinds = {t.before_note: t.kind for t in perf.transitions}
+    inside = [i for g in slurs for i in g[1:]]
+    assert [kinds.get(i) for i in inside] == [TransitionKind.ROLL] * 4  # D-A-D and A-D-A, no lift
+    for g in slurs:  # no bow change inside a slur: one direction, each note starts where the last ended
+        bows = {st.bow for i in g for st in perf.notes[i].strokes}
+        assert len(bows) == 1 and len(perf.notes[g[0]].strokes) == 1
+    assert {st.bow for i in slurs[0] for st in perf.notes[i].strokes} == {Bow.DOWN}
+    res = verifier.verify(r.script, "slurred_crossings.script")
+    assert res.ok, res.failures
+    assert res.report["wrong_string_contact_s"] == 0.0
+    for pn, nr in zip(perf.notes, res.report["note_results"]):
+        assert nr["strings"] == [pn.string.value]
+        assert nr["sounding_fraction"] >= 0.9
+
+
+def test_the_same_slurs_under_moves_are_lifted_but_keep_one_bow(compiled):
+    perf = compiled(SLURRED_CROSSINGS, motion="moves").performance
+    slurs = [g for g in bow_groups(perf.notes) if len(g) > 1]
+    kinds = {t.before_note: t.kind for t in perf.transitions}
+    assert {kinds.get(i) for g in slurs for i in g[1:]} == {TransitionKind.CROSSING}
+    for g in slurs:
+        assert len({st.bow for i in g for st in perf.notes[i].strokes}) == 1
+
+
+# ---- the étude ------------------------------------------------------------------------------------------
+
+def test_the_etude_uses_every_feature(shipped_rig):
+    score, diags = read_musicxml(str(ETUDE), limits=shipped_rig.score_limits, chords="double")
+    notes = score.notes
+    arts = {a for n in notes for a in n.articulations}
+    assert arts == set(Articulation)
+    assert {n.dynamic for n in notes} >= {Dynamic.P, Dynamic.MF, Dynamic.F, Dynamic.SF, Dynamic.FP}
+    assert {n.hairpin.kind.value for n in notes if n.hairpin is not None} == {"crescendo", "diminuendo"}
+    assert {n.bow for n in notes if n.bow is not None} == {Bow.DOWN, Bow.UP}
+    assert len({n.slur for n in notes if n.slur is not None}) == 3  # the slurred crossing twice, one on G
+    assert any(n.fermata for n in notes)
+    assert sum(n.double_stop_pitch is not None for n in notes) == 3
+    assert [n.bar for n in notes].count(4) == 3 and [n.bar for n in notes].count(5) == 3  # the two endings
+    assert [n.onset_s for n in notes if n.bar == 1][4] == pytest.approx(16.0)  # the repeat, at quarter = 60
+    tie = next(n for n in notes if n.bar == 2 and n.beat == 3)
+    assert tie.duration_s == pytest.approx(3.0)  # a half tied to a quarter: one note
+    assert notes[-1].duration_s == pytest.approx(2 * 2 * 60 / 50)  # at quarter = 50, the fermata doubled
+    assert [d.code for d in diags] == ["grace-dropped"]
+
+
+def test_the_etude_compiles_with_double_stops_and_verify_hears_every_note(compiled, verifier):
+    r = compiled(ETUDE, chords="double")
+    assert r.report["late_notes"] == 0
+    res = verifier.verify(r.script, "etude_open_strings.script")
+    assert res.ok, res.failures
+    assert res.report["wrong_string_contact_s"] == 0.0
+    results = res.report["note_results"]
+    for k, (pn, nr) in enumerate(zip(r.performance.notes, results)):
+        strings = [pn.string.value] + ([pn.double_stop.value] if pn.double_stop is not None else [])
+        assert sorted(nr["strings"]) == sorted(strings)
+        assert min(nr["string_sounding_fractions"].values()) > 0  # a double stop: both strings
+        if Articulation.STACCATO in pn.note.articulations:
+            assert nr["sounding_fraction"] <= 0.75
+        if pn.double_stop is None:  # a double stop's force is shared between its strings (tests/doublestop)
+            _follows_the_plan(pn, nr, results[k - 1]["force_n"]["max"] if k else 0.0)
+        else:
+            assert nr["bow_speed_m_s"]["median"] == pytest.approx(pn.playing.bow_speed_m_s, rel=0.05)
