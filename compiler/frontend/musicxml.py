@@ -144,12 +144,12 @@ def _parse(data: bytes, part: str | None, chords: str, limits: ScoreLimits, p: s
 
 
 def _one_part(root: ET.Element, xml_part: ET.Element) -> ET.Element:
-    """A score of the chosen part alone, with the file's titles."""
+    """A score of the chosen part alone, with the file's titles and the other parts' tempo marks."""
     one = ET.Element(root.tag, root.attrib)
     one.extend(el for el in root if el.tag in ("work", "movement-number", "movement-title", "identification"))
     plist = ET.SubElement(one, "part-list")
     plist.extend(sp for sp in root.iter("score-part") if sp.get("id") == xml_part.get("id"))
-    one.append(xml_part)
+    one.append(_with_tempo_marks(root, xml_part))
     return one
 
 
@@ -415,9 +415,10 @@ def _has_fermata(el) -> bool:
     return any(type(x).__name__ == "Fermata" for x in el.expressions)
 
 
-def _wedges_q(xml_part: ET.Element) -> list[tuple[HairpinKind, float, float]]:
-    """The part's wedges as (kind, start, stop) offsets [quarter notes, written order], from the XML:
-    music21's wedge spanner loses a stop written before a measure's first note."""
+def _walk(xml_part: ET.Element, with_divisions: bool = False):
+    """(measure index, element, its offset in the measure, the furthest offset reached after it) [quarter
+    notes] for each child of each measure, in written order (with_divisions: and the divisions in force):
+    MusicXML places by <duration>, <backup> and <forward> in the divisions of the latest <attributes>."""
     def duration(el) -> float:  # music21 read these already; a value it tolerated counts as 0 here
         try:
             x = float(el.findtext("duration") or 0)
@@ -425,10 +426,8 @@ def _wedges_q(xml_part: ET.Element) -> list[tuple[HairpinKind, float, float]]:
             return 0.0
         return x if math.isfinite(x) else 0.0
 
-    divisions, measure_q = 1.0, 0.0
-    open_: dict[str, tuple[HairpinKind, float]] = {}
-    out = []
-    for measure in xml_part.iter("measure"):
+    divisions = 1.0
+    for k, measure in enumerate(xml_part.iter("measure")):
         pos = longest = 0.0  # divisions from the measure's start
         for el in measure:
             if el.tag == "attributes" and el.find("divisions") is not None:
@@ -437,24 +436,89 @@ def _wedges_q(xml_part: ET.Element) -> list[tuple[HairpinKind, float, float]]:
                 except ValueError:
                     pass
                 divisions = divisions if math.isfinite(divisions) and divisions > 0 else 1.0
-            elif el.tag == "note" and el.find("chord") is None and el.find("grace") is None:
+            at = pos / divisions
+            if el.tag == "note" and el.find("chord") is None and el.find("grace") is None:
                 pos += duration(el)
             elif el.tag == "backup":
                 pos -= duration(el)
             elif el.tag == "forward":
                 pos += duration(el)
-            elif el.tag == "direction":
-                at = measure_q + pos / divisions
-                for w in el.iter("wedge"):
-                    kind, number = w.get("type"), w.get("number", "1")
-                    if kind in ("crescendo", "diminuendo"):
-                        open_[number] = (HairpinKind.CRESCENDO if kind == "crescendo" else HairpinKind.DIMINUENDO, at)
-                    elif kind == "stop" and number in open_:
-                        k, start = open_.pop(number)
-                        out.append((k, start, at))
             longest = max(longest, pos)
-        measure_q += longest / divisions
+            yield (k, el, at, longest / divisions, divisions) if with_divisions else (k, el, at, longest / divisions)
+
+
+def _wedges_q(xml_part: ET.Element) -> list[tuple[HairpinKind, float, float]]:
+    """The part's wedges as (kind, start, stop) offsets [quarter notes, written order], from the XML:
+    music21's wedge spanner loses a stop written before a measure's first note."""
+    open_: dict[str, tuple[HairpinKind, float]] = {}
+    out = []
+    measure_q, current, length_q = 0.0, 0, 0.0
+    for k, el, at_q, reached_q in _walk(xml_part):
+        if k != current:
+            measure_q, current = measure_q + length_q, k
+        length_q = reached_q
+        if el.tag == "direction":
+            at = measure_q + at_q
+            for w in el.iter("wedge"):
+                kind, number = w.get("type"), w.get("number", "1")
+                if kind in ("crescendo", "diminuendo"):
+                    open_[number] = (HairpinKind.CRESCENDO if kind == "crescendo" else HairpinKind.DIMINUENDO, at)
+                elif kind == "stop" and number in open_:
+                    k_, start = open_.pop(number)
+                    out.append((k_, start, at))
     return out
+
+
+def _tempo_marks(root: ET.Element, xml_part: ET.Element) -> dict[int, list[tuple[float, ET.Element]]]:
+    """{measure index: [(offset [quarter notes], a <direction> of the tempo alone)]} of the other parts:
+    a notation program writes the score's tempo marks in its top part only."""
+    out: dict[int, list[tuple[float, ET.Element]]] = {}
+    for other in root.findall("part"):
+        if other is xml_part:
+            continue
+        for k, el, at_q, _ in _walk(other):
+            if el.tag != "direction":
+                continue
+            sound = el.find("sound")
+            metronomes = [dt for dt in el.findall("direction-type") if dt.find("metronome") is not None]
+            if metronomes or (sound is not None and sound.get("tempo") is not None):
+                d = ET.Element("direction")
+                d.extend(metronomes)
+                if sound is not None and sound.get("tempo") is not None:
+                    ET.SubElement(d, "sound", tempo=sound.get("tempo"))
+                out.setdefault(k, []).append((at_q, d))
+    return out
+
+
+def _with_tempo_marks(root: ET.Element, xml_part: ET.Element) -> ET.Element:
+    """A copy of the chosen part with the other parts' tempo marks at their places: each after the
+    measure's leading <attributes> and <print>, reached by a <forward> and left by a <backup>."""
+    marks = _tempo_marks(root, xml_part)
+    if not marks:
+        return xml_part
+    import copy
+
+    part = copy.deepcopy(xml_part)
+    measures = list(part.iter("measure"))
+    divisions = {}  # measure index -> divisions after its leading attributes
+    for k, el, _, _, div in _walk(part, with_divisions=True):
+        if k not in divisions and el.tag not in ("attributes", "print"):
+            divisions[k] = div
+    for k, found in sorted(marks.items()):
+        if k >= len(measures):
+            continue
+        measure = measures[k]
+        lead = next((i for i, el in enumerate(measure) if el.tag not in ("attributes", "print")), len(measure))
+        added = []
+        for at_q, d in found:
+            ticks = round(at_q * divisions.get(k, 1.0))
+            step = [ET.Element("forward"), d, ET.Element("backup")] if ticks > 0 else [d]
+            if ticks > 0:
+                for el in (step[0], step[2]):
+                    ET.SubElement(el, "duration").text = str(ticks)
+            added += step
+        measure[lead:lead] = added
+    return part
 
 
 def _unfold(part, p: str):

@@ -19,6 +19,7 @@ ROOT = Path(__file__).resolve().parents[2]
 SF_FP = ROOT / "tests" / "dynamics" / "data" / "sf_fp.musicxml"
 SLURRED_CROSSINGS = ROOT / "tests" / "musicxml" / "data" / "slurred_crossings.musicxml"
 ETUDE = ROOT / "scores" / "etude_open_strings.musicxml"
+OPENSCORE = ROOT / "scores" / "openscore"
 
 
 @pytest.fixture(scope="module")
@@ -74,12 +75,13 @@ def test_sf_is_louder_than_the_music_around_it_and_fp_attacks_forte_then_plays_p
     assert notes[3].playing.level == notes[9].playing.level == Dynamic.P.level  # fp leaves p
 
 
-def _follows_the_plan(pn, nr, arriving_n: float) -> None:
-    """verify's median speed and force over the note's sounding samples follow its Playing: the force
-    inside the note's line (start to end of a hairpin); with an attack, its highest is the attack's (or
-    the force the bow arrives with, arriving_n, which the attack's move leaves)."""
+def _follows_the_plan(pn, nr, row, arriving_n: float) -> None:
+    """verify's median speed and force over the note's sounding samples follow the plan: the speed the
+    note table gives (stroke over bowed time), the force inside the note's line (start to end of a
+    hairpin); with an attack, its highest is the attack's (or the force the bow arrives with,
+    arriving_n, which the attack's move leaves)."""
     p = pn.playing
-    assert nr["bow_speed_m_s"]["median"] == pytest.approx(p.bow_speed_m_s, rel=0.05)
+    assert nr["bow_speed_m_s"]["median"] == pytest.approx(row["bow_speed_m_s"], rel=0.05)
     lo, hi = min(p.force_start_n, p.force_end_n), max(p.force_start_n, p.force_end_n)
     if p.attack_s > 0:
         hi = max(p.attack_force_n, hi)
@@ -93,9 +95,9 @@ def test_verify_hears_sf_and_fp_as_planned(compiled, verifier):
     assert res.ok, res.failures
     results = res.report["note_results"]
     notes = r.performance.notes
-    for pn, nr in zip(notes, results):
+    for pn, nr, row in zip(notes, results, r.report["note_table"]):
         assert nr["sounding_s"] >= 0.9 * pn.sounding.duration_s  # of what the plan bows (crossings shorten)
-        _follows_the_plan(pn, nr, notes[pn.note.index - 1].playing.force_end_n if pn.note.index else 0.0)
+        _follows_the_plan(pn, nr, row, notes[pn.note.index - 1].playing.force_end_n if pn.note.index else 0.0)
     # the sf is heard at its force (not a crescendo over the note), the f after it at f's
     assert results[1]["force_n"]["median"] == pytest.approx(2.5, rel=0.05)
     assert results[6]["force_n"]["median"] == pytest.approx(r.performance.notes[4].playing.force_n, rel=0.05)
@@ -160,6 +162,7 @@ def test_the_etude_compiles_with_double_stops_and_verify_hears_every_note(compil
     assert res.ok, res.failures
     assert res.report["wrong_string_contact_s"] == 0.0
     results = res.report["note_results"]
+    table = {row["index"]: row for row in r.report["note_table"]}  # a double stop: two entries, one speed
     for k, (pn, nr) in enumerate(zip(r.performance.notes, results)):
         strings = [pn.string.value] + ([pn.double_stop.value] if pn.double_stop is not None else [])
         assert sorted(nr["strings"]) == sorted(strings)
@@ -167,6 +170,38 @@ def test_the_etude_compiles_with_double_stops_and_verify_hears_every_note(compil
         if Articulation.STACCATO in pn.note.articulations:
             assert nr["sounding_fraction"] <= 0.75
         if pn.double_stop is None:  # a double stop's force is shared between its strings (tests/doublestop)
-            _follows_the_plan(pn, nr, results[k - 1]["force_n"]["max"] if k else 0.0)
+            _follows_the_plan(pn, nr, table[pn.note.index], results[k - 1]["force_n"]["max"] if k else 0.0)
         else:
-            assert nr["bow_speed_m_s"]["median"] == pytest.approx(pn.playing.bow_speed_m_s, rel=0.05)
+            assert nr["bow_speed_m_s"]["median"] == pytest.approx(table[pn.note.index]["bow_speed_m_s"], rel=0.05)
+
+
+# ---- tempo marks written in another part ---------------------------------------------------------------
+
+def test_a_part_read_alone_keeps_the_tempo_marks_of_the_top_part(xml, shipped_rig):
+    import xmlfix
+
+    mm60 = xmlfix.direction("<metronome><beat-unit>quarter</beat-unit><per-minute>60</per-minute></metronome>",
+                            '<sound tempo="60"/>')
+    top = [[mm60, *xmlfix.items("A3 h, A3 h")],
+           [*xmlfix.items("A3 h"), xmlfix.direction("<words>piu mosso</words>", '<sound tempo="120"/>'),
+            *xmlfix.items("A3 h")]]
+    cello = [xmlfix.items("D3 q, D3 q, D3 q, D3 q"), xmlfix.items("D3 q, D3 q, D3 q, D3 q")]
+    path = xml(top, cello, names=("Violin", "Violoncello"))
+    score, _ = read_musicxml(str(path), part="Violoncello", limits=shipped_rig.score_limits)
+    assert [n.onset_s for n in score.notes] == pytest.approx([0, 1, 2, 3, 4, 5, 6, 6.5])
+    assert [(t.onset_beats, t.quarter_bpm) for t in score.tempo_map] == [(0.0, 60.0), (6.0, 120.0)]
+
+
+def test_the_openscore_cello_part_is_chosen_by_name_or_number_and_compiles(compiled, verifier, shipped_rig):
+    path = OPENSCORE / "haydn_op1_no3_adagio.musicxml"
+    by_number, _ = read_musicxml(str(path), part="4", limits=shipped_rig.score_limits)
+    by_name, _ = read_musicxml(str(path), part="Violoncello", limits=shipped_rig.score_limits)
+    assert by_number.notes == by_name.notes and by_name.track_name == "Violoncello"
+    r = compiled(path, part="Violoncello")
+    notes = r.performance.notes
+    assert len(notes) == 48 and r.report["fingered_notes"] == 14  # 34 on open strings
+    assert r.performance.notes[0].note.onset_s == 0.0
+    assert sum(n.note.duration_s for n in notes) == pytest.approx(24 * 60 / 71)  # Adagio, quarter = 71
+    res = verifier.verify(r.script, "haydn.script")
+    assert res.ok, res.failures
+    assert res.report["wrong_string_contact_s"] == 0.0
