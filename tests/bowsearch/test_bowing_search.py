@@ -203,13 +203,14 @@ def test_the_search_is_deterministic(midi, rig):
 
 SHIPPED = sorted(p for p in (ROOT / "scores").iterdir() if p.suffix in (".mid", ".musicxml"))
 TEMPO = {"etude_fast": 0.22}  # compiled at the tempo the compiler proposes for it (tests/golden/regenerate.py)
+CHORDS = {"etude_open_strings": "double"}  # its double stops (tests/golden/regenerate.py)
 
 
 def planned(path, rig):
     """The plan a compile makes (every pass up to timing), with the rig's bowing.unmarked."""
     from compiler.driver import _plan
     from compiler.planning import Planner
-    opts = CompileOptions(tempo_scale=TEMPO.get(path.stem, 1.0))
+    opts = CompileOptions(tempo_scale=TEMPO.get(path.stem, 1.0), chords=CHORDS.get(path.stem, "error"))
     return _plan(path, opts, rig, None, Planner(rig, opts.profile), [], lambda *a: None)[1]
 
 

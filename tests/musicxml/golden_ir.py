@@ -1,4 +1,4 @@
-"""Golden IR of the shipped MusicXML example after the frontend and after bowing.
+"""Golden IR of the shipped MusicXML scores after the frontend and after bowing (the étude with --chords double).
 
     .venv/bin/python tests/musicxml/golden_ir.py      # rewrite tests/musicxml/golden/*.txt (review the diff)
 """
@@ -17,16 +17,22 @@ from compiler.passes.strings import AssignStrings  # noqa: E402
 from compiler.resources import default_target  # noqa: E402
 from compiler.rig import load_rig  # noqa: E402
 
-EXAMPLE = "scores/twinkle_bowed.musicxml"  # relative, as the dump prints it
+# relative paths, as the dump prints them -> the chords option each is read with
+SCORES = {"scores/twinkle_bowed.musicxml": "error", "scores/etude_open_strings.musicxml": "double"}
 GOLDEN = Path(__file__).resolve().parent / "golden"
 
 
 def dumps() -> dict[str, str]:
-    """{file name: text} of the example's IR after the frontend and after bowing."""
+    """{file name: text} of each score's IR after the frontend and after bowing."""
     rig = load_rig(default_target())
-    score, diags = read_musicxml(EXAMPLE, limits=rig.score_limits)
-    perf = AssignBowing().run(AssignStrings().run(score, rig, "default", diags), rig, diags)
-    return {"twinkle_bowed.frontend.txt": dump_score(score), "twinkle_bowed.bowing.txt": dump_performance(perf)}
+    out = {}
+    for path, chords in SCORES.items():
+        score, diags = read_musicxml(path, chords=chords, limits=rig.score_limits)
+        perf = AssignBowing().run(AssignStrings().run(score, rig, "default", diags), rig, diags)
+        stem = Path(path).stem
+        out[f"{stem}.frontend.txt"] = dump_score(score)
+        out[f"{stem}.bowing.txt"] = dump_performance(perf)
+    return out
 
 
 if __name__ == "__main__":
