@@ -14,8 +14,6 @@ from compiler.schelleng import StringConstants
 
 MF_LEVEL = Dynamic.MF.level  # a note with no written dynamic
 FP_BODY_LEVEL = Dynamic.P.level  # fp: forte, then at once piano
-# A bow change to a force this much (relative) from the one the bow arrives with is made at once.
-FORCE_STEP = 0.1
 
 
 def note_levels(n: ScoreNote) -> tuple[float, float]:
@@ -57,8 +55,6 @@ class AssignDynamics:
         notes = perf.notes
         # the notes bowed in one stroke: a slur's first note and the SLURRED ones after it
         groups = bow_groups(notes)
-        after_rest = {b.note.index for a, b in zip(perf.items, perf.items[1:])
-                      if isinstance(b, PerfNote) and not isinstance(a, PerfNote)}
         playing: dict[int, Playing] = {}
         for g in groups:
             # the bow's bound: the group's bow at the levels' speeds fits in usable_bow of the bow
@@ -73,19 +69,15 @@ class AssignDynamics:
                                         f"{need_m * 1000:.0f} mm of bow at the written dynamic in "
                                         f"{sum(written) / n_bows:.2f} s: bowed {scale:.0%} as fast to fit in the bow",
                                         notes[g[0]].where))
-            prev = notes[g[0] - 1] if g[0] > 0 and g[0] not in after_rest else None  # the bow's press here
-            arriving = (playing[prev.note.index].force_end_n if prev is not None and prev.string is notes[g[0]].string
-                        and prev.double_stop is notes[g[0]].double_stop else None)
             for i, v in zip(g, speeds):
-                playing[i] = self._playing(notes[i], table, strings, contact, v * scale,
-                                           arriving if i == g[0] else None)
+                playing[i] = self._playing(notes[i], table, strings, contact, v * scale)
         items = tuple(it.with_playing(playing[it.note.index]) if isinstance(it, PerfNote) else it
                       for it in perf.items)
         return replace(perf, items=items)
 
     @staticmethod
-    def _playing(pn: PerfNote, table: DynamicsTable, strings: StringConstants, contact, max_speed_m_s: float,
-                 arriving_n: float | None = None) -> Playing:
+    def _playing(pn: PerfNote, table: DynamicsTable, strings: StringConstants, contact, max_speed_m_s: float
+                 ) -> Playing:
         n, k = pn.note, pn.string.order
         lv0, lv1 = note_levels(n)
         mid = bowed_at(table, strings, contact, k, (lv0 + lv1) / 2, max_speed_m_s)
@@ -104,12 +96,8 @@ class AssignDynamics:
                                        ACCENT_POSITION_MAX)
         else:
             attack = f0
-        # sf, and a bow change to another force on the same string (arriving_n: the force the bow has
-        # there; a crossing lands at the note's own), reach the note's force in the attack's move, at once
-        # as a cellist bites or changes the weight, not over the note's whole first move
-        sudden = n.dynamic is Dynamic.SF or (arriving_n is not None and abs(arriving_n - f0) > FORCE_STEP * f0)
         return Playing(level=(lv0 + lv1) / 2, bow_speed_m_s=mid.bow_speed_m_s, force_n=mid.force_n,
                        sounding_point_m=mid.sounding_point_m, bow_speed_start_m_s=at(lv0).bow_speed_m_s,
                        bow_speed_end_m_s=at(lv1).bow_speed_m_s, force_start_n=f0, force_end_n=f1,
-                       attack_force_n=attack, attack_s=table.accent_time_s if attack > f0 or sudden else 0.0,
+                       attack_force_n=attack, attack_s=table.accent_time_s if attack > f0 else 0.0,
                        sounding_fraction=sounding_fraction(n, table))
