@@ -415,10 +415,10 @@ def _has_fermata(el) -> bool:
     return any(type(x).__name__ == "Fermata" for x in el.expressions)
 
 
-def _walk(xml_part: ET.Element, with_divisions: bool = False):
-    """(measure index, element, its offset in the measure, the furthest offset reached after it) [quarter
-    notes] for each child of each measure, in written order (with_divisions: and the divisions in force):
-    MusicXML places by <duration>, <backup> and <forward> in the divisions of the latest <attributes>."""
+def _walk(xml_part: ET.Element):
+    """(measure index, element, its offset in the measure, the furthest offset reached after it [quarter
+    notes], the divisions in force) for each child of each measure, in written order: MusicXML places by
+    <duration>, <backup> and <forward> in the divisions of the latest <attributes>."""
     def duration(el) -> float:  # music21 read these already; a value it tolerated counts as 0 here
         try:
             x = float(el.findtext("duration") or 0)
@@ -444,7 +444,7 @@ def _walk(xml_part: ET.Element, with_divisions: bool = False):
             elif el.tag == "forward":
                 pos += duration(el)
             longest = max(longest, pos)
-            yield (k, el, at, longest / divisions, divisions) if with_divisions else (k, el, at, longest / divisions)
+            yield k, el, at, longest / divisions, divisions
 
 
 def _wedges_q(xml_part: ET.Element) -> list[tuple[HairpinKind, float, float]]:
@@ -453,7 +453,7 @@ def _wedges_q(xml_part: ET.Element) -> list[tuple[HairpinKind, float, float]]:
     open_: dict[str, tuple[HairpinKind, float]] = {}
     out = []
     measure_q, current, length_q = 0.0, 0, 0.0
-    for k, el, at_q, reached_q in _walk(xml_part):
+    for k, el, at_q, reached_q, _ in _walk(xml_part):
         if k != current:
             measure_q, current = measure_q + length_q, k
         length_q = reached_q
@@ -476,7 +476,7 @@ def _tempo_marks(root: ET.Element, xml_part: ET.Element) -> dict[int, list[tuple
     for other in root.findall("part"):
         if other is xml_part:
             continue
-        for k, el, at_q, _ in _walk(other):
+        for k, el, at_q, _, _ in _walk(other):
             if el.tag != "direction":
                 continue
             sound = el.find("sound")
@@ -501,7 +501,7 @@ def _with_tempo_marks(root: ET.Element, xml_part: ET.Element) -> ET.Element:
     part = copy.deepcopy(xml_part)
     measures = list(part.iter("measure"))
     divisions = {}  # measure index -> divisions after its leading attributes
-    for k, el, _, _, div in _walk(part, with_divisions=True):
+    for k, el, _, _, div in _walk(part):
         if k not in divisions and el.tag not in ("attributes", "print"):
             divisions[k] = div
     for k, found in sorted(marks.items()):
