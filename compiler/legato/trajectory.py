@@ -18,6 +18,7 @@ rig's limits, sampled at every tick, so that lowering can fall back to moves whe
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -97,10 +98,12 @@ def phrase_pieces(items: list) -> list[_Piece]:
     return out
 
 
-def build(items: list, pl, rig, start_tick: int, q_start: np.ndarray, label: str) -> Built:
+def build(items: list, pl, rig, start_tick: int, q_start: np.ndarray, label: str, idle_ticks: int = 0) -> Built:
     """The phrase's Trajectory from q_start (where the arm is, on the first note's first place),
-    starting at the tick of its first onset. items: its notes and rolls, in order. Raises
-    KinematicsError where the IK loses the path (out of reach, or a branch flip)."""
+    starting at the tick of its first onset, or up to idle_ticks before it (the arm waits there,
+    seated) so that the bow, starting from rest, sounds at the onset (`start_lead_s`). items: its
+    notes and rolls, in order. Raises KinematicsError where the IK loses the path (out of reach,
+    or a branch flip)."""
     period = rig.limits.control_period_s
     pieces = phrase_pieces(items)
     rolls = [it for it in items if isinstance(it, Transition) and it.kind is TransitionKind.ROLL]
@@ -110,8 +113,11 @@ def build(items: list, pl, rig, start_tick: int, q_start: np.ndarray, label: str
 
     from compiler.sim.urscript.speed_control import SpeedControlModel
 
-    ahead_s = SpeedControlModel.of_rig(rig).dead_time_ticks * period + SOUNDING_LEAD_S  # the rig's fitted one
-    t0, t1 = tick(pieces[0].t0_s), tick(pieces[-1].t1_s)
+    dead_s = SpeedControlModel.of_rig(rig).dead_time_ticks * period  # the rig's fitted one
+    ahead_s = dead_s + SOUNDING_LEAD_S
+    lead_ticks = min(int(idle_ticks), math.ceil(start_lead_s(pieces[0].law, rig.contact.min_bow_speed_m_s,
+                                                               dead_s + period) / period - 1e-9))
+    t0, t1 = tick(pieces[0].t0_s) - lead_ticks, tick(pieces[-1].t1_s)
     ticks = set(range(t0, t1, KNOT_TICKS)) | {t1}
     for r in rolls:
         zero = r.span.start_s + SOUNDING_LEAD_S
@@ -121,7 +127,7 @@ def build(items: list, pl, rig, start_tick: int, q_start: np.ndarray, label: str
         ticks = set(range(t0, t1 + 1))
     knots = np.array(sorted(ticks))
     t_s = (knots - start_tick) * period
-    T = _poses(pieces, rolls, pl, motion_clock(t_s, pieces[0].t0_s, pieces[-1].t1_s, ahead_s))
+    T = _poses(pieces, rolls, pl, motion_clock(t_s, pieces[0].t0_s, pieces[-1].t1_s, ahead_s, lead_ticks * period))
     res = pl.model.ik_path(T, q_start)
     if res.branch_flips:
         i = res.branch_flips[0]
@@ -151,14 +157,30 @@ def build(items: list, pl, rig, start_tick: int, q_start: np.ndarray, label: str
                  marks[len(inside):])
 
 
-def motion_clock(t_s: np.ndarray, start_s: float, end_s: float, ahead_s: float) -> np.ndarray:
+def motion_clock(t_s: np.ndarray, start_s: float, end_s: float, ahead_s: float, lead_s: float = 0.0) -> np.ndarray:
     """The time law's clock at the marks' times t_s: ahead_s ahead inside the phrase, on time at its
-    ends (where it starts and stops at rest), the lead taken up and given back smoothly over
-    WARP_SHARE of the phrase (at most WARP_MAX_S) at each end."""
+    end (where it stops at rest), the lead given back smoothly over WARP_SHARE of the phrase (at most
+    WARP_MAX_S); at its start lead_s ahead (0: on time; the trajectory then starts lead_s before
+    start_s, at rest), changed to ahead_s as smoothly over as long."""
     span = min(WARP_SHARE * (end_s - start_s), WARP_MAX_S)
-    x = np.clip(np.minimum(t_s - start_s, end_s - t_s) / span, 0.0, 1.0)
-    w = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))  # smootherstep: C2, flat at both ends
-    return t_s + ahead_s * w
+
+    def smooth(x: np.ndarray) -> np.ndarray:
+        x = np.clip(x / span, 0.0, 1.0)
+        return x * x * x * (10.0 + x * (-15.0 + 6.0 * x))  # smootherstep: C2, flat at both ends
+
+    first = t_s - start_s < end_s - t_s
+    return t_s + np.where(first, lead_s + (ahead_s - lead_s) * smooth(t_s - start_s), ahead_s * smooth(end_s - t_s))
+
+
+def start_lead_s(law: StrokeLaw, min_speed_m_s: float, late_s: float) -> float:
+    """How long before its onset a stroke from rest must start for the bow to slide at least
+    min_speed_m_s at the onset when the arm follows late_s behind the commanded motion (the
+    controller's dead time and the sample's backward difference): late_s plus the time its ramp
+    takes to reach that speed; 0 for a stroke that does not start from rest."""
+    if law.start is not End.REST or law.cruise_m_s <= min_speed_m_s:
+        return 0.0
+    # the raised-cosine ramp v = V (1 - cos(pi t / r)) / 2 (time_law) reaches v at r / pi acos(1 - 2 v / V)
+    return late_s + law.r0_s / math.pi * math.acos(1.0 - 2.0 * min_speed_m_s / law.cruise_m_s)
 
 
 def _note_at(pieces: list[_Piece], t_s: float) -> int:

@@ -28,6 +28,9 @@ from compiler.timing.bounds import trapezoid_time
 # whose joint move to or from the safe pose keeps clear of the cello is taken; the checks refuse
 # the program if none does).
 _APPROACH_LIFTS_M = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25)
+# With --motion legato the bow sits this long [s] on the first note before the score starts: the first
+# phrase's lead (legato.trajectory.start_lead_s, 14 ms at mf) is taken from it.
+START_LEAD_MAX_S = 0.04
 
 class RollsTooFast(CelloccError):
     """Phrases with rolls whose trajectories pass the joint limits: the notes the rolls lead to."""
@@ -235,6 +238,8 @@ class Lower:
                JOINT_RAMP_FRACTION)
         sg = pl.tool_move(q_above, seat, "seat on the first note", rig.rests.lift_time_s)
         b.move(MoveKind.MOVEL, sg.q_target_rad, seat, b.tick + round(sg.duration_s / period), "seat", sg.ramp_fraction)
+        if self.motion == "legato":  # seated a moment before the score starts: a phrase's lead (_phrase)
+            b.wait(b.tick + round(START_LEAD_MAX_S / period), "seated before the first note")
         start_tick = b.tick
 
         def at(t_s: float) -> int:
@@ -291,9 +296,12 @@ class Lower:
         first, last = notes[0].note, notes[-1].note
         label = f"phrase of notes {first.index}-{last.index}"
         b.wait(at(notes[0].sounding.start_s), f"before note {first.index}")
+        # the arm waits seated before the phrase: the trajectory may start that early (from rest, so that
+        # the bow slides fast enough to sound at the onset)
+        idle = b.instrs[-1].duration_ticks if isinstance(b.instrs[-1], Wait) and b.instrs[-1].end_tick == b.tick else 0
         rolls = [it.before_note for it in group if isinstance(it, Transition)]
         try:
-            built = build(group, pl, rig, at(0.0), b.q, label)
+            built = build(group, pl, rig, at(0.0), b.q, label, idle)
             why = None
             worst = max(("speed", built.speed_fraction), ("acceleration", built.accel_fraction),
                         ("jerk", built.jerk_fraction), key=lambda kv: kv[1])
@@ -312,8 +320,13 @@ class Lower:
             diags.append(Diagnostic(Level.INFO, "legato-fallback",
                                     f"notes {first.index}-{last.index} played with moves: {why}", first.where))
             return False
-        b.instrs.append(Comment(f"{label}: {first.name} .. {last.name}, one continuous motion"))
         traj = built.trajectory
+        lead = b.tick - traj.start_tick
+        if lead:  # taken from the wait before
+            w = b.instrs.pop()
+            if w.duration_ticks > lead:
+                b.instrs.append(Wait(w.start_tick, w.duration_ticks - lead, w.label))
+        b.instrs.append(Comment(f"{label}: {first.name} .. {last.name}, one continuous motion"))
         b.instrs.append(traj)
         b.tick, b.q, b._pose = traj.end_tick, traj.q_rad[-1].copy(), None
         b.instrs.extend(built.after)

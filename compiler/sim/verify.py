@@ -337,12 +337,17 @@ class _Sound:
 
     __slots__ = ("strings", "string", "samples", "pressed", "sounding", "string_sounding", "first_k", "last_k",
                  "point_sum_m", "force_n", "speed_m_s", "why", "air_gap_sum_m", "air_string", "high_n", "low_n",
-                 "others")
+                 "others", "rolled_from", "ring_end_k")
 
-    def __init__(self, strings: tuple[int, ...]) -> None:
-        """strings: the note's (0 A .. 3 C), two for a double stop; the first takes the bow's figures."""
+    def __init__(self, strings: tuple[int, ...], rolled_from: int | None = None, ring_end_k: int = -1) -> None:
+        """strings: the note's (0 A .. 3 C), two for a double stop; the first takes the bow's figures.
+        rolled_from: the string a rolled note leaves, which may still ring (pressed) before sample
+        ring_end_k (the onset plus crossing.double_stop_tolerance_s): the note starts (first_k) where
+        its own string sounds there, as a cellist hears the new note while the old one dies away."""
         self.strings = strings
         self.string = strings[0]
+        self.rolled_from = rolled_from
+        self.ring_end_k = ring_end_k
         self.samples = self.pressed = self.sounding = 0
         self.string_sounding = np.zeros(len(strings), dtype=np.int64)
         self.air_string = np.zeros(4, dtype=np.int64)  # silent samples with each of its strings in the air
@@ -374,6 +379,10 @@ class _Sound:
         self.force_n.append(f[own])
         self.speed_m_s.append(v[own])
         hits = np.flatnonzero(on)
+        if self.first_k < 0 and self.rolled_from is not None and k0 < self.ring_end_k:
+            rings = self._rings(snd, a, min(b, a + self.ring_end_k - k0), min_speed_m_s)
+            if len(rings):
+                self.first_k = k0 + int(rings[0])
         if len(hits):
             if self.first_k < 0:
                 self.first_k = k0 + int(hits[0])
@@ -399,6 +408,16 @@ class _Sound:
         if low.any():
             self.low_n = min(self.low_n, float(f_all[low].min()))
         self.others += snd.pressed[a:b][silent & own & other].sum(axis=0)
+
+    def _rings(self, snd: _Heard, a: int, b: int, min_speed_m_s: float) -> NDArray[np.int64]:
+        """Samples a..b (chunk indices, relative to a) where the note's strings sound as they would
+        alone (pressed in their windows, the hair sliding at least min_speed_m_s) and nothing else
+        is pressed but the string the roll left."""
+        js = list(self.strings)
+        others = np.ones(4, dtype=bool)
+        others[js + [self.rolled_from]] = False
+        own = (snd.in_window[a:b, js] & (np.abs(snd.bow_speed_m_s[a:b, js]) >= min_speed_m_s)).all(axis=1)
+        return np.flatnonzero(own & ~snd.pressed[a:b][:, others].any(axis=1))
 
     def reason(self, duration_s: float, dt_s: float, window_n: NDArray[np.float64], min_speed_m_s: float) -> str:
         """The dominant reason of the silent samples, with its figure: "hair 2.1 mm above D for 40 % of the note"."""
@@ -714,7 +733,8 @@ class Verifier:
         if seg.code in NOTE_START_CODES:
             row = _row(header, seg.note)
             strings = row.strings if row is not None and row.string == seg.string else (seg.string,)
-            seg.sound = _Sound(tuple(STRING_NAMES.index(x) for x in strings))
+            window = int(round(self.rig.crossing.double_stop_tolerance_s / dt))  # as _strings allows it
+            seg.sound = _Sound(tuple(STRING_NAMES.index(x) for x in strings), seg.rolled_from, seg.k0 + window)
             if row is None:
                 st.fails.add("table", self._where(header, seg.note, seg.k0 * dt),
                              f"note index {seg.note} announced but not in the note table")
