@@ -74,6 +74,9 @@ class UrscriptEngineFactory:
         self._model = UR5eModel.from_rig(rig.tool.tcp_pose, rig.tool.payload_kg, rig.tool.payload_cog_m)
         self._contact = ContactWrench.from_rig(rig)  # None: no cello to press
         self._speed_model = SpeedControlModel.of_rig(rig)
+        from compiler.sim.urscript.spline_native import warm
+
+        warm()  # the spline programs' native kernel, loaded before any program runs (its clock must not stall)
 
     def load(self, text: str, q_init: Sequence[float]) -> Engine:
         program = parse_program(text, "<port 30002>")

@@ -37,6 +37,7 @@ MAX_NUMBER_CHARS = 100
 
 class Tok(enum.Enum):
     NUMBER = "number"
+    NUMBERS = "numbers"  # a run of number literals and commas: a whole line inside a list literal
     STRING = "string"
     NAME = "name"
     KEYWORD = "keyword"
@@ -71,6 +72,21 @@ _TOKEN = re.compile(r"""[ \t]*(?:
   | $
 )""", re.VERBOSE)
 _ESCAPE = re.compile(r"\\(.)")
+# A line of number literals (each maybe negative) separated by commas, maybe ending with one: the data
+# lines of a compiled trajectory. Inside a list literal it is one NUMBERS token (its text: the run
+# without the last comma, which is an OP token of its own), read by the parser in one go; anything
+# else on the line (a comment, a malformed number) and it is tokenized as usual.
+_NUM = r"-?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
+_RUN = re.compile(rf"[ \t]*(?P<run>{_NUM}(?:[ \t]*,[ \t]*{_NUM})*)[ \t]*(?P<comma>,)?[ \t]*")
+
+
+def run_tokens(run: Token) -> list[Token]:
+    """The NUMBER, '-' and ',' tokens a NUMBERS token stands for (as the general scan gives them)."""
+    out = []
+    for m in re.finditer(rf"-|,|{_NUM[2:]}", run.text):
+        kind = Tok.OP if m.group() in "-," else Tok.NUMBER
+        out.append(Token(kind, m.group(), run.line, run.col + m.start()))
+    return out
 
 
 def tokenize(source: str, path: str) -> list[Token]:
@@ -83,6 +99,8 @@ def tokenize_lines(lines: Sequence[str], path: str) -> list[Token]:
     tokens: list[Token] = []
     append = tokens.append
     depth = 0  # bracket nesting: newlines inside brackets are not statement ends
+    lists = [False]  # per open bracket: is it a list literal's (not an index, call, group or pose)
+    runs = 0  # tokens NUMBERS tokens stand for, beyond one each (MAX_TOKENS counts them all)
     NUMBER, NAME, KEYWORD, OP = Tok.NUMBER, Tok.NAME, Tok.KEYWORD, Tok.OP
     too_deep = f"brackets nested more than {MAX_NESTING} deep; split the expression"
     token = partial(tuple.__new__, Token)  # Token(*fields) without NamedTuple's Python-level __new__
@@ -94,7 +112,20 @@ def tokenize_lines(lines: Sequence[str], path: str) -> list[Token]:
         text = raw.rstrip("\r")
         if text.lstrip().startswith("$"):
             continue
-        for m in islice(_TOKEN.finditer(text), MAX_TOKENS + 1 - len(tokens)):
+        if lists[-1]:
+            r = _RUN.fullmatch(text)
+            if r is not None:
+                run = r.group("run")
+                pieces = [x.strip() for x in run.split(",")]
+                n = 2 * len(pieces) - 1 + sum(x[0] == "-" for x in pieces) + (r.group("comma") is not None)
+                if (len(tokens) + runs + n <= MAX_TOKENS  # else as usual: it fails where it should
+                        and max(len(x) - (x[0] == "-") for x in pieces) <= MAX_NUMBER_CHARS):
+                    append(token((Tok.NUMBERS, run, lineno, r.start("run") + 1)))
+                    if r.group("comma") is not None:
+                        append(token((OP, ",", lineno, r.start("comma") + 1)))
+                    runs += n - 1 - (r.group("comma") is not None)
+                    continue
+        for m in islice(_TOKEN.finditer(text), MAX_TOKENS + 1 - len(tokens) - runs):
             kind = m.lastgroup  # most frequent first: numbers, operators, names
             if kind == "number":
                 word = m.group(kind)
@@ -111,14 +142,22 @@ def tokenize_lines(lines: Sequence[str], path: str) -> list[Token]:
                 depth += 1
                 if depth > MAX_NESTING:
                     raise fail(too_deep, lineno, m.start(kind) + 1)
-                append(token((OP, m.group(kind), lineno, m.start(kind) + 1)))
+                word = m.group(kind)
+                prev = tokens[-1] if tokens else None
+                lists.append(word == "[" and not (prev is not None and (
+                    prev.kind in (NUMBER, NAME, Tok.STRING) or (prev.kind is OP and prev.text in ")]")
+                    or (prev.kind is KEYWORD and prev.text in ("True", "False")))))  # else an index
+                append(token((OP, word, lineno, m.start(kind) + 1)))
             elif kind == "close":
                 depth = max(0, depth - 1)
+                if len(lists) > 1:
+                    lists.pop()
                 append(token((OP, m.group(kind), lineno, m.start(kind) + 1)))
             elif kind == "pose":
                 depth += 1
                 if depth > MAX_NESTING:
                     raise fail(too_deep, lineno, m.start(kind) + 1)
+                lists.append(False)
                 append(token((Tok.POSE_OPEN, "p[", lineno, m.start(kind) + 1)))
             elif kind == "string":
                 append(token((Tok.STRING, _ESCAPE.sub(r"\1", m.group(kind)[1:-1]), lineno, m.start(kind) + 1)))
@@ -131,7 +170,7 @@ def tokenize_lines(lines: Sequence[str], path: str) -> list[Token]:
                 raise fail(f"unexpected character {m.group(kind)!r}", lineno, m.start(kind) + 1)
             else:  # a comment, or None: the blanks before the end of the line
                 break
-        if len(tokens) > MAX_TOKENS:  # islice stopped the line there
+        if len(tokens) + runs > MAX_TOKENS:  # islice stopped the line there
             raise fail(f"the script has more than {MAX_TOKENS:,} tokens (a compiled 10 MB program has about "
                        "2.5 million); split it", tokens[-1].line, tokens[-1].col)
         if depth == 0 and tokens and tokens[-1].kind is not Tok.NEWLINE:

@@ -34,6 +34,16 @@ class ListExpr:
 
 
 @dataclass(frozen=True, slots=True)
+class NumberList:
+    """A list literal of number literals only, with lines of them (a compiled trajectory's data): its
+    values, read in one go (the lexer's NUMBERS runs)."""
+
+    values: tuple[int | float, ...]
+    line: int
+    col: int
+
+
+@dataclass(frozen=True, slots=True)
 class PoseExpr:
     """`p[x, y, z, rx, ry, rz]`: the parser checks there are six items."""
 
@@ -83,7 +93,7 @@ class Call:
     col: int
 
 
-Expr = Union[Number, Bool, String, ListExpr, PoseExpr, Name, Index, Unary, Binary, Call]
+Expr = Union[Number, Bool, String, ListExpr, NumberList, PoseExpr, Name, Index, Unary, Binary, Call]
 
 
 @dataclass(frozen=True, slots=True)

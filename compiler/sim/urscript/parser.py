@@ -23,7 +23,7 @@ import re
 
 from compiler.sim.urscript import nodes as n
 from compiler.sim.urscript.errors import URScriptSyntaxError
-from compiler.sim.urscript.lexer import MAX_NESTING, Tok, Token, tokenize_lines
+from compiler.sim.urscript.lexer import MAX_NESTING, Tok, Token, run_tokens, tokenize_lines
 
 _COMPARISONS = frozenset(("==", "!=", "<", "<=", ">", ">="))
 # Binding power of the binary operators, loosest first (the grammar's levels above);
@@ -100,6 +100,10 @@ def _number(text: str) -> int | float:
     return float(text) if "." in text or "e" in text or "E" in text else int(text)
 
 
+# An item of a NUMBERS run with neither a point nor an exponent: an int literal.
+_INT_ITEM = re.compile(r"(?:^|,)[ \t]*-?[0-9]+[ \t]*(?:,|$)")
+
+
 class _Parser:
     def __init__(self, text: str, path: str):
         self.path = path
@@ -122,6 +126,8 @@ class _Parser:
                                    source_line=self.lines[t.line - 1] if t.line <= len(self.lines) else "")
 
     def describe(self, t: Token) -> str:
+        if t.kind is Tok.NUMBERS:
+            t = run_tokens(t)[0]
         return t.kind.value if t.kind in (Tok.NEWLINE, Tok.EOF) else repr(t.text)
 
     def at(self, kind: Tok, text: str | None = None) -> bool:
@@ -337,6 +343,9 @@ class _Parser:
         number literal before ',', ')' or ']' (what expr() would return, without its calls)."""
         toks, i = self.toks, self.i
         t = toks[i]
+        if t.kind is Tok.NUMBERS:  # a run in a list that is not all numbers: its tokens one by one
+            toks[i:i + 1] = run_tokens(t)
+            t = toks[i]
         if t.kind is Tok.NUMBER:
             nxt = toks[i + 1]
             if nxt.kind is Tok.OP and nxt.text in _DELIMITERS:
@@ -403,13 +412,53 @@ class _Parser:
             return n.PoseExpr(items, t.line, t.col)
         if kind is Tok.OP and t.text == "[":
             self.i += 1
-            return n.ListExpr(self.items("]"), t.line, t.col)
+            return self.number_list(t) or n.ListExpr(self.items("]"), t.line, t.col)
         if kind is Tok.OP and t.text == "(":
             self.i += 1
             e = self.expr()
             self.expect(Tok.OP, ")")
             return e
         raise self.error(f"expected an expression, found {self.describe(t)}")
+
+    def number_list(self, opener: Token) -> n.NumberList | None:
+        """After '[': a list of number literals with at least one NUMBERS run, as items() would read
+        it (each item a number, or '-' and a number, before ',' or ']'), or None (nothing consumed)."""
+        toks, i = self.toks, self.i
+        values: list[int | float] = []
+        runs = False
+        while True:
+            t = toks[i]
+            if t.kind is Tok.NUMBERS:
+                runs = True
+                pieces = t.text.split(",")
+                if _INT_ITEM.search(t.text) is None:  # all floats (the data's): float() reads them as _number
+                    values.extend(map(float, pieces))
+                else:
+                    values.extend(-_number(x[1:].strip()) if x[0] == "-" else _number(x)
+                                  for x in (x.strip() for x in pieces))
+                i += 1
+            elif t.kind is Tok.NUMBER and toks[i + 1].kind is Tok.OP and toks[i + 1].text in ",]":
+                values.append(_number(t.text))
+                i += 1
+            elif (t.kind is Tok.OP and t.text == "-" and toks[i + 1].kind is Tok.NUMBER
+                  and toks[i + 2].kind is Tok.OP and toks[i + 2].text in ",]"):
+                values.append(-_number(toks[i + 1].text))
+                i += 2
+            else:
+                return None
+            t = toks[i]
+            if t.kind is not Tok.OP or t.text not in ",]":
+                return None
+            i += 1
+            if t.text == "]":
+                break
+            if toks[i].kind is Tok.OP and toks[i].text == "]":  # a trailing comma: items() wants an item
+                return None
+        if not runs:
+            return None
+        self.i = i
+        self.depth = 2  # as items() of number literals leaves it
+        return n.NumberList(tuple(values), opener.line, opener.col)
 
     def items(self, close: str) -> tuple[n.Expr, ...]:
         out: list[n.Expr] = []

@@ -14,6 +14,7 @@ Anything else runs interpreted, so an edited or unusual script is checked as wri
 """
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Generator
 from typing import TYPE_CHECKING
 
@@ -24,8 +25,7 @@ from compiler.backend.spline_source import KNOT_ITEMS, MARK_ITEMS, helper_source
 from compiler.sim.urscript import nodes as n
 from compiler.sim.urscript.errors import JointLimitError
 from compiler.sim.urscript.moves import plan_speedj
-from compiler.sim.urscript.speed_control import Frames, speedj_frames
-from compiler.sim.urscript.values import is_number
+from compiler.sim.urscript.speed_control import Frames
 
 if TYPE_CHECKING:
     from compiler.sim.urscript.controller import Controller
@@ -75,26 +75,39 @@ class SplineNative:
     def _run(self, interp: "Interpreter", fdef: n.FuncDef, d: np.ndarray, m: list) -> Generator:
         ctl = self.ctl
         write = interp.functions["write_output_integer_register"].fn
-        target = interp.functions["get_target_joint_positions"].fn
         reg_note, reg_event = contract.REGISTER_NOTE_INDEX, contract.REGISTER_EVENT  # HELPER_LINES' own
         line = fdef.line + _SPEEDJ - _SPLINE
         col = HELPER_LINES[_SPEEDJ].index("speedj(") + 1
         dt = ctl.period_s
-        v0, a0 = d[7:13], d[13:19]
-        last = v0
+        knots = d.reshape(-1, KNOT_ITEMS)
+        total = int(knots[1:, 0].sum())  # ticks of the call (the knots' tick counts are whole, > 0)
+        # the first knot's q0 is get_target_joint_positions(): the speed state's target, or at rest the arm
+        st = ctl.enter_speed_mode()
+        # the speed-mode state as arrays the kernel steps in place: target q, speed, the last command,
+        # the dead time's delay line (a ring from pos[2]); pos = (knot row, tick in it, ring head)
+        q_t, v, last = st.q_rad.copy(), st.v_rad_s.copy(), knots[0, 7:13].copy()
+        ring = np.array([np.stack(x) for x in st.pending]).reshape(len(st.pending), 3, 6)
+        coef = np.zeros((5, 6))
+        pos = np.zeros(3, dtype=np.int64)  # row 0 holds only the first v0, a0: the kernel starts row 1
+        kernel = _kernel()
         tick = mi = 0
-        frames: list[Frames] = []
-        cmds: list[np.ndarray] = []
-
-        def flush() -> Generator:
-            if not frames:
-                return
-            joined = Frames(*(np.concatenate([getattr(f, k) for f in frames])
-                              for k in ("q", "qd", "qdd", "target_q", "target_qd")))
-            motion = plan_speedj(ctl.kinematics, ctl.tcp_correction, joined, cmds[-1], len(frames) * dt,
+        while tick < total:
+            while m[mi] == tick:
+                write(reg_note, m[mi + 1])
+                write(reg_event, m[mi + 2])
+                mi += MARK_ITEMS
+            nxt = m[mi] if m[mi] > tick else total  # -1 ends the marks
+            count = min(total, nxt, tick + MAX_RUN_FRAMES) - tick
+            out = np.empty((6, count, 6))
+            kernel(knots, pos, coef, q_t, v, last, ring, dt, MIN_A, out)
+            tick += count
+            st.q_rad, st.v_rad_s = q_t.copy(), v.copy()
+            h = int(pos[2])
+            st.pending = deque((ring[j, 0].copy(), ring[j, 1].copy(), ring[j, 2].copy())
+                               for j in (list(range(h, len(ring))) + list(range(h))))
+            frames = Frames(out[0], out[1], out[2], out[3], out[4])
+            motion = plan_speedj(ctl.kinematics, ctl.tcp_correction, frames, out[5, -1].copy(), count * dt,
                                  ctl.frame_start_s, line)
-            frames.clear()
-            cmds.clear()
             interp.statements_this_tick = 0
             yield motion
             interp.statements_this_tick = 0
@@ -103,44 +116,95 @@ class SplineNative:
                 raise JointLimitError(s.message, kind="speedj", joint=s.joint, value_rad=s.value_rad,
                                       bound_rad=s.bound_rad, path=interp.program.path, line=line, col=col,
                                       source_line=interp.program.source_line(line), time_s=interp.now_s())
-
-        for i in range(KNOT_ITEMS, len(d), KNOT_ITEMS):
-            nk = d[i]
-            T = nk * dt
-            T2 = T * T
-            q0 = np.array(target(), dtype=float)
-            q1, v1, a1 = d[i + 1:i + 7], d[i + 7:i + 13], d[i + 13:i + 19]
-            # the helper's expressions, operation by operation
-            e3 = 3.0 * (20.0 * (q1 - q0) - 3.0 * a0 * T2 + a1 * T2 - 12.0 * v0 * T - 8.0 * v1 * T) / (2.0 * T2 * T)
-            e4 = 4.0 * (30.0 * (q0 - q1) + 3.0 * a0 * T2 - 2.0 * a1 * T2 + 16.0 * v0 * T + 14.0 * v1 * T) / (2.0 * T2 * T2)
-            e5 = 5.0 * (12.0 * (q1 - q0) - a0 * T2 + a1 * T2 - 6.0 * v0 * T - 6.0 * v1 * T) / (2.0 * T2 * T2 * T)
-            k = 0
-            while k < nk:
-                if m[mi] == tick:
-                    yield from flush()
-                    while m[mi] == tick:
-                        write(reg_note, m[mi + 1])
-                        write(reg_event, m[mi + 2])
-                        mi += MARK_ITEMS
-                k += 1
-                tick += 1
-                t = k * dt
-                qd = v0 + t * (a0 + t * (e3 + t * (e4 + t * e5)))
-                a = max(MIN_A, float(np.abs(qd - last).max())) / dt
-                frames.append(speedj_frames(ctl.enter_speed_mode(), ctl.speed_model, qd, a, dt, dt))
-                cmds.append(qd)
-                last = qd
-                if len(frames) >= MAX_RUN_FRAMES:
-                    yield from flush()
-            v0, a0 = v1, a1
-        yield from flush()
         return None
+
+
+def _frames(knots: np.ndarray, pos: np.ndarray, coef: np.ndarray, q_t: np.ndarray, v: np.ndarray,
+            last: np.ndarray, ring: np.ndarray, dt: float, min_a: float, out: np.ndarray) -> None:
+    """out.shape[1] ticks of the helper from pos (row, tick in the row, ring head), each the helper's
+    command (cellocc_amax's a) run through speed_control.speedj_frames for one frame without speed
+    scaling, in its operations' order; the state (pos, coef, q_t, v, last, ring) is stepped in place.
+    out (6, n, 6): the arm's q, qd, qdd, the target q and qd, the command."""
+    qd = np.empty(6)
+    delta = np.empty(6)
+    v1 = np.empty(6)
+    dead = ring.shape[0]
+    row, k, head = pos[0], pos[1], pos[2]
+    for i in range(out.shape[1]):
+        if row == 0 or k == knots[row, 0]:  # the next knot: its q0 is the target where the last one ended
+            # v0, a0 and the helper's e3, e4, e5, operation by operation as the helper computes them
+            # (scalars per joint: IEEE gives numpy's vector results to the bit)
+            T = knots[row + 1, 0] * dt
+            T2 = T * T
+            for j in range(6):
+                v0, a0 = knots[row, 7 + j], knots[row, 13 + j]
+                q1, v1j, a1 = knots[row + 1, 1 + j], knots[row + 1, 7 + j], knots[row + 1, 13 + j]
+                coef[0, j] = v0
+                coef[1, j] = a0
+                coef[2, j] = 3.0 * (20.0 * (q1 - q_t[j]) - 3.0 * a0 * T2 + a1 * T2 - 12.0 * v0 * T
+                                    - 8.0 * v1j * T) / (2.0 * T2 * T)
+                coef[3, j] = 4.0 * (30.0 * (q_t[j] - q1) + 3.0 * a0 * T2 - 2.0 * a1 * T2 + 16.0 * v0 * T
+                                    + 14.0 * v1j * T) / (2.0 * T2 * T2)
+                coef[4, j] = 5.0 * (12.0 * (q1 - q_t[j]) - a0 * T2 + a1 * T2 - 6.0 * v0 * T
+                                    - 6.0 * v1j * T) / (2.0 * T2 * T2 * T)
+            row += 1
+            k = 0
+        k += 1
+        t = k * dt
+        lead_cmd = 0.0
+        for j in range(6):
+            qd[j] = coef[0, j] + t * (coef[1, j] + t * (coef[2, j] + t * (coef[3, j] + t * coef[4, j])))
+            lead_cmd = max(lead_cmd, abs(qd[j] - last[j]))
+        a = max(min_a, lead_cmd) / dt
+        lead = 0.0
+        for j in range(6):
+            delta[j] = qd[j] - v[j]
+            lead = max(lead, abs(delta[j]))
+        hk = dt
+        ramp_s = lead / a
+        for j in range(6):
+            v0j = v[j]
+            if ramp_s >= hk:
+                v1[j] = v0j + delta[j] * (hk / ramp_s) if ramp_s > 0 else v0j
+                dq = hk * (v0j + v1[j]) / 2
+            else:
+                v1[j] = qd[j]
+                dq = ramp_s * (v0j + v1[j]) / 2 + (hk - ramp_s) * v1[j]
+            q_t[j] = q_t[j] + dq
+        f = hk / dt
+        for j in range(6):
+            new_qd, new_qdd = f * v1[j], f * (v1[j] - v[j]) / dt
+            if dead:
+                out[0, i, j], out[1, i, j], out[2, i, j] = ring[head, 0, j], ring[head, 1, j], ring[head, 2, j]
+                ring[head, 0, j], ring[head, 1, j], ring[head, 2, j] = q_t[j], new_qd, new_qdd
+            else:
+                out[0, i, j], out[1, i, j], out[2, i, j] = q_t[j], new_qd, new_qdd
+            out[3, i, j], out[4, i, j], out[5, i, j] = q_t[j], f * v1[j], qd[j]
+            v[j] = v1[j]
+            last[j] = qd[j]
+        if dead:
+            head = (head + 1) % dead
+    pos[0], pos[1], pos[2] = row, k, head
+
+
+_compiled: list = []
+
+
+def _kernel():
+    """_frames compiled with numba (cached on disk: compiled once per install, about 10 s; loading it
+    takes a numba import, about 0.5 s, once per process). The emulator loads it before it serves
+    (`warm`): compiled inside a running program, it would stall the controller's clock."""
+    if not _compiled:
+        import numba
+
+        _compiled.append(numba.njit(cache=True, nogil=True, fastmath=False)(_frames))
+    return _compiled[0]
 
 
 def _valid_data(d: object) -> bool:
     if not isinstance(d, list) or len(d) < 2 * KNOT_ITEMS or len(d) % KNOT_ITEMS:
         return False
-    if not all(is_number(x) for x in d) or not np.all(np.isfinite(np.array(d, dtype=float))):
+    if not set(map(type, d)) <= {int, float} or not np.all(np.isfinite(np.array(d, dtype=float))):
         return False
     return all(d[i] > 0 for i in range(KNOT_ITEMS, len(d), KNOT_ITEMS))
 
@@ -151,3 +215,8 @@ def _valid_marks(m: object) -> bool:
     if not all(type(x) is int and -_INT32 <= x < _INT32 for x in m):
         return False
     return all(m[j] >= 0 for j in range(0, len(m) - 1, MARK_ITEMS))
+
+
+def warm() -> None:
+    """Load (or compile) the native kernel now."""
+    _kernel()
