@@ -1,7 +1,8 @@
 """`cellocc verify`: real-time factor on a two-minute piece, and peak memory against program length.
 
 Speed: Twinkle compiled at a quarter of its tempo (about 2 minutes of
-program), verified a few times after one warm-up; prints the best run's
+program), with each --motion (moves, legato: about 20 times the script), verified a few times
+after one warm-up; prints the best run's
 factor and where the time goes (the interpreter's replay vs verify's own
 checks), and the median run's factor (the machine may be shared, so a
 pure-Python calibration loop is timed before and after, as in
@@ -11,7 +12,7 @@ bench_compile.py). --script verifies an already compiled script instead;
 Memory: the synthetic score of bench_compile.py (open strings at 50 bpm) with
 --notes notes each (default 1,000, 3,000 and 10,000), compiled at --syn-scale
 (0.79, the tempo scale the compiler proposes for it: every onset holds), then
-verified in a fresh process each: its peak RSS (ru_maxrss, the whole process:
+compiled with the last --motion, verified in a fresh process each: its peak RSS (ru_maxrss, the whole process:
 Python, numpy, MuJoCo) and, with --tracemalloc, the peak of Python and numpy
 allocations (slower). Figures, not assertions. Run:
     .venv/bin/python bench/bench_verify.py [--runs N] [--notes 1000,3000,10000] [--skip-speed|--skip-memory]
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import statistics
 import subprocess
@@ -46,14 +48,19 @@ def _verifier():
 
 
 def speed(args) -> None:
-    if args.script:
-        script, name = Path(args.script).read_text(), Path(args.script).name
-    else:
-        script = compile_score(args.score, CompileOptions(tempo_scale=args.tempo_scale)).script
-        name = f"{Path(args.score).name} at tempo scale {args.tempo_scale:g}"
     t0 = time.perf_counter()
     verifier = _verifier()
     print(f"start-up (scene, models): {time.perf_counter() - t0:.3f} s")
+    if args.script:
+        _speed(args, verifier, Path(args.script).read_text(), Path(args.script).name)
+        return
+    for motion in args.motion.split(","):
+        script = compile_score(args.score, CompileOptions(tempo_scale=args.tempo_scale, motion=motion)).script
+        _speed(args, verifier, script, f"{Path(args.score).name} at tempo scale {args.tempo_scale:g}, "
+               f"--motion {motion} ({len(script) / 1e3:.0f} KB)")
+
+
+def _speed(args, verifier, script: str, name: str) -> None:
     verifier.verify(script, "bench.script")  # warm-up
     reports = [verifier.verify(script, "bench.script").report for _ in range(args.runs)]
     best = min(reports, key=lambda r: r["compute_s"])
@@ -105,14 +112,16 @@ def memory(args) -> None:
             mid, script = Path(d) / f"synthetic_{n}.mid", Path(d) / f"synthetic_{n}.script"
             build_midi([Track("synthetic", synthetic(n))], tempi=[(0, 50)]).save(str(mid))
             t0 = time.perf_counter()
-            result = compile_score(mid, CompileOptions(target=str(rig), tempo_scale=args.syn_scale))
+            result = compile_score(mid, CompileOptions(target=str(rig), tempo_scale=args.syn_scale,
+                                                       motion=args.motion.split(",")[-1]))
             script.write_text(result.script)
             t_compile = time.perf_counter() - t0
             cmd = [sys.executable, __file__, "--child", str(script)] + (["--tracemalloc"] if args.tracemalloc else [])
             out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
             f = json.loads(out.strip().splitlines()[-1])
             peak = "" if f["tracemalloc_peak"] is None else f", tracemalloc peak {f['tracemalloc_peak'] / 1e6:.0f} MB"
-            print(f"{n:6d} notes (late {result.report['late_notes']}, compiled in {t_compile:.0f} s): "
+            print(f"{n:6d} notes, --motion {args.motion.split(',')[-1]} ({len(result.script) / 1e6:.1f} MB, late "
+                  f"{result.report['late_notes']}, compiled in {t_compile:.0f} s): "
                   f"{f['duration_s'] / 3600:.2f} h of program, {f['samples']:,} samples, verified in "
                   f"{f['compute_s']:.1f} s = {f['realtime_factor']:.0f}x real time, "
                   f"peak RSS {f['maxrss_kb'] / 1024:.0f} MB{peak}; ok={f['ok']}", flush=True)
@@ -121,6 +130,8 @@ def memory(args) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--motion", default="moves,legato",
+                    help="motions timed (comma-separated); the memory figures take the last")
     ap.add_argument("--tempo-scale", type=float, default=0.25)
     ap.add_argument("--score", default=str(REPO / "scores" / "twinkle.mid"))
     ap.add_argument("--script", help="time this script instead of compiling --score")
@@ -135,12 +146,14 @@ def main() -> None:
     if args.child:
         child(args.child, args.tracemalloc)
         return
-    print(f"calibration: 5M Python additions in {calibration_s():.3f} s", flush=True)
+    print(f"calibration: 5M Python additions in {calibration_s():.3f} s, load average "
+          + " ".join(f"{x:.2f}" for x in os.getloadavg()), flush=True)
     if not args.skip_speed:
         speed(args)
     if not args.skip_memory:
         memory(args)
-    print(f"calibration: 5M Python additions in {calibration_s():.3f} s")
+    print(f"calibration: 5M Python additions in {calibration_s():.3f} s, load average "
+          + " ".join(f"{x:.2f}" for x in os.getloadavg()))
 
 
 if __name__ == "__main__":

@@ -581,7 +581,8 @@ class Verifier:
         t_start = time.perf_counter()
         header = self.header(text, path)
         run = self._replay(text, path, header, chunk_samples)
-        return self._measure(text, header, run.chunks(), lambda: run.error, sinks, t_start)
+        return self._measure(text, header, run.chunks(), lambda: run.error, sinks, t_start,
+                             time.perf_counter() - t_start)
 
     def calibration_margin(self, text: str, path: str, sinks: Iterable[ChunkSink] = (),
                            chunk_samples: int = CHUNK_SAMPLES) -> tuple[VerifyResult, CalibrationMargin]:
@@ -603,7 +604,7 @@ class Verifier:
                 kept.append(chunk)
                 yield chunk
 
-        result = self._measure(text, header, keep(), lambda: run.error, sinks, t_start)
+        result = self._measure(text, header, keep(), lambda: run.error, sinks, t_start, time.perf_counter() - t_start)
         normal = self.contact_normal_base
         evaluations = 0
 
@@ -646,12 +647,13 @@ class Verifier:
 
     def _measure(self, text: str, header: ScriptHeader, chunks: Iterator[Trace],
                  error: Callable[[], URScriptRuntimeError | None], sinks: Iterable[ChunkSink],
-                 t_start: float) -> VerifyResult:
-        """Measure the replay's chunks (the time spent producing them is the replay's), then check
-        and report; `error()`: the runtime error once every chunk is out."""
+                 t_start: float, t_parse: float = 0.0) -> VerifyResult:
+        """Measure the replay's chunks (the time spent producing them, and t_parse [s] parsing the
+        script, is the replay's), then check and report; `error()`: the runtime error once every
+        chunk is out."""
         st = _Run()
         planned = _planned_onsets(header)
-        t_replay = 0.0
+        t_replay = t_parse
         t_mark = time.perf_counter()
         last: Trace | None = None
         for chunk in chunks:

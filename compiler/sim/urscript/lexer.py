@@ -77,6 +77,7 @@ _ESCAPE = re.compile(r"\\(.)")
 # without the last comma, which is an OP token of its own), read by the parser in one go; anything
 # else on the line (a comment, a malformed number) and it is tokenized as usual.
 _NUM = r"-?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
+_LONG_NUMBER = re.compile(rf"[0-9.][0-9.eE+-]{{{MAX_NUMBER_CHARS}}}")  # a run's number over MAX_NUMBER_CHARS
 _RUN = re.compile(rf"[ \t]*(?P<run>{_NUM}(?:[ \t]*,[ \t]*{_NUM})*)[ \t]*(?P<comma>,)?[ \t]*")
 
 
@@ -116,10 +117,11 @@ def tokenize_lines(lines: Sequence[str], path: str) -> list[Token]:
             r = _RUN.fullmatch(text)
             if r is not None:
                 run = r.group("run")
-                pieces = [x.strip() for x in run.split(",")]
-                n = 2 * len(pieces) - 1 + sum(x[0] == "-" for x in pieces) + (r.group("comma") is not None)
+                # its tokens: the numbers, the commas between them and the minus signs (not the exponents')
+                n = (2 * run.count(",") + 1 + run.count("-") - run.count("e-") - run.count("E-")
+                     + (r.group("comma") is not None))
                 if (len(tokens) + runs + n <= MAX_TOKENS  # else as usual: it fails where it should
-                        and max(len(x) - (x[0] == "-") for x in pieces) <= MAX_NUMBER_CHARS):
+                        and _LONG_NUMBER.search(run) is None):
                     append(token((Tok.NUMBERS, run, lineno, r.start("run") + 1)))
                     if r.group("comma") is not None:
                         append(token((OP, ",", lineno, r.start("comma") + 1)))
