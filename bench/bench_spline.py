@@ -32,6 +32,7 @@ PERIOD_S = 0.002
 BEAT_S = 60.0 / 50.0
 SPACINGS_S = (0.4, 0.1, 0.02)
 REPLAY_S = 10.0
+NATIVE_REPLAY_S = 300.0  # the native run: long enough to time
 
 
 def trajectory(notes, q0: np.ndarray, spacing_s: float) -> Trajectory:
@@ -86,11 +87,15 @@ def main() -> None:
               f"render {t_render:.2f} s, {parse}")
         if spacing == spacings[0]:
             first = parsed
+    from compiler.sim.urscript.spline_native import warm
+
+    warm()  # numba's import and the kernel's load: once per process, not the replay's
     for native in (True, False):
         ctl = Controller(first, model, q0, PERIOD_S, payload_kg=rig.tool.payload_kg,
                          payload_cog_m=rig.tool.payload_cog_m, native_splines=native)
         t0 = time.perf_counter()
-        while ctl.time_s < REPLAY_S and ctl.step_block() is not None:  # as verify steps it
+        until_s = NATIVE_REPLAY_S if native else REPLAY_S
+        while ctl.time_s < until_s and ctl.step_block() is not None:  # as verify steps it
             pass
         dt = time.perf_counter() - t0
         print(f"replay of the first {ctl.time_s:.0f} s ({'native' if native else 'interpreted'} spline helper): "

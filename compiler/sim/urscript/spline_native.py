@@ -197,7 +197,13 @@ def _kernel():
     if not _compiled:
         import numba
 
-        _compiled.append(numba.njit(cache=True, nogil=True, fastmath=False)(_frames))
+        kernel = numba.njit(cache=True, nogil=True, fastmath=False)(_frames)
+        knots = np.zeros((2, KNOT_ITEMS))
+        knots[1, 0] = 1.0
+        # the first call loads it from the cache (or compiles it): once, here
+        kernel(knots, np.zeros(3, dtype=np.int64), np.zeros((5, 6)), np.zeros(6), np.zeros(6), np.zeros(6),
+               np.zeros((2, 3, 6)), 0.002, MIN_A, np.empty((6, 1, 6)))
+        _compiled.append(kernel)
     return _compiled[0]
 
 
