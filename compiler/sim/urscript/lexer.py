@@ -121,7 +121,7 @@ def tokenize_lines(lines: Sequence[str], path: str) -> list[Token]:
                 n = (2 * run.count(",") + 1 + run.count("-") - run.count("e-") - run.count("E-")
                      + (r.group("comma") is not None))
                 if (len(tokens) + runs + n <= MAX_TOKENS  # else as usual: it fails where it should
-                        and _LONG_NUMBER.search(run) is None):
+                        and (max(map(len, run.split(","))) <= MAX_NUMBER_CHARS or _LONG_NUMBER.search(run) is None)):
                     append(token((Tok.NUMBERS, run, lineno, r.start("run") + 1)))
                     if r.group("comma") is not None:
                         append(token((OP, ",", lineno, r.start("comma") + 1)))

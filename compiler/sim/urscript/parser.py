@@ -431,7 +431,8 @@ class _Parser:
             if t.kind is Tok.NUMBERS:
                 runs = True
                 pieces = t.text.split(",")
-                if _INT_ITEM.search(t.text) is None:  # all floats (the data's): float() reads them as _number
+                # all floats (the data's: a point in each; a number has one at most): float() reads them as _number
+                if t.text.count(".") == len(pieces) or _INT_ITEM.search(t.text) is None:
                     values.extend(map(float, pieces))
                 else:
                     values.extend(-_number(x[1:].strip()) if x[0] == "-" else _number(x)
