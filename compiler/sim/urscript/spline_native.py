@@ -1,10 +1,11 @@
 """A native run of the spline helper `cellocc_spline(d, m)` (docs/continuous_motion.md).
 
 Interpreted statement by statement, the helper costs about 60 statements and a speedj a tick:
-roughly real time. This runs the same computation in Python with numpy, in the same floating-point
-order, and hands the controller one speedj Motion per stretch between register writes, so the
-frames, registers, errors and their times are those of the interpreted run (tests/spline compares
-the two frame by frame). It is used only where it cannot differ:
+roughly real time. This runs the same computation, in the same floating-point order, as one loop
+compiled with numba (each frame depends on the one before: the speed-mode model's ramp), and
+hands the controller one speedj Motion per stretch between register writes, so the frames,
+registers, errors and their times are those of the interpreted run (tests/spline compares the two
+frame by frame). It is used only where it cannot differ (and numba is there):
 - the program's helper text (cellocc_amax and cellocc_spline, with their comments) is byte-identical
   to the backend's (compiler/backend/spline_source.py), found at the functions' own lines;
 - the call is `cellocc_spline(d, m)` with two positional lists the helper reads without error:
@@ -68,7 +69,7 @@ class SplineNative:
                 or not self._helpers_intact(interp, fdef)):
             return None
         d, m = args
-        if not _valid_data(d) or not _valid_marks(m):
+        if not _valid_data(d) or not _valid_marks(m) or _kernel() is None:
             return None
         return self._run(interp, fdef, np.array(d, dtype=float), m)
 
@@ -192,11 +193,14 @@ _compiled: list = []
 
 def _kernel():
     """_frames compiled with numba (cached on disk: compiled once per install, about 10 s; loading it
-    takes a numba import, about 0.5 s, once per process). The emulator loads it before it serves
-    (`warm`): compiled inside a running program, it would stall the controller's clock."""
+    costs about 1 s of CPU and 100 MB, once per process), or None without numba. The emulator loads
+    it before it serves (`warm`): compiled inside a running program, it would stall the controller's
+    clock."""
     if not _compiled:
-        import numba
-
+        try:
+            import numba
+        except ModuleNotFoundError:  # a dependency; without it the helper is interpreted as written
+            return None
         kernel = numba.njit(cache=True, nogil=True, fastmath=False)(_frames)
         knots = np.zeros((2, KNOT_ITEMS))
         knots[1, 0] = 1.0
