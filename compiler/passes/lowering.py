@@ -32,6 +32,7 @@ _APPROACH_LIFTS_M = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25)
 # phrase's lead (legato.trajectory.start_lead_s, 14 ms at mf) is taken from it.
 START_LEAD_MAX_S = 0.04
 
+
 class RollsTooFast(CelloccError):
     """Phrases with rolls whose trajectories pass the joint limits: the notes the rolls lead to."""
 
