@@ -15,9 +15,16 @@ Bounds, in this order:
 - the bow: a note (a slur: the whole slur) may use `usable_bow` of the bow's length in its
   written time; a longer one is bowed slower (the force follows the speed: both limits are
   proportional to it);
+- the stroke: a short one cannot reach the level's speed within the bow's acceleration bound
+  (the pass gives the speed it reaches, `passes.stroke_sizing.reachable_speed_m_s`), and the
+  force is the window's at that speed, not the level's (0.17 s before a crossing reaches
+  0.085 m/s: mf's 1.45 N on A pressed 0.92 F_max there, and the string scratched off pitch);
 - the force: at most `max_force_n` and within the string's `contact.strings.X.force_window_n`.
   Where the level's force is above that, the sounding point moves away from the bridge (the
-  window's forces fall as beta^(w-2)), up to `max_sounding_point`; beyond that the bow slows.
+  window's forces fall as beta^(w-2)), up to `max_sounding_point`; beyond that the bow slows;
+- and at most FORCE_MAX_FRACTION of F_max at the note's speed and sounding point (the table's
+  levels sit at 0.43-0.57 F_max; a hairpin's end pressed at the middle's speed, or a rig's level
+  placed high, would not). Only an accent's attack goes higher, to ACCENT_POSITION_MAX.
 
 Sources of the table's figures (all violin unless said; the cello bows with 2-3 times the force):
 - Schoonderwaldt, "Bow control in performance" (KTH, publication 3321; his 2009 thesis,
@@ -69,6 +76,11 @@ DEFAULTS = {
 # The window positions the table may use (a force at a limit is on the edge of breaking).
 POSITION_MIN, POSITION_MAX = 0.05, 0.95
 ACCENT_POSITION_MAX = 0.95
+# A note's force is at most this of F_max at its speed and sounding point: the synthesis's string
+# (compiler/listen) takes 0.16-0.22 s to settle into Helmholtz motion after a bow change near F_max,
+# longer than a short note's first quarter; Twinkle's short A notes, pressed at 0.84-0.92 F_max,
+# missed their pitch, and rendered at 0.4-0.8 F_max sounded it within 1.4 % (README, Listen).
+FORCE_MAX_FRACTION = 0.7
 
 
 @dataclass(frozen=True, slots=True)
@@ -150,8 +162,9 @@ class Bowed:
 
 def bowed_at(table: DynamicsTable, strings: StringConstants, contact: ContactModel, k: int, level: float,
              max_speed_m_s: float) -> Bowed:
-    """The bowing of string k (0..3 = A..C) at a level, at most max_speed_m_s (the bow's bound),
-    within the force bounds (the module docstring's order)."""
+    """The bowing of string k (0..3 = A..C) at a level, at most max_speed_m_s (the bow's and the
+    stroke's bound), within the force bounds (the module docstring's order): the force keeps the
+    level's place in the window at the speed the bow really has (a slower bow presses less)."""
     v, beta, w = table.at_level(level)
     v = min(v, max_speed_m_s)
     lo_n, hi_n = (float(x) for x in contact.force_window_n[k])
@@ -163,16 +176,24 @@ def bowed_at(table: DynamicsTable, strings: StringConstants, contact: ContactMod
         if f > cap:  # then slower: F ~ v
             v *= cap / f
             f = cap
+    f = min(f, force_ceiling_n(strings, k, v, beta))
     f = max(f, lo_n)  # the string's lowest force (A at ppp); still inside Schelleng's window there
     return Bowed(v, beta * float(strings.length_m[k]), f)
 
 
+def force_ceiling_n(strings: StringConstants, k: int, v_m_s: float, beta: float) -> float:
+    """FORCE_MAX_FRACTION of Schelleng's F_max [N] on string k at speed v and sounding point beta."""
+    return FORCE_MAX_FRACTION * float(force_limits_n(strings, k, v_m_s, beta * strings.length_m[k])[1])
+
+
 def force_in_window_n(strings: StringConstants, contact: ContactModel, table: DynamicsTable, k: int,
-                      bowed: Bowed, force_n: float, top: float = POSITION_MAX) -> float:
-    """force_n kept inside the window of the bowing (positions POSITION_MIN..top) and the force bounds:
-    a hairpin's or an accent's force at the note's speed and sounding point."""
+                      bowed: Bowed, force_n: float, accent: bool = False) -> float:
+    """force_n kept inside the window of the bowing (from POSITION_MIN up to FORCE_MAX_FRACTION of
+    F_max, an accent's attack up to ACCENT_POSITION_MAX) and the force bounds: a hairpin's or an
+    accent's force at the note's speed and sounding point."""
     beta = bowed.sounding_point_m / float(strings.length_m[k])
     lo = window_force_n(strings, k, bowed.bow_speed_m_s, beta, POSITION_MIN)
-    hi = window_force_n(strings, k, bowed.bow_speed_m_s, beta, top)
+    hi = (window_force_n(strings, k, bowed.bow_speed_m_s, beta, ACCENT_POSITION_MAX) if accent
+          else force_ceiling_n(strings, k, bowed.bow_speed_m_s, beta))
     lo_n, hi_n = (float(x) for x in contact.force_window_n[k])
     return float(min(max(force_n, lo, lo_n), hi, table.max_force_n, hi_n))

@@ -77,11 +77,6 @@ def test_twinkle_notes_sound_at_their_open_strings_pitch(twinkle_head, instrumen
     assert any(heard[i].end_s - heard[i].onset_s < 0.2 for i in whole)  # note 1: 0.164 s on D before a crossing
 
 
-@pytest.mark.xfail(strict=True,
-                   reason="notes 15 (A: 1.45 N, 0.92 F_max at 0.085 m/s) and 29 (D: 2.10 N, 0.84 F_max at 0.094 m/s), "
-                          "0.17 s between a bow change and a crossing: the dynamics pass sizes the force for the planned "
-                          "0.15 m/s, the arm reaches 0.085-0.094 m/s in so short a stroke, and the attack after the "
-                          "reversal has not reached Helmholtz motion 42 ms in (README, Listen)")
 def test_every_twinkle_note_sounds_at_its_open_strings_pitch(twinkle, instrument):
     header, controls = twinkle
     audio = render(controls, instrument.strings, 10 ** (np.asarray(LOUDNESS_GAIN_DB) / 20))

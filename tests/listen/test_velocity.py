@@ -7,7 +7,12 @@ are the mean power of their notes, in dB.
 
 The loudness comes from the motion: bow speed, force and sounding point per note are the dynamics
 pass's (issue 13 item 3: `PerfNote.playing`). Without it, 110 and 30 compiled to the same motion
-(0.39 dB apart); with it, 6.5 dB (ff: 2.5 N at 0.126 m/s, 78 mm; pp: 0.68 N at 0.071 m/s, 86 mm).
+(0.39 dB apart); with it, 9.3 dB (ff: 2.5 N at 0.22 m/s, 78 mm; pp: 0.68 N at 0.07 m/s, 86 mm).
+
+Until session 7 the notes were a quarter second long (half a beat), not the half second this text
+meant: a 0.25 s stroke reaches only 0.125 m/s within the bow's 2 m/s^2, and ff's 2.5 N pressed
+0.95 F_max there (6.5 dB, raucous-edged). With the force chosen for the speed reached (0.55 F_max,
+2.05 N at 62 mm) those quarter-second notes are 5.95 dB apart.
 """
 from __future__ import annotations
 
@@ -24,7 +29,7 @@ from compiler.listen.render import Instrument, listen
 REPO = Path(__file__).resolve().parents[2]
 RIG_PATH = REPO / "targets" / "ur5e_cello.yaml"
 LOUD, SOFT = 110, 30
-NOTES = tuple((0.5 * i, 0.5, 50, LOUD if i < 4 else SOFT) for i in range(8))  # tempo 120: 0.5 s a note
+NOTES = tuple((1.0 * i, 1.0, 50, LOUD if i < 4 else SOFT) for i in range(8))  # a beat each at 120 bpm: 0.5 s
 
 
 def _group_db(levels_dbfs: list[float]) -> float:
