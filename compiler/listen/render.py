@@ -127,19 +127,31 @@ def _radiation(fs: int) -> Cascade:
                              butterworth("lowpass", 2, BODY_LP_HZ, fs)]))
 
 
+def n_samples(controls: Controls, fs: int = SAMPLE_RATE_HZ, tail_s: float = TAIL_S) -> int:
+    """How many samples `render` writes: program time 0 to the last tick plus tail_s."""
+    return int(round(((controls.n + 1) * controls.period_s + tail_s) * fs))
+
+
 def render(controls: Controls, strings: StringConstants, gain: NDArray[np.float64], fs: int = SAMPLE_RATE_HZ,
-           tail_s: float = TAIL_S) -> NDArray[np.float64]:
+           tail_s: float = TAIL_S, tracks_out: NDArray[np.float32] | None = None) -> NDArray[np.float64]:
     """The radiated sound [full scale 1] (float32) from program time 0 to the last tick plus `tail_s`: the
-    controls interpolated to fs, the string bank, the gain per string (4,), the radiation filter."""
+    controls interpolated to fs, the string bank, the gain per string (4,), the radiation filter.
+    tracks_out (4, n_samples), if given, receives each string's own radiated sound (their sum is the
+    sound): where a double stop sounds two pitches at once, each is heard on its string."""
     dt = controls.period_s
-    n_audio = int(round(((controls.n + 1) * dt + tail_s) * fs))
+    n_audio = n_samples(controls, fs, tail_s)
     bank = Bank(strings, controls.bow_speed_m_s, controls.force_n, _beta(controls, strings), 1.0 / (fs * dt), fs)
     radiate = _radiation(fs)
+    each = [_radiation(fs) for _ in range(4)] if tracks_out is not None else None
     out = np.empty(n_audio, np.float32)  # 16-bit output: float32 keeps 24 bits, half the memory of float64
     g = np.asarray(gain, float)
     for j0 in range(0, n_audio, BLOCK_SAMPLES):
         n = min(BLOCK_SAMPLES, n_audio - j0)
-        out[j0:j0 + n] = radiate(g @ bank.run(j0, n))
+        forces = bank.run(j0, n)
+        out[j0:j0 + n] = radiate(g @ forces)
+        if each is not None:
+            for k in range(4):
+                tracks_out[k, j0:j0 + n] = each[k](g[k] * forces[k])
     return out
 
 
@@ -199,10 +211,36 @@ def rms_dbfs(audio: NDArray[np.float64]) -> float:
     return float(20.0 * np.log10(max(float(np.sqrt(np.mean(audio ** 2))), 1e-12)))
 
 
+def _error(pitch: float, expected: float) -> float | None:
+    return round(pitch / expected - 1.0, 5) if np.isfinite(pitch) else None
+
+
+@dataclass(frozen=True, slots=True)
+class SecondString:
+    """A double stop's second string as heard: its open pitch, the pitch of its own sound over the
+    note's middle half, and both strings' levels there in the radiated sound [dBFS]."""
+
+    string: str
+    expected_hz: float
+    pitch_hz: float
+    first_rms_dbfs: float  # the note's `string`
+    rms_dbfs: float  # this one
+    schelleng: SchellengNote  # this string's bowing against its window
+
+    def to_json(self) -> dict:
+        return {"string": self.string, "expected_hz": self.expected_hz,
+                "pitch_hz": None if not np.isfinite(self.pitch_hz) else round(self.pitch_hz, 2),
+                "pitch_error": _error(self.pitch_hz, self.expected_hz),
+                "string_rms_dbfs": {"first": round(self.first_rms_dbfs, 2), "second": round(self.rms_dbfs, 2)},
+                "schelleng": self.schelleng.to_json()}
+
+
 @dataclass(frozen=True, slots=True)
 class NoteSound:
     """One note heard: the string it should sound (open), the measured pitch over the middle half of
-    its span, its level, and its bowing against Schelleng's window."""
+    its span, its level, and its bowing against Schelleng's window. A double stop's pitch is its first
+    string's own (the sum of two open strings a fifth apart has the period of neither), the second
+    string's in `double_stop`."""
 
     note: int
     string: str
@@ -212,20 +250,32 @@ class NoteSound:
     pitch_hz: float
     rms_dbfs: float
     schelleng: SchellengNote
+    double_stop: SecondString | None = None
+
+    @property
+    def pitch_errors(self) -> tuple[float, ...]:
+        """|pitch / expected - 1| of every string the note sounds (NaN where none was found)."""
+        pairs = [(self.pitch_hz, self.expected_hz)]
+        if self.double_stop is not None:
+            pairs.append((self.double_stop.pitch_hz, self.double_stop.expected_hz))
+        return tuple(abs(p / e - 1.0) for p, e in pairs)
 
     def to_json(self) -> dict:
-        err = (self.pitch_hz / self.expected_hz - 1.0) if np.isfinite(self.pitch_hz) else None
-        return {"note": self.note, "string": self.string, "onset_s": round(self.onset_s, 4),
-                "end_s": round(self.end_s, 4), "expected_hz": self.expected_hz,
-                "pitch_hz": None if not np.isfinite(self.pitch_hz) else round(self.pitch_hz, 2),
-                "pitch_error": None if err is None else round(err, 5), "rms_dbfs": round(self.rms_dbfs, 2),
-                "schelleng": self.schelleng.to_json()}
+        out = {"note": self.note, "string": self.string, "onset_s": round(self.onset_s, 4),
+               "end_s": round(self.end_s, 4), "expected_hz": self.expected_hz,
+               "pitch_hz": None if not np.isfinite(self.pitch_hz) else round(self.pitch_hz, 2),
+               "pitch_error": _error(self.pitch_hz, self.expected_hz), "rms_dbfs": round(self.rms_dbfs, 2),
+               "schelleng": self.schelleng.to_json()}
+        if self.double_stop is not None:
+            out["double_stop"] = self.double_stop.to_json()
+        return out
 
 
 def hear_notes(controls: Controls, header: ScriptHeader, audio: NDArray[np.float64], strings: StringConstants,
-               fs: int = SAMPLE_RATE_HZ) -> list[NoteSound]:
+               fs: int = SAMPLE_RATE_HZ, tracks: NDArray[np.float32] | None = None) -> list[NoteSound]:
     """Per note of the header that the program plays: pitch and level over the middle half of its
-    span, and the Schelleng check over its ticks on its string."""
+    span, and the Schelleng check over its ticks on its string. A double stop needs `tracks` (render's
+    tracks_out): each of its strings' pitch is measured on that string's own sound."""
     out = []
     dt = controls.period_s
     spans = note_spans(controls, header)
@@ -237,10 +287,22 @@ def hear_notes(controls: Controls, header: ScriptHeader, audio: NDArray[np.float
         t0, t1 = k0 * dt, k1 * dt
         a, b = int((t0 + 0.25 * (t1 - t0)) * fs), int((t0 + 0.75 * (t1 - t0)) * fs)
         mid = audio[a:b]
-        check = schelleng_note(strings, row.index, s, controls.force_n[k0:k1, s], controls.bow_speed_m_s[k0:k1, s],
-                               controls.sounding_point_m[k0:k1, s], controls.sounding[k0:k1, s])
-        out.append(NoteSound(row.index, row.string, t0, t1, float(strings.f0_hz[s]), pitch_hz(mid, fs),
-                             rms_dbfs(mid), check))
+        def check_on(s: int) -> SchellengNote:
+            return schelleng_note(strings, row.index, s, controls.force_n[k0:k1, s], controls.bow_speed_m_s[k0:k1, s],
+                                  controls.sounding_point_m[k0:k1, s], controls.sounding[k0:k1, s])
+
+        check = check_on(s)
+        second = None
+        pitch = pitch_hz(mid, fs)
+        if row.double_stop is not None:
+            if tracks is None:
+                raise ValueError(f"note {row.index} is a double stop: hear_notes needs the strings' tracks")
+            s2 = STRING_NAMES.index(row.double_stop)
+            pitch = pitch_hz(tracks[s, a:b], fs)
+            second = SecondString(row.double_stop, float(strings.f0_hz[s2]), pitch_hz(tracks[s2, a:b], fs),
+                                  rms_dbfs(tracks[s, a:b]), rms_dbfs(tracks[s2, a:b]), check_on(s2))
+        out.append(NoteSound(row.index, row.string, t0, t1, float(strings.f0_hz[s]), pitch, rms_dbfs(mid), check,
+                             second))
     return out
 
 
@@ -274,19 +336,23 @@ def listen(text: str, path: str, instrument: Instrument, gain_db=None) -> Listen
     t_replay = time.perf_counter() - t_start
     gain_db = LOUDNESS_GAIN_DB if gain_db is None else gain_db
     gain = 10.0 ** (np.asarray(gain_db, float) / 20.0)
-    audio = render(controls, instrument.strings, gain)
+    doubles = any(r.double_stop is not None for r in header.notes)
+    tracks = np.empty((4, n_samples(controls)), np.float32) if doubles else None
+    audio = render(controls, instrument.strings, gain, tracks_out=tracks)
     t_synth = time.perf_counter() - t_start - t_replay
     pcm, clipped = to_pcm16(audio)
-    notes = tuple(hear_notes(controls, header, audio, instrument.strings))
+    notes = tuple(hear_notes(controls, header, audio, instrument.strings, tracks=tracks))
     warnings: list[str] = []
     start = header.program_start_s
     for ns in notes:
-        verdict = ns.schelleng.verdict
-        if verdict:
+        checks = [(ns.string, ns.schelleng)] + ([] if ns.double_stop is None else
+                                                [(ns.double_stop.string, ns.double_stop.schelleng)])
+        for string, c in checks:
+            if not c.verdict:
+                continue
             row = header.notes[ns.note] if ns.note < len(header.notes) else None
             place = f"bar {row.bar} beat {row.beat:g} (note {ns.note}, {ns.onset_s - start:.3f} s)" if row else f"note {ns.note}"
-            c = ns.schelleng
-            warnings.append(f"{place}: {verdict}: {c.force_n:.2f} N on {ns.string} at {c.bow_speed_m_s:.3f} m/s, "
+            warnings.append(f"{place}: {c.verdict}: {c.force_n:.2f} N on {string} at {c.bow_speed_m_s:.3f} m/s, "
                             f"{c.sounding_point_m * 1000:.0f} mm from the bridge; Schelleng's window "
                             f"{c.force_min_n:.2f}-{c.force_max_n:.2f} N")
     fingered = sum(1 for r in header.notes if r.pitch not in OPEN_PITCHES)
@@ -299,7 +365,7 @@ def listen(text: str, path: str, instrument: Instrument, gain_db=None) -> Listen
     peak = float(np.abs(audio).max()) if len(audio) else 0.0
     first = min((ns.onset_s for ns in notes), default=None)
     approach = audio[: int(first * SAMPLE_RATE_HZ)] if first else audio[:0]
-    errors = [abs(ns.pitch_hz / ns.expected_hz - 1.0) for ns in notes if np.isfinite(ns.pitch_hz)]
+    errors = [e for ns in notes for e in ns.pitch_errors if np.isfinite(e)]
     duration = len(audio) / SAMPLE_RATE_HZ
     elapsed = time.perf_counter() - t_start
     report = {
@@ -316,8 +382,9 @@ def listen(text: str, path: str, instrument: Instrument, gain_db=None) -> Listen
         "clipped_samples": clipped,
         "approach_rms_over_peak": round(float(np.sqrt(np.mean(approach ** 2))) / peak, 6) if len(approach) and peak else None,
         "max_pitch_error": round(max(errors), 5) if errors else None,
-        "schelleng": {"surface sound": sum(ns.schelleng.verdict == "surface sound" for ns in notes),
-                      "raucous": sum(ns.schelleng.verdict == "raucous" for ns in notes)},
+        "schelleng": {v: sum(c.verdict == v for ns in notes for c in
+                             (ns.schelleng, *(() if ns.double_stop is None else (ns.double_stop.schelleng,))))
+                      for v in ("surface sound", "raucous")},
         "sounding_spans_s": [[round(a, 3), round(b, 3), s] for a, b, s in sounding_spans_s(controls)],
         "note_sounds": [ns.to_json() for ns in notes],
         "warnings": warnings,

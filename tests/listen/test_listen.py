@@ -18,7 +18,7 @@ import pytest
 import yaml
 
 from compiler.cli import main
-from compiler.driver import compile_score
+from compiler.driver import CompileOptions, compile_score
 from compiler.listen.loudness import LOUDNESS_GAIN_DB, fit_loudness
 from compiler.listen.render import Controls, Instrument, hear_notes, note_spans, pitch_hz, render, rms_dbfs
 from compiler.schelleng import (MU_DYNAMIC, MU_STATIC, RAUCOUS, SURFACE, WINDOW_R_OVER_Z0, force_limits_n,
@@ -259,3 +259,55 @@ def test_cli_play_without_an_audio_device_is_one_line(short_script, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["cellocc: error: --play: no audio device on this machine (write the WAV with -o and play it "
                    "elsewhere)"]
+
+
+# -- a double stop: two strings, two pitches ----------------------------------------------------
+
+DOUBLE_STOP = REPO / "tests" / "doublestop" / "fixtures" / "double_stop.musicxml"
+
+
+def _fundamental_prominence_db(audio: np.ndarray, f_hz: float) -> float:
+    """How far the spectrum (Hann window) peaks within 2 % of f_hz above its median over 50-1000 Hz [dB]."""
+    spec = np.abs(np.fft.rfft(audio * np.hanning(len(audio)), 1 << 17))
+    f = np.fft.rfftfreq(1 << 17, 1.0 / FS)
+    near = (f > 0.98 * f_hz) & (f < 1.02 * f_hz)
+    band = (f > 50.0) & (f < 1000.0)
+    return float(20 * np.log10(spec[near].max() / np.median(spec[band])))
+
+
+def test_a_double_stop_sounds_both_open_strings_at_their_pitch(instrument):
+    from compiler.listen.render import listen
+    text = compile_score(DOUBLE_STOP, CompileOptions(chords="double")).script
+    result = listen(text, "double_stop.script", instrument)
+    doubles = [ns for ns in result.notes if ns.double_stop is not None]
+    assert [(ns.string, ns.double_stop.string) for ns in doubles] == [("A", "D"), ("D", "G"), ("D", "G")]
+    for ns in doubles:
+        # each string's own sound at its open pitch
+        assert max(ns.pitch_errors) < 0.02, (ns.note, ns.pitch_hz, ns.double_stop.pitch_hz)
+        # both heard: neither string more than 6 dB under the other in the radiated sound
+        assert abs(ns.double_stop.first_rms_dbfs - ns.double_stop.rms_dbfs) < 6.0, ns.double_stop
+    # and in the mix (which has the period of neither string alone) both fundamentals stand out: at
+    # least 10 dB more than where a single note on another string sounds (measured 16-50 dB more)
+    def prominence(ns, f_hz: float) -> float:
+        a, b = (int((ns.onset_s + q * (ns.end_s - ns.onset_s)) * FS) for q in (0.25, 0.75))
+        return _fundamental_prominence_db(result.audio[a:b], f_hz)
+
+    singles = [ns for ns in result.notes if ns.double_stop is None]
+    assert {ns.string for ns in singles} == {"D", "A"}
+    for ns in doubles:
+        for f0 in (ns.expected_hz, ns.double_stop.expected_hz):
+            elsewhere = max(prominence(x, f0) for x in singles if x.expected_hz != f0)
+            assert prominence(ns, f0) > elsewhere + 10.0, (ns.note, f0, prominence(ns, f0), elsewhere)
+    assert result.report["max_pitch_error"] == pytest.approx(max(e for ns in result.notes for e in ns.pitch_errors),
+                                                             abs=1e-5)
+    json.dumps(result.report)  # the report's double-stop rows are JSON
+    assert all("double_stop" in row for row in result.report["note_sounds"] if row["note"] in {1, 2, 3})
+
+
+def test_hear_notes_refuses_a_double_stop_without_the_strings_tracks(instrument):
+    text = compile_score(DOUBLE_STOP, CompileOptions(chords="double")).script
+    header = instrument.header(text, "double_stop.script")
+    controls, _ = instrument.controls(text, "double_stop.script", header)
+    audio = render(controls, instrument.strings, np.ones(4))
+    with pytest.raises(ValueError, match="double stop"):
+        hear_notes(controls, header, audio, instrument.strings)
