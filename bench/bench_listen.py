@@ -19,7 +19,10 @@ crossing) or 0.15 m/s, 69 mm from the bridge. A note's middle half starts a quar
 
 --fit: the loudness fit (compiler/listen/loudness.py) against the peer's model, row by row.
 
-    .venv/bin/python bench/bench_listen.py [--runs N] [--script PATH] [--window | --settle | --fit]
+--depth: the peer's depth term (0.421 dB per mm) against the synthesis: the level at five forces
+across Schelleng's window at 0.15 m/s, 6 cm from the bridge, against the hair's depth there.
+
+    .venv/bin/python bench/bench_listen.py [--runs N] [--script PATH] [--window | --settle | --fit | --depth]
 """
 from __future__ import annotations
 
@@ -149,6 +152,36 @@ def fit(_args) -> None:
           f"max |residual| {result.max_residual_db:.2f} dB over {len(result.rows)} points")
 
 
+def depth(_args) -> None:
+    """The peer's depth term against the synthesis: at 0.15 m/s, 6 cm from the bridge, five forces from
+    1.1 F_min to 0.9 F_max per string, the hair's depth there (the contact model, mid-bow) and the level."""
+    import yaml
+
+    from compiler.listen.loudness import LOUDNESS_GAIN_DB, PEER_DEPTH_DB_PER_MM
+    from compiler.listen.render import Controls, Instrument, render, rms_dbfs
+    from compiler.schelleng import force_limits_n
+
+    rig_path = REPO / "targets" / "ur5e_cello.yaml"
+    inst = Instrument.from_rig_dict(yaml.safe_load(rig_path.read_text()), str(rig_path))
+    s, c, hair = inst.strings, inst.contact, inst.bow.hair_length_m
+    dt, fs, n, v, sp = 0.002, 44100, 750, 0.15, 0.06
+    t = (np.arange(n) + 1) * dt
+    for k, name in enumerate("ADGC"):
+        lo, hi = force_limits_n(s, k, v, sp)
+        rows = []
+        for f in np.geomspace(1.1 * lo, 0.9 * hi, 5):
+            F, V = np.zeros((n, 4)), np.zeros((n, 4))
+            F[:, k], V[:, k] = f, v * np.clip(t / 0.05, 0, 1)
+            pressed = F > 0
+            audio = render(Controls(dt, F, V, np.full((n, 4), sp), pressed, pressed, np.zeros(n, np.int64),
+                                    np.zeros(n, np.int64)), s, 10 ** (np.asarray(LOUDNESS_GAIN_DB) / 20), tail_s=0.0)
+            d_mm = 1000 * float(c.penetration_m(np.full(4, f), hair / 2, hair, np.full(4, sp))[k])
+            rows.append((f, d_mm, rms_dbfs(audio[int(0.5 * fs):])))
+        r = np.array(rows)
+        print(f"{name}: " + ", ".join(f"{f:.2f} N {d:.1f} mm {db:.1f} dBFS" for f, d, db in rows)
+              + f"; slope {np.polyfit(r[:, 1], r[:, 2], 1)[0]:.3f} dB/mm (peer {PEER_DEPTH_DB_PER_MM})")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--runs", type=int, default=3)
@@ -156,9 +189,10 @@ def main() -> None:
     ap.add_argument("--window", action="store_true", help="measure the synthesis's Helmholtz window instead")
     ap.add_argument("--settle", action="store_true", help="the time to pitch after a bow change, by force / F_max")
     ap.add_argument("--fit", action="store_true", help="the loudness fit against the peer's model")
+    ap.add_argument("--depth", action="store_true", help="the level against the hair's depth (the peer's depth term)")
     args = ap.parse_args()
     print(f"calibration loop: {calibration_s():.3f} s (load average {os.getloadavg()[0]:.1f})")
-    (window if args.window else settle if args.settle else fit if args.fit else speed)(args)
+    (window if args.window else settle if args.settle else fit if args.fit else depth if args.depth else speed)(args)
     print(f"calibration loop: {calibration_s():.3f} s (load average {os.getloadavg()[0]:.1f})")
 
 
