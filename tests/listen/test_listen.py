@@ -77,13 +77,26 @@ def test_twinkle_notes_sound_at_their_open_strings_pitch(twinkle_head, instrumen
     assert any(heard[i].end_s - heard[i].onset_s < 0.2 for i in whole)  # note 1: 0.164 s on D before a crossing
 
 
-def test_every_twinkle_note_sounds_at_its_open_strings_pitch(twinkle, instrument):
-    header, controls = twinkle
+def _all_in_pitch(header, controls, instrument) -> None:
     audio = render(controls, instrument.strings, 10 ** (np.asarray(LOUDNESS_GAIN_DB) / 20))
     heard = hear_notes(controls, header, audio, instrument.strings)
     assert len(heard) == len(header.notes) == 42
     off = {ns.note: round(ns.pitch_hz, 1) for ns in heard if not abs(ns.pitch_hz / ns.expected_hz - 1.0) < 0.02}
     assert not off, off
+
+
+def test_every_twinkle_note_sounds_at_its_open_strings_pitch(twinkle, instrument):
+    """The default motion; notes 15 and 29 (0.17 s before a lifted crossing) missed until the dynamics
+    pass chose their force for the speed their stroke reaches."""
+    _all_in_pitch(*twinkle, instrument)
+
+
+def test_every_twinkle_note_sounds_at_its_open_strings_pitch_with_legato(instrument):
+    text = compile_score(REPO / "scores" / "twinkle.mid", CompileOptions(motion="legato")).script
+    header = instrument.header(text, "twinkle.script")
+    controls, error = instrument.controls(text, "twinkle.script", header)
+    assert error is None
+    _all_in_pitch(header, controls, instrument)
 
 
 def _short_notes(header, controls) -> list[tuple[int, int, int]]:
