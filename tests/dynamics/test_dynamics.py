@@ -268,14 +268,14 @@ def test_no_force_is_planned_above_the_ceiling_of_f_max_but_an_accents_attack():
             assert b.force_n > 0.6 * hi  # held at the ceiling, not dropped: the level asks for more
 
 
-def test_verify_measures_the_plans_bow_speed_on_every_twinkle_note_short_ones_too(verifier):
-    """The plan's speed is the speed the strokes reach: Twinkle's 0.17 s notes before a crossing
-    (moves) included, which are planned at 0.085-0.09 m/s, not mf's 0.15."""
+def test_verify_measures_the_dynamics_bow_speed_on_every_twinkle_note_short_ones_too(verifier):
+    """The dynamics pass's speed (the one its force is chosen for) is the speed the arm bows: Twinkle's
+    0.17 s notes before a crossing (moves) included, which are played at 0.085-0.09 m/s, not mf's 0.15.
+    (The note table's speed is the strokes' own, so it is not what is compared.)"""
     r = compile_score(Path(__file__).resolve().parents[2] / "scores" / "twinkle.mid", CompileOptions(motion="moves"))
     res = verifier.verify(r.script, "twinkle.script")
     assert res.ok, res.failures
-    table = r.report["note_table"]
-    slow = [row["index"] for row in table if row["bow_speed_m_s"] < 0.1]
-    assert len(slow) >= 2
-    for row, nr in zip(table, res.report["note_results"]):
-        assert nr["bow_speed_m_s"]["median"] == pytest.approx(row["bow_speed_m_s"], rel=0.1), row["index"]
+    notes = r.performance.notes
+    assert sum(pn.playing.bow_speed_m_s < 0.1 for pn in notes) >= 4  # notes 1, 15, 22, 29
+    for pn, nr in zip(notes, res.report["note_results"]):
+        assert nr["bow_speed_m_s"]["median"] == pytest.approx(pn.playing.bow_speed_m_s, rel=0.1), pn.note.index
