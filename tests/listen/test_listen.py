@@ -120,8 +120,8 @@ def _pitch_error_at(controls: Controls, instrument, string: int, k0: int, k1: in
 
 
 def test_short_a_notes_sound_their_pitch_inside_the_window_but_not_near_f_max(twinkle, instrument):
-    """Why Twinkle's short notes miss: the attack after the bow change at their operating point, not
-    the measurement. The two 0.17 s notes on A (15 and 22; the bow reverses into them, a crossing
+    """Why Twinkle's short notes missed until the dynamics pass chose their force for the speed their
+    stroke reaches: the attack after the bow change at that operating point, not the measurement. The two 0.17 s notes on A (15 and 22; the bow reverses into them, a crossing
     follows) are rendered from their replayed controls with the force over the note replaced: at 0.5
     and 0.7 F_max and the window's geometric middle they sound A within 2 %; at 1.5 N (0.9 F_max at
     0.086 m/s, 68 mm from the bridge) neither has a pitch in its middle half, which starts 42 ms
