@@ -267,11 +267,6 @@ def _plan(score_path, opts: CompileOptions, rig: Rig, bowings, planner: Planner,
     score, bowed = _bowed(score_path, opts, rig, bowings, diags, after)
     bow_time, _ = _size(bowed, planner, rig, opts, after)
     bowed, bow_time = _rebowed(bowed, bow_time, bowings, planner, rig, opts, after)
-    if bow_time is not None:  # forces for the speeds the strokes reach in their bow times
-        t0 = time.perf_counter()
-        bowed = AssignDynamics(bow_time_s=bow_time).run(bowed, rig, [])  # its diagnostics are the first run's
-        bowed.verify(Stage.DYNAMICS)
-        after("dynamics", bowed, t0)
     return score, _time_exactly(bowed, bow_time, planner, rig, opts, diags, after)
 
 

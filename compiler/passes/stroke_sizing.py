@@ -33,24 +33,6 @@ def alpha(duration_s: float) -> float:
 RAMP_ACCEL_FACTOR = 16.0 / 3.0
 
 
-def cruise_time_s(bowed_s: float, moves: int = 1) -> float:
-    """Of a stroke bowed for bowed_s [s] in `moves` moves (each from rest to rest), the time between
-    the moves' ramps: the stroke's length over it is the speed the bow cruises at."""
-    return bowed_s - moves * min(STROKE_RAMP_FRACTION * bowed_s / moves, STROKE_RAMP_MAX_S)
-
-
-def accel_bound_m(bowed_s: float, max_bow_accel_m_s2: float) -> float:
-    """The longest stroke [m] drawn in bowed_s [s] within max_bow_accel_m_s2 (ramps of a quarter)."""
-    return max_bow_accel_m_s2 * bowed_s ** 2 / RAMP_ACCEL_FACTOR
-
-
-def reachable_speed_m_s(bowed_s: float, max_bow_accel_m_s2: float) -> float:
-    """The fastest speed [m/s] a stroke bowed for bowed_s [s] cruises at: the longest stroke within
-    the acceleration bound (stroke_fraction's) over its cruise time; a T = 0.17 s note before a
-    crossing reaches a T / 4 = 0.085 m/s at 2 m/s^2."""
-    return accel_bound_m(bowed_s, max_bow_accel_m_s2) / cruise_time_s(bowed_s)
-
-
 def stroke_fraction(written_s: float, bowed_s: float, bow_length_m: float, profile: str,
                     min_bow_speed_m_s: float, max_bow_accel_m_s2: float, bow_speed_m_s: float | None = None,
                     moves: int = 1) -> float:
@@ -65,10 +47,11 @@ def stroke_fraction(written_s: float, bowed_s: float, bow_length_m: float, profi
     if profile == "paper":
         frac = alpha(written_s)
     elif bow_speed_m_s is not None:  # the speed between the moves' ramps (what verify's median sees)
-        frac = bow_speed_m_s * cruise_time_s(bowed_s, moves) / bow_length_m
+        ramp = min(STROKE_RAMP_FRACTION * bowed_s / moves, STROKE_RAMP_MAX_S)
+        frac = bow_speed_m_s * (bowed_s - moves * ramp) / bow_length_m
     else:
         frac = max(alpha(bowed_s), min_bow_speed_m_s * bowed_s / bow_length_m)
-    frac = min(frac, accel_bound_m(bowed_s, max_bow_accel_m_s2) / bow_length_m)
+    frac = min(frac, max_bow_accel_m_s2 * bowed_s ** 2 / RAMP_ACCEL_FACTOR / bow_length_m)
     return min(frac, 1.0)
 
 
