@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from compiler.dynamics import Bowed, DynamicsTable, bowed_at, force_in_window_n, ACCENT_POSITION_MAX
+from compiler.dynamics import Bowed, DynamicsTable, bowed_at, force_in_window_n
 from compiler.errors import Diagnostic, Level
 from compiler.ir.performance import Performance, PerfNote, Playing, Stage, bow_groups
 from compiler.ir.score import Articulation, Dynamic, ScoreNote
@@ -39,8 +39,9 @@ def sounding_fraction(n: ScoreNote, table: DynamicsTable) -> float:
 @dataclass(frozen=True)
 class AssignDynamics:
     """Needs bowing; guarantees (profile default) every note a Playing inside Schelleng's window for its
-    string, within the bow's length for the note (or its slur) and the rig's force bounds; the paper
-    profile keeps the rig's one force and sounding point (playing None), as the paper did."""
+    string, at most FORCE_MAX_FRACTION of its F_max (accents: their attack up to the window's top),
+    within the bow's length for the note (or its slur) and the rig's force bounds; the paper profile
+    keeps the rig's one force and sounding point (playing None), as the paper did."""
 
     name = "dynamics"
     stage = Stage.DYNAMICS
@@ -89,11 +90,10 @@ class AssignDynamics:
         f1 = force_in_window_n(strings, contact, table, k, mid, at(lv1).force_n)
         accent = Articulation.ACCENT in n.articulations or n.dynamic is Dynamic.SF
         if n.dynamic is Dynamic.FP:
-            attack = force_in_window_n(strings, contact, table, k, mid, at(Dynamic.F.level).force_n,
-                                       ACCENT_POSITION_MAX)
+            attack = force_in_window_n(strings, contact, table, k, mid, at(Dynamic.F.level).force_n, accent=True)
         elif accent:
             attack = force_in_window_n(strings, contact, table, k, mid, table.accent_force_factor * f0,
-                                       ACCENT_POSITION_MAX)
+                                       accent=True)
         else:
             attack = f0
         return Playing(level=(lv0 + lv1) / 2, bow_speed_m_s=mid.bow_speed_m_s, force_n=mid.force_n,

@@ -210,3 +210,39 @@ def test_the_dynamics_ir_dump(compiled):
     (name, text), = r.dumps
     assert name == "dynamics"
     assert text.count("playing level=") == 9
+
+
+# -- the force's ceiling, and a short stroke's speed ------------------------------------------------
+
+def test_no_force_is_planned_above_the_ceiling_of_f_max_but_an_accents_attack():
+    from compiler.dynamics import FORCE_MAX_FRACTION, bowed_at
+    contact = ContactModel.default()
+    strings = StringConstants.from_contact(contact)
+    # mf placed high in its window (0.9 of the way to F_max on D at 0.15 m/s, beta 0.1)
+    table = DynamicsTable.from_rig_dict({"dynamics": {"levels": {"mf": {"force_d_n": 3.5}}}}, contact)
+    assert table.position[LEVEL_NAMES.index("mf")] > 0.8
+    for k in range(4):
+        for speed in (1.0, 0.1, 0.06):
+            b = bowed_at(table, strings, contact, k, 5.0, speed)
+            _, hi = force_limits_n(strings, k, b.bow_speed_m_s, b.sounding_point_m)
+            assert b.force_n <= FORCE_MAX_FRACTION * hi * (1 + 1e-9), (k, speed, b)
+            assert b.force_n > 0.6 * hi  # held at the ceiling, not dropped: the level asks for more
+
+
+@pytest.mark.xfail(strict=True, reason="Twinkle's 0.17 s notes before a lifted crossing (moves) reach 0.085-0.094 m/s "
+                   "within the bow's 2 m/s^2, and the dynamics pass plans them at mf's 0.15 m/s and its force (0.84-0.92 "
+                   "F_max at the speed reached: notes 15 and 29 miss their pitch in listen). Planning them at the speed "
+                   "reached lowers their force below the note before on the same string, and the moves lowering ramps "
+                   "the depth from that note's over the new note's first move: 5 of 9 goldens then stray 0.5-1.8 mm "
+                   "from the planned penetration (tests/contact/test_strokes.py, 0.3 mm). README, Listen")
+def test_verify_measures_the_dynamics_bow_speed_on_every_twinkle_note_short_ones_too(verifier):
+    """The dynamics pass's speed (the one its force is chosen for) is the speed the arm bows: Twinkle's
+    0.17 s notes before a crossing (moves) included, which are played at 0.085-0.09 m/s, not mf's 0.15.
+    (The note table's speed is the strokes' own, so it is not what is compared.)"""
+    r = compile_score(Path(__file__).resolve().parents[2] / "scores" / "twinkle.mid", CompileOptions(motion="moves"))
+    res = verifier.verify(r.script, "twinkle.script")
+    assert res.ok, res.failures
+    notes = r.performance.notes
+    assert sum(pn.playing.bow_speed_m_s < 0.1 for pn in notes) >= 4  # notes 1, 15, 22, 29
+    for pn, nr in zip(notes, res.report["note_results"]):
+        assert nr["bow_speed_m_s"]["median"] == pytest.approx(pn.playing.bow_speed_m_s, rel=0.1), pn.note.index

@@ -18,7 +18,7 @@ import pytest
 import yaml
 
 from compiler.cli import main
-from compiler.driver import compile_score
+from compiler.driver import CompileOptions, compile_score
 from compiler.listen.loudness import LOUDNESS_GAIN_DB, fit_loudness
 from compiler.listen.render import Controls, Instrument, hear_notes, note_spans, pitch_hz, render, rms_dbfs
 from compiler.schelleng import (MU_DYNAMIC, MU_STATIC, RAUCOUS, SURFACE, WINDOW_R_OVER_Z0, force_limits_n,
@@ -77,18 +77,31 @@ def test_twinkle_notes_sound_at_their_open_strings_pitch(twinkle_head, instrumen
     assert any(heard[i].end_s - heard[i].onset_s < 0.2 for i in whole)  # note 1: 0.164 s on D before a crossing
 
 
-@pytest.mark.xfail(strict=True,
-                   reason="notes 15 (A: 1.45 N, 0.92 F_max at 0.085 m/s) and 29 (D: 2.10 N, 0.84 F_max at 0.094 m/s), "
-                          "0.17 s between a bow change and a crossing: the dynamics pass sizes the force for the planned "
-                          "0.15 m/s, the arm reaches 0.085-0.094 m/s in so short a stroke, and the attack after the "
-                          "reversal has not reached Helmholtz motion 42 ms in (README, Listen)")
-def test_every_twinkle_note_sounds_at_its_open_strings_pitch(twinkle, instrument):
-    header, controls = twinkle
+def _all_in_pitch(header, controls, instrument) -> None:
     audio = render(controls, instrument.strings, 10 ** (np.asarray(LOUDNESS_GAIN_DB) / 20))
     heard = hear_notes(controls, header, audio, instrument.strings)
     assert len(heard) == len(header.notes) == 42
     off = {ns.note: round(ns.pitch_hz, 1) for ns in heard if not abs(ns.pitch_hz / ns.expected_hz - 1.0) < 0.02}
     assert not off, off
+
+
+@pytest.mark.xfail(strict=True,
+                   reason="notes 15 (A: 1.45 N, 0.92 F_max at 0.085 m/s) and 29 (D: 2.10 N, 0.84 F_max at 0.094 m/s), "
+                          "0.17 s between a bow change and a crossing: the dynamics pass sizes the force for the planned "
+                          "0.15 m/s, the arm reaches 0.085-0.094 m/s in so short a stroke, and the attack after the "
+                          "reversal has not reached Helmholtz motion 42 ms in. Sizing it for the speed reached fixes the "
+                          "pitch but the moves lowering then ramps the depth from the note before (README, Listen)")
+def test_every_twinkle_note_sounds_at_its_open_strings_pitch(twinkle, instrument):
+    """The default motion (moves)."""
+    _all_in_pitch(*twinkle, instrument)
+
+
+def test_every_twinkle_note_sounds_at_its_open_strings_pitch_with_legato(instrument):
+    text = compile_score(REPO / "scores" / "twinkle.mid", CompileOptions(motion="legato")).script
+    header = instrument.header(text, "twinkle.script")
+    controls, error = instrument.controls(text, "twinkle.script", header)
+    assert error is None
+    _all_in_pitch(header, controls, instrument)
 
 
 def _short_notes(header, controls) -> list[tuple[int, int, int]]:
@@ -264,3 +277,55 @@ def test_cli_play_without_an_audio_device_is_one_line(short_script, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["cellocc: error: --play: no audio device on this machine (write the WAV with -o and play it "
                    "elsewhere)"]
+
+
+# -- a double stop: two strings, two pitches ----------------------------------------------------
+
+DOUBLE_STOP = REPO / "tests" / "doublestop" / "fixtures" / "double_stop.musicxml"
+
+
+def _fundamental_prominence_db(audio: np.ndarray, f_hz: float) -> float:
+    """How far the spectrum (Hann window) peaks within 2 % of f_hz above its median over 50-1000 Hz [dB]."""
+    spec = np.abs(np.fft.rfft(audio * np.hanning(len(audio)), 1 << 17))
+    f = np.fft.rfftfreq(1 << 17, 1.0 / FS)
+    near = (f > 0.98 * f_hz) & (f < 1.02 * f_hz)
+    band = (f > 50.0) & (f < 1000.0)
+    return float(20 * np.log10(spec[near].max() / np.median(spec[band])))
+
+
+def test_a_double_stop_sounds_both_open_strings_at_their_pitch(instrument):
+    from compiler.listen.render import listen
+    text = compile_score(DOUBLE_STOP, CompileOptions(chords="double")).script
+    result = listen(text, "double_stop.script", instrument)
+    doubles = [ns for ns in result.notes if ns.double_stop is not None]
+    assert [(ns.string, ns.double_stop.string) for ns in doubles] == [("A", "D"), ("D", "G"), ("D", "G")]
+    for ns in doubles:
+        # each string's own sound at its open pitch
+        assert max(ns.pitch_errors) < 0.02, (ns.note, ns.pitch_hz, ns.double_stop.pitch_hz)
+        # both heard: neither string more than 6 dB under the other in the radiated sound
+        assert abs(ns.double_stop.first_rms_dbfs - ns.double_stop.rms_dbfs) < 6.0, ns.double_stop
+    # and in the mix (which has the period of neither string alone) both fundamentals stand out: at
+    # least 10 dB more than where a single note on another string sounds (measured 16-50 dB more)
+    def prominence(ns, f_hz: float) -> float:
+        a, b = (int((ns.onset_s + q * (ns.end_s - ns.onset_s)) * FS) for q in (0.25, 0.75))
+        return _fundamental_prominence_db(result.audio[a:b], f_hz)
+
+    singles = [ns for ns in result.notes if ns.double_stop is None]
+    assert {ns.string for ns in singles} == {"D", "A"}
+    for ns in doubles:
+        for f0 in (ns.expected_hz, ns.double_stop.expected_hz):
+            elsewhere = max(prominence(x, f0) for x in singles if x.expected_hz != f0)
+            assert prominence(ns, f0) > elsewhere + 10.0, (ns.note, f0, prominence(ns, f0), elsewhere)
+    assert result.report["max_pitch_error"] == pytest.approx(max(e for ns in result.notes for e in ns.pitch_errors),
+                                                             abs=1e-5)
+    json.dumps(result.report)  # the report's double-stop rows are JSON
+    assert all("double_stop" in row for row in result.report["note_sounds"] if row["note"] in {1, 2, 3})
+
+
+def test_hear_notes_refuses_a_double_stop_without_the_strings_tracks(instrument):
+    text = compile_score(DOUBLE_STOP, CompileOptions(chords="double")).script
+    header = instrument.header(text, "double_stop.script")
+    controls, _ = instrument.controls(text, "double_stop.script", header)
+    audio = render(controls, instrument.strings, np.ones(4))
+    with pytest.raises(ValueError, match="double stop"):
+        hear_notes(controls, header, audio, instrument.strings)
