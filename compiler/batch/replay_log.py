@@ -1,7 +1,7 @@
 """Verify's replay written as the run log of `upload --log`: one implementation of the schema.
 
 A verify sink (compiler.sim.verify.ChunkSink): every replayed sample, taken at the header's RTDE
-frequency, becomes a `compiler.robot.run_log.Sample` as the emulator would publish it, and
+frequency, becomes a row of `compiler.robot.run_log.Samples` as the emulator would publish it, and
 goes through the same `Labeller` and `CsvLog` as a followed run, so columns, flags, labels and
 number formats are those of `upload --log` (compiler.contract.LOG_COLUMNS).
 
@@ -25,7 +25,7 @@ from compiler.backend.header import ScriptHeader
 from compiler.errors import ScriptError
 from compiler.kinematics.pose import matrix_to_pose
 from compiler.kinematics.ur5e import UR5eModel
-from compiler.robot.run_log import RUNTIME_PLAYING, SAFETY_NORMAL, CsvLog, Labeller, Sample, missing_motion_fields
+from compiler.robot.run_log import CsvLog, Labeller, Samples, missing_motion_fields
 from compiler.sim.replay import Trace
 
 # actual_TCP_force (n, 6) [N, N m] of TCP poses (n, 6) [m, rad], 2 ms apart
@@ -76,17 +76,10 @@ class ReplayLog:
         # not verify's T_base_tcp: that one comes from other arithmetic (compiler.solids.dh_frames),
         # 1e-16 away, which can tip the log's sixth decimal.
         P = matrix_to_pose(self.model.fk_batch(tr.q_rad[idx]))
-        forces = (self.wrench(P) if self.wrench is not None else np.zeros((len(idx), 6))).tolist()
-        poses = P.tolist()
-        q, qd = tr.q_rad[idx].tolist(), tr.qd_rad_s[idx].tolist()
+        forces = self.wrench(P) if self.wrench is not None else np.zeros((len(idx), 6))
         # the target columns as upload logs them: empty where the header's recipe lacks the field
-        tq = None if tr.target_q_rad is None or "target_q" in self.unlogged else tr.target_q_rad[idx].tolist()
-        tqd = None if tr.target_qd_rad_s is None or "target_qd" in self.unlogged else tr.target_qd_rad_s[idx].tolist()
-        t, note, event = tr.time_s[idx].tolist(), tr.note_index[idx].tolist(), tr.event[idx].tolist()
-        row = self.labeller.row
-        self.log.write([
-            row(Sample(t[i], tuple(q[i]), tuple(qd[i]), tuple(poses[i]), tuple(forces[i]), RUNTIME_PLAYING,
-                       SAFETY_NORMAL, 1.0, int(note[i]), int(event[i]),
-                       None if tq is None else tuple(tq[i]), None if tqd is None else tuple(tqd[i])),
-                self.t0_s, self.t0_s)
-            for i in range(len(idx))])
+        tq = None if tr.target_q_rad is None or "target_q" in self.unlogged else tr.target_q_rad[idx]
+        tqd = None if tr.target_qd_rad_s is None or "target_qd" in self.unlogged else tr.target_qd_rad_s[idx]
+        samples = Samples(tr.time_s[idx], tr.q_rad[idx], tr.qd_rad_s[idx], P, forces, np.ones(len(idx)),
+                          tr.note_index[idx].astype(np.int64), tr.event[idx].astype(np.int64), tq, tqd)
+        self.log.write(self.labeller.lines(samples, self.t0_s, self.t0_s))

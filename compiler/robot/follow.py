@@ -88,7 +88,7 @@ class RunFollower:
         self.samples = 0
         self.dropped_packets = 0
         self.speed_scaling_min: float | None = None
-        self._pending_rows: list[list[str]] = []
+        self._pending_rows: list[str] = []
 
     @property
     def done(self) -> bool:
@@ -120,7 +120,7 @@ class RunFollower:
             self.tracker.observe(s.timestamp_s, s.note_index, s.event_code)
             self.speed_scaling_min = s.speed_scaling if self.speed_scaling_min is None else min(self.speed_scaling_min, s.speed_scaling)
         if self.log is not None:
-            self._pending_rows.append(self.labeller.row(s, self.first_ts, self.t0))
+            self._pending_rows.append(self.labeller.line(s, self.first_ts, self.t0))
         self._last = s
 
     def flush(self) -> None:

@@ -15,6 +15,9 @@ import csv
 from dataclasses import dataclass
 from typing import TextIO
 
+import numpy as np
+from numpy.typing import NDArray
+
 from compiler import contract
 from compiler.backend.header import NoteRow, ScriptHeader
 from compiler.errors import ScriptError
@@ -71,12 +74,42 @@ class Sample:
         return self.runtime_state == RUNTIME_PLAYING
 
 
+@dataclass(frozen=True, slots=True)
+class Samples:
+    """Many samples as arrays, one row each (a Sample is a batch of one: `Samples.of`)."""
+
+    timestamp_s: NDArray[np.float64]  # (n,)
+    q_rad: NDArray[np.float64]  # (n, 6)
+    qd_rad_s: NDArray[np.float64]
+    tcp_pose: NDArray[np.float64]
+    tcp_force: NDArray[np.float64]
+    speed_scaling: NDArray[np.float64]  # (n,)
+    note_index: NDArray[np.int64]  # (n,)
+    event_code: NDArray[np.int64]
+    target_q_rad: NDArray[np.float64] | None = None  # None: not in the recipe (every row's column empty)
+    target_qd_rad_s: NDArray[np.float64] | None = None
+
+    @classmethod
+    def of(cls, s: Sample) -> "Samples":
+        def a(v):
+            return None if v is None else np.array([v], dtype=float)
+
+        return cls(a(s.timestamp_s), a(s.q_rad), a(s.qd_rad_s), a(s.tcp_pose), a(s.tcp_force), a(s.speed_scaling),
+                   np.array([s.note_index]), np.array([s.event_code]), a(s.target_q_rad), a(s.target_qd_rad_s))
+
+
 class Labeller:
-    """Turns samples into CSV rows for one script: flags and labels from the contract table."""
+    """Turns samples into CSV lines for one script: flags and labels from the contract table.
+
+    Each line is one `%` format of its numbers into a template per (note, event) pair, the
+    label columns already in it: the numbers are written as `f"{v:.6f}"` writes them (the same
+    C conversion), the text fields quoted as csv.writer quotes them (tests/robot/test_run_log.py
+    holds the line byte for byte against csv.writer of the fields)."""
 
     def __init__(self, header: ScriptHeader):
         self.header = header
         self._notes = {n.index: n for n in header.notes}
+        self._templates: dict[tuple, tuple[str, float | None]] = {}
 
     @staticmethod
     def event_type(code: int) -> str:
@@ -86,31 +119,61 @@ class Labeller:
     def note(self, index: int) -> NoteRow | None:
         return self._notes.get(index)
 
+    def line(self, s: Sample, first_timestamp_s: float, t0_s: float | None) -> str:
+        """One sample's CSV line."""
+        return self.lines(Samples.of(s), first_timestamp_s, t0_s)[0]
+
     def row(self, s: Sample, first_timestamp_s: float, t0_s: float | None) -> list[str]:
-        """The CSV row; before the program's first sample (t0 None) the registers are stale, so unlabelled."""
-        f6 = _f6
-        labelled = t0_s is not None and s.timestamp_s >= t0_s
-        note = self._notes.get(s.note_index) if labelled else None
-        event = contract.BY_CODE.get(s.event_code) if labelled else None
+        """One sample's CSV fields (its line, read back)."""
+        return next(csv.reader([self.line(s, first_timestamp_s, t0_s)]))
+
+    def lines(self, s: Samples, first_timestamp_s: float, t0_s: float | None) -> list[str]:
+        """The CSV lines (each ending in a newline); before the program's first sample (t0 None, or
+        a sample before it) the registers are stale, so unlabelled."""
+        n = len(s.timestamp_s)
+        labelled = np.zeros(n, dtype=bool) if t0_s is None else s.timestamp_s >= t0_s
+        # (n, 50) in the order the templates take them; remaining_duration_sec where a row has no
+        # note is a placeholder its template drops
+        cols = [s.timestamp_s[:, None], (s.timestamp_s - first_timestamp_s)[:, None], None,
+                s.tcp_pose, s.q_rad, s.tcp_force, s.qd_rad_s, s.speed_scaling[:, None],
+                s.target_q_rad, s.q_rad, s.target_qd_rad_s, s.qd_rad_s]
+        keys = list(zip(labelled.tolist(), s.note_index.tolist(), s.event_code.tolist()))
+        found = [self._template(k, s.target_q_rad is not None, s.target_qd_rad_s is not None) for k in keys]
+        end_s = np.array([0.0 if e is None else e for _, e in found])
+        # the same arithmetic as the scheduled end minus program time, sample by sample
+        cols[2] = (end_s - (s.timestamp_s - (0.0 if t0_s is None else t0_s)))[:, None]
+        numbers = np.hstack([c for c in cols if c is not None]).tolist()
+        return [t % tuple(v) for (t, _), v in zip(found, numbers)]
+
+    def _template(self, key: tuple[bool, int, int], target_q: bool, target_qd: bool) -> tuple[str, float | None]:
+        """The line's `%` template and its note's scheduled end (None: remaining_duration_sec empty)."""
+        full = (*key, target_q, target_qd)
+        if (hit := self._templates.get(full)) is not None:
+            return hit
+        labelled, note_index, event_code = key
+        note = self._notes.get(note_index) if labelled else None
+        event = contract.BY_CODE.get(event_code) if labelled else None
         if labelled:
             kind = event.log_type if event else "Unknown"
-            flag, label = str(s.event_code), event.label if event else f"event {s.event_code}"
+            flag, label = str(event_code), event.label if event else f"event {event_code}"
         else:
             kind, flag, label = "None", "", "before program"
-        number = name = string = bowing = remaining = ""
+        number = name = string = bowing = ""
+        end_s = None
         if note is not None:
             number, name, string, bowing = str(note.pitch), note.name, note.string, note.bowing
-            scheduled_end_s = self.header.program_start_s + note.end_s
-            remaining = f6(scheduled_end_s - (s.timestamp_s - t0_s))  # type: ignore[operator]
+            end_s = self.header.program_start_s + note.end_s
             if event is not None and event.kind is contract.EventKind.CROSSING:
                 string = "-".join(x.value for x in event.strings)  # as the group's logs: "D-A"
-        return [
-            f6(s.timestamp_s), f6(s.timestamp_s - first_timestamp_s), flag, label, kind,
-            number, name, string, bowing, remaining,
-            *map(f6, s.tcp_pose), *map(f6, s.q_rad), *map(f6, s.tcp_force), *map(f6, s.qd_rad_s),
-            str(s.note_index) if labelled else "", f6(s.speed_scaling),
-            *_joints(s.target_q_rad), *map(f6, s.q_rad), *_joints(s.target_qd_rad_s), *map(f6, s.qd_rad_s),
-        ]
+        text = ",".join(_field(x).replace("%", "%%") for x in (flag, label, kind, number, name, string, bowing))
+        six = ",".join(["%.6f"] * len(contract.JOINT_NAMES))
+        blank = "," * (len(contract.JOINT_NAMES) - 1)
+        template = ",".join([
+            "%.6f", "%.6f", text, "%.6f" if end_s is not None else "%.0s",  # %.0s: takes the placeholder, writes nothing
+            six, six, six, six, str(note_index) if labelled else "", "%.6f",
+            six if target_q else blank, six, six if target_qd else blank, six]) + "\n"
+        self._templates[full] = hit = (template, end_s)
+        return hit
 
 
 class CsvLog:
@@ -122,15 +185,13 @@ class CsvLog:
         self._writer.writerow(contract.LOG_COLUMNS)
         self.rows = 0
 
-    def write(self, rows: list[list[str]]) -> None:
-        self._writer.writerows(rows)
-        self.rows += len(rows)
+    def write(self, lines: list[str]) -> None:
+        """Lines as Labeller.lines makes them."""
+        self._stream.write("".join(lines))
+        self.rows += len(lines)
         self._stream.flush()
 
 
-def _f6(v: float) -> str:
-    return f"{v:.6f}"
-
-
-def _joints(v: tuple[float, ...] | None) -> list[str]:
-    return [""] * len(contract.JOINT_NAMES) if v is None else [f"{x:.6f}" for x in v]
+def _field(text: str) -> str:
+    """A text field as csv.writer (QUOTE_MINIMAL, `,`, `"`) writes it."""
+    return f'"{text.replace(chr(34), chr(34) * 2)}"' if any(c in text for c in ',"\r\n') else text

@@ -58,6 +58,10 @@ def test_the_replay_log_is_the_upload_log_of_the_same_program(first_run, tmp_pat
     for mine, theirs in zip(replay, program):
         assert abs(float(theirs["timestamp_robot"]) - t0 + 0.002 - float(mine["timestamp_robot"])) < 1e-6
         assert {k: v for k, v in mine.items() if k not in CLOCK} == {k: v for k, v in theirs.items() if k not in CLOCK}
+    # and byte for byte after the two clock columns (the quoting and the number formats too)
+    mine_text = (folder / "log.csv").read_text().splitlines()[1:]
+    theirs_text = log.read_text().splitlines()[1 + k0:1 + k0 + len(replay)]
+    assert [x.split(",", 2)[2] for x in mine_text] == [x.split(",", 2)[2] for x in theirs_text]
 
 
 def test_the_log_is_taken_at_the_headers_rtde_frequency(first_run):
