@@ -167,25 +167,14 @@ def run_dask(specs: list[TaskSpec], jobs: int, on_line: OnLine, address: str | N
     """A dask.distributed Client: on the scheduler at `address`, else on a LocalCluster of `jobs`
     single-threaded worker processes (--memory-mb then caps each whole worker process while it
     runs a score, Dask's own threads in it too)."""
-    import logging
+    from dask.distributed import as_completed
 
-    import dask
-    from dask.distributed import Client, LocalCluster, as_completed
-
-    cluster = None
-    if address is None:
-        with dask.config.set({"distributed.nanny.pre-spawn-environ": _local_worker_environ()}):
-            cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None,
-                                   silence_logs=logging.ERROR)
-        client = Client(cluster)
-    else:
-        try:
-            client = Client(address, timeout="30s")
-        except OSError as exc:
-            raise CelloccError(f"--address {address}: cannot reach the Dask scheduler: {sanitise_line(exc)}") from None
+    if not specs:  # all resumed: no cluster to start
+        return
+    client, cluster = dask_client(jobs, address)
     futures: dict[Any, TaskSpec] = {}
     try:
-        _warm_dask_workers(client, specs)
+        warm_dask_workers(client, specs[0].compile_options.get("target"))
         futures = {client.submit(run_task, s, pure=False, key=f"cellocc-{i}-{s.name}"): s for i, s in enumerate(specs)}
         for f in as_completed(futures):
             try:
@@ -201,6 +190,38 @@ def run_dask(specs: list[TaskSpec], jobs: int, on_line: OnLine, address: str | N
             cluster.close()
 
 
+def dask_client(jobs: int, address: str | None):
+    """(Client, its LocalCluster or None): on the scheduler at `address`, else on a LocalCluster."""
+    import logging
+
+    import dask
+    from dask.distributed import Client, LocalCluster
+
+    if address is not None:
+        try:
+            return Client(address, timeout="30s"), None
+        except OSError as exc:
+            raise CelloccError(f"--address {address}: cannot reach the Dask scheduler: {sanitise_line(exc)}") from None
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": _local_worker_environ(), **LOCAL_CLUSTER_CONFIG}):
+        cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+# A LocalCluster's workers run one long task at a time, and the event loops beside it wake less:
+# the statistical profiler (a thread walking the task's stack every 10 ms), the event-loop health
+# tick (every 20 ms), the system and memory monitors (500 and 100 ms; the nanny still stops a
+# worker over its memory limit). Measured on 8 short scores, 2 workers (load 9-10): the workers'
+# CPU outside the tasks 1.9 s -> 0.3 s, the client's (scheduler and nannies) 2.0 -> 0.9 s; the
+# tasks' own CPU unchanged (10.5-10.9 s). A cluster at --address keeps its own configuration.
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "500ms",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+
+
 def _local_worker_environ() -> dict[str, Any]:
     """Dask's environment for the workers its nannies spawn, without MALLOC_TRIM_THRESHOLD_: setting
     it (Dask sets 65536, against unmanaged memory) also fixes glibc's mmap threshold, so every
@@ -214,15 +235,14 @@ def _local_worker_environ() -> dict[str, Any]:
     return env
 
 
-def _warm_dask_workers(client, specs: list[TaskSpec]) -> None:
+def warm_dask_workers(client, target: str | None) -> None:
     """task.warm_up on every worker at once, as the local pool's initializer (imports, the rig's scene,
     the collector frozen), before any task: else each worker's first score pays it. A worker that
     cannot warm up (another rig path on a cluster node) says so in its scores' lines instead."""
-    if specs:
-        try:
-            client.run(task_module.warm_up, specs[0].compile_options.get("target"))
-        except Exception:  # the tasks report what is wrong, score by score
-            pass
+    try:
+        client.run(task_module.warm_up, target)
+    except Exception:  # the tasks report what is wrong, score by score
+        pass
 
 
 # -- Ray ---------------------------------------------------------------------------------------
