@@ -23,6 +23,8 @@ MUSICXML_SUFFIXES = (".musicxml", ".xml", ".mxl")
 SCORE_SUFFIXES = MIDI_SUFFIXES + MUSICXML_SUFFIXES
 MAX_LIST_BYTES = 16 << 20
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]+")
+_NOTE_TAG = re.compile(rb"<note[\s>]")  # not <notations> or <notehead>
+_MAX_XML_BYTES = 64 << 20  # an .mxl member read to count its notes
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,3 +129,32 @@ def file_sha256(path: str) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+def estimated_notes(path: str) -> int:
+    """About how many notes a compile of the score plays, to dispatch the longest first (a compile
+    and its verify take about 60 ms a note on this machine: Twinkle 42 notes 4.0 s, the
+    conductor étude 27 notes 2.4 s): a MIDI file's largest track's note-ons (read by cellocc's own
+    SMF reader, milliseconds a file), a MusicXML file's written <note> elements (a repeat plays
+    more). 0 for what cannot be read
+    (its task fails fast)."""
+    try:
+        data = Path(path).read_bytes()
+        suffix = Path(path).suffix.lower()
+        if suffix in MIDI_SUFFIXES:
+            from compiler.frontend.smf import MAX_FILE_BYTES, parse_smf
+
+            if len(data) > MAX_FILE_BYTES:
+                return 0
+            tracks = parse_smf(data, path, max_note_ons=1 << 20).tracks
+            return max((sum(on for _t, on, *_ in tr.notes) for tr in tracks), default=0)
+        if suffix == ".mxl":
+            import io
+            import zipfile
+
+            with zipfile.ZipFile(io.BytesIO(data)) as z:
+                return sum(len(_NOTE_TAG.findall(z.read(i))) for i in z.infolist()
+                           if i.filename.endswith((".xml", ".musicxml")) and i.file_size < _MAX_XML_BYTES)
+        return len(_NOTE_TAG.findall(data))
+    except Exception:  # noqa: BLE001 - a damaged file: its own task says what is wrong
+        return 0

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from compiler import __version__
-from compiler.batch.inputs import Input, file_sha256, readable_suffixes
+from compiler.batch.inputs import Input, estimated_notes, file_sha256, readable_suffixes
 from compiler.batch.task import (COMPILE_REPORT, LOG_FILE, RESULT_FILE, TMP_DIR, VERIFY_REPORT, ErrorKind,
                                  Status, TaskSpec, blank_line, set_error)
 from compiler.errors import CelloccError, bounded_line, sanitise_line
@@ -80,6 +80,9 @@ def run_batch(cfg: BatchConfig, stderr: TextIO | None = None) -> BatchOutcome:
         shutil.rmtree(ds / TMP_DIR, ignore_errors=True)  # what a killed run left
         t_start = time.perf_counter()
         specs, lines, resumed = _plan(cfg, target_sha)
+        # the longest first, so that the batch ends on short scores and no worker waits long for the
+        # last one (the manifest keeps the inputs' order)
+        specs.sort(key=lambda s: -estimated_notes(s.path))
         progress = _Progress(len(cfg.inputs), len(resumed), stderr if (stderr.isatty() and not cfg.quiet) else None)
         interrupted = False
 

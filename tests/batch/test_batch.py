@@ -199,3 +199,18 @@ def test_musicxml_scores_are_batched_with_their_part(tmp_path):
     bad = batch(str(corpus), "-o", str(tmp_path / "ds2"), "--jobs", "1", "--part", "9", "-q")
     line = bad.by_name()["bowed"]
     assert bad.rc == 1 and line["status"] == "error" and "part" in line["error"] and "\n" not in line["error"]
+
+
+def test_the_dispatch_estimate_counts_the_notes_the_compile_plays(first_run, corpus, tmp_path):
+    """The longest scores are dispatched first by estimated_notes: for MIDI it is the notes the compile
+    plays (the conductor étude: its cello track, not the conductor's or the drums'); for MusicXML the
+    written notes (the bowed Twinkle writes 18, its repeat plays 28); a file no reader reads is 0."""
+    from compiler.batch.inputs import estimated_notes
+
+    for line in first_run.manifest():
+        if line["status"] != "error":
+            assert estimated_notes(line["path"]) == line["notes"], line["path"]
+    assert [estimated_notes(str(corpus / n)) for n in ("broken.mid", "song.mxl")] == [0, 0]
+    assert estimated_notes(str(SCORES / "conductor.mid")) == compile_score(str(SCORES / "conductor.mid")).report["notes"]
+    written = (SCORES / "twinkle_bowed.musicxml").read_text().count("<note>")
+    assert estimated_notes(str(SCORES / "twinkle_bowed.musicxml")) == written == 18
