@@ -171,7 +171,7 @@ def run_dask(specs: list[TaskSpec], jobs: int, on_line: OnLine, address: str | N
 
     if not specs:  # all resumed: no cluster to start
         return
-    client, cluster = dask_client(jobs, address)
+    client, cluster = dask_client(min(jobs, len(specs)), address)  # no idle worker warms up
     futures: dict[Any, TaskSpec] = {}
     try:
         warm_dask_workers(client, specs[0].compile_options.get("target"))
@@ -213,8 +213,12 @@ def dask_client(jobs: int, address: str | None):
 # tick (every 20 ms), the system and memory monitors (500 and 100 ms; the nanny still stops a
 # worker over its memory limit). Measured on 8 short scores, 2 workers (load 9-10): the workers'
 # CPU outside the tasks 1.9 s -> 0.3 s, the client's (scheduler and nannies) 2.0 -> 0.9 s; the
-# tasks' own CPU unchanged (10.5-10.9 s). A cluster at --address keeps its own configuration.
+# tasks' own CPU unchanged (10.5-10.9 s). The workers are forked from a forkserver that has
+# imported distributed once (Dask's own preload), not each spawned to import it again: the
+# cluster up in 1.5-2.6 s instead of 3.7-5.8 s (load 9). A cluster at --address keeps its own
+# configuration.
 LOCAL_CLUSTER_CONFIG = {
+    "distributed.worker.multiprocessing-method": "forkserver",
     "distributed.worker.profile.enabled": False,
     "distributed.admin.tick.interval": "500ms",
     "distributed.admin.system-monitor.interval": "2s",
