@@ -188,6 +188,17 @@ def run_dask(specs: list[TaskSpec], jobs: int, on_line: OnLine, address: str | N
         client.close()
         if cluster is not None:
             cluster.close()
+            _stop_forkserver()
+
+
+def _stop_forkserver() -> None:
+    """Ends the forkserver the LocalCluster's workers were forked from (else it lives until this
+    process exits, and then nobody waits for it: its workers' CPU would count in no one's rusage)."""
+    from multiprocessing import forkserver
+
+    stop = getattr(getattr(forkserver, "_forkserver", None), "_stop", None)  # CPython's, not public
+    if stop is not None:
+        stop()
 
 
 def dask_client(jobs: int, address: str | None):
