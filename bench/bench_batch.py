@@ -17,8 +17,12 @@ interleaves them), each pair with its load average. Every batch starts from an e
 Before each mode, the machine's own scaling at that moment: the calibration loop of
 bench_compile.py alone, then in two processes at once (2 x alone / both at once: 2.0 on two free
 cores); --jobs 2 cannot scale better than that, so it is printed beside it. The CPU time of all
-the mode's processes is printed beside its wall time (wall-time scaling on a shared machine says
-little; CPU time says what the work costs). Figures, not assertions.
+the mode's processes is printed beside its wall time, and their mean number of busy cores
+(wall-time scaling on a shared machine says little; CPU time says what the work costs).
+On this machine the kernel shares the CPU between sessions, not processes
+(/proc/sys/kernel/sched_autogroup_enabled = 1): while other sessions keep both cores busy, this
+bench's session gets its share however many workers it runs, so --jobs 2 cannot beat --jobs 1
+then (the machine's "two at once" figure shows that cap). Figures, not assertions.
 """
 from __future__ import annotations
 
@@ -154,7 +158,8 @@ def main() -> None:
             runs.append({"mode": mode, "wall": wall, "cpu": cpu, "load": load, "scaling": scaling})
             what = "start-up" if mode in START_MODES else f"{n} scores"
             rate = "" if mode in START_MODES else f" = {n / wall * 60:6.1f} scores/min"
-            print(f"{i:2d} {mode:10s} {what} in {wall:6.1f} s{rate}, CPU {cpu:6.1f} s (load average {load:.1f}; "
+            print(f"{i:2d} {mode:10s} {what} in {wall:6.1f} s{rate}, CPU {cpu:6.1f} s = {cpu / wall:.2f} cores "
+                  f"(load average {load:.1f}; "
                   f"calibration {alone:.2f} s, two at once {scaling:.2f}x)", flush=True)
             summary = work / "dataset" / "summary.json"
             if summary.is_file():  # the workers' own wall time per phase (busy machine: CPU is below it)
