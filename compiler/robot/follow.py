@@ -88,7 +88,7 @@ class RunFollower:
         self.samples = 0
         self.dropped_packets = 0
         self.speed_scaling_min: float | None = None
-        self._pending_rows: list[str] = []
+        self._pending: list[tuple[Sample, float, float | None]] = []  # logged at flush, all at once
 
     @property
     def done(self) -> bool:
@@ -120,13 +120,13 @@ class RunFollower:
             self.tracker.observe(s.timestamp_s, s.note_index, s.event_code)
             self.speed_scaling_min = s.speed_scaling if self.speed_scaling_min is None else min(self.speed_scaling_min, s.speed_scaling)
         if self.log is not None:
-            self._pending_rows.append(self.labeller.line(s, self.first_ts, self.t0))
+            self._pending.append((s, self.first_ts, self.t0))
         self._last = s
 
     def flush(self) -> None:
-        if self.log is not None and self._pending_rows:
-            self.log.write(self._pending_rows)
-            self._pending_rows = []
+        if self.log is not None and self._pending:
+            self.log.write(self.labeller.lines_of(self._pending))
+            self._pending = []
 
     def lose(self, why: str) -> None:
         self._finish(Ending.CONNECTION_LOST, f"{why} {self._where_now()}".strip(), None)

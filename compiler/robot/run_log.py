@@ -12,6 +12,8 @@ target_qd_0..5, actual_qd_0..5).
 from __future__ import annotations
 
 import csv
+import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TextIO
 
@@ -76,7 +78,7 @@ class Sample:
 
 @dataclass(frozen=True, slots=True)
 class Samples:
-    """Many samples as arrays, one row each (a Sample is a batch of one: `Samples.of`)."""
+    """Many samples as arrays, one row each (a Sample is a batch of one: `Samples.stack`)."""
 
     timestamp_s: NDArray[np.float64]  # (n,)
     q_rad: NDArray[np.float64]  # (n, 6)
@@ -90,12 +92,14 @@ class Samples:
     target_qd_rad_s: NDArray[np.float64] | None = None
 
     @classmethod
-    def of(cls, s: Sample) -> "Samples":
-        def a(v):
-            return None if v is None else np.array([v], dtype=float)
+    def stack(cls, samples: Sequence[Sample]) -> "Samples":
+        """Samples of one recipe (all with the target fields, or all without)."""
+        def a(field: str, dtype=float):
+            v = [getattr(s, field) for s in samples]
+            return None if v[0] is None else np.array(v, dtype=dtype)
 
-        return cls(a(s.timestamp_s), a(s.q_rad), a(s.qd_rad_s), a(s.tcp_pose), a(s.tcp_force), a(s.speed_scaling),
-                   np.array([s.note_index]), np.array([s.event_code]), a(s.target_q_rad), a(s.target_qd_rad_s))
+        return cls(a("timestamp_s"), a("q_rad"), a("qd_rad_s"), a("tcp_pose"), a("tcp_force"), a("speed_scaling"),
+                   a("note_index", np.int64), a("event_code", np.int64), a("target_q_rad"), a("target_qd_rad_s"))
 
 
 class Labeller:
@@ -121,7 +125,16 @@ class Labeller:
 
     def line(self, s: Sample, first_timestamp_s: float, t0_s: float | None) -> str:
         """One sample's CSV line."""
-        return self.lines(Samples.of(s), first_timestamp_s, t0_s)[0]
+        return self.lines(Samples.stack([s]), first_timestamp_s, t0_s)[0]
+
+    def lines_of(self, pending: Sequence[tuple[Sample, float, float | None]]) -> list[str]:
+        """The lines of (sample, first timestamp, t0) as a follower collects them: a run of samples
+        with the same clock and recipe is formatted at once."""
+        out: list[str] = []
+        for (first_s, t0_s, _, _), group in itertools.groupby(
+                pending, key=lambda p: (p[1], p[2], p[0].target_q_rad is None, p[0].target_qd_rad_s is None)):
+            out += self.lines(Samples.stack([s for s, _, _ in group]), first_s, t0_s)
+        return out
 
     def row(self, s: Sample, first_timestamp_s: float, t0_s: float | None) -> list[str]:
         """One sample's CSV fields (its line, read back)."""

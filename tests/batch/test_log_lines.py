@@ -86,5 +86,8 @@ def test_log_lines_are_byte_for_byte_the_csv_writer_rows():
             want = [_reference(lab, s, first_s, t0_s) for s in samples]
             assert lab.lines(block, first_s, t0_s) == want
             assert [lab.line(s, first_s, t0_s) for s in samples[:50]] == want[:50]  # one sample: a batch of one
+        # as a follower collects them: the clock known from some sample on (t0 None before it)
+        pending = [(s, 9.0, None if k < 150 else 9.3) for k, s in enumerate(samples)]
+        assert lab.lines_of(pending) == [_reference(lab, s, f, t) for s, f, t in pending]
     quoted = [line for line in want if '"A,3 ""x"" 100%"' in line]
     assert quoted and all("down%s" in line for line in quoted)  # the awkward note was logged, and quoted
