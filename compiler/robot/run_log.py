@@ -155,7 +155,7 @@ class Labeller:
         end_s = np.array([0.0 if e is None else e for _, e in found])
         # the same arithmetic as the scheduled end minus program time, sample by sample
         cols[2] = (end_s - (s.timestamp_s - (0.0 if t0_s is None else t0_s)))[:, None]
-        numbers = np.hstack([c for c in cols if c is not None]).tolist()
+        numbers = np.concatenate([c for c in cols if c is not None], axis=1).tolist()
         return [t % tuple(v) for (t, _), v in zip(found, numbers)]
 
     def _template(self, key: tuple[bool, int, int], target_q: bool, target_qd: bool) -> tuple[str, float | None]:
