@@ -100,7 +100,6 @@ def start_up_s(backend: str, jobs: int) -> float:
         backends.warm_dask_workers(client, None)
         client.close()
         cluster.close()
-        backends._stop_forkserver()
     else:
         pool = backends._Pool(jobs, None)
         hold_s = 0.5  # each worker holds a task this long, so that every worker starts (and warms up)

@@ -188,17 +188,6 @@ def run_dask(specs: list[TaskSpec], jobs: int, on_line: OnLine, address: str | N
         client.close()
         if cluster is not None:
             cluster.close()
-            _stop_forkserver()
-
-
-def _stop_forkserver() -> None:
-    """Ends the forkserver the LocalCluster's workers were forked from (else it lives until this
-    process exits, and then nobody waits for it: its workers' CPU would count in no one's rusage)."""
-    from multiprocessing import forkserver
-
-    stop = getattr(getattr(forkserver, "_forkserver", None), "_stop", None)  # CPython's, not public
-    if stop is not None:
-        stop()
 
 
 def dask_client(jobs: int, address: str | None):
@@ -224,12 +213,11 @@ def dask_client(jobs: int, address: str | None):
 # tick (every 20 ms), the system and memory monitors (500 and 100 ms; the nanny still stops a
 # worker over its memory limit). Measured on 8 short scores, 2 workers (load 9-10): the workers'
 # CPU outside the tasks 1.9 s -> 0.3 s, the client's (scheduler and nannies) 2.0 -> 0.9 s; the
-# tasks' own CPU unchanged (10.5-10.9 s). The workers are forked from a forkserver that has
-# imported distributed once (Dask's own preload), not each spawned to import it again: the
-# cluster up in 1.5-2.6 s instead of 3.7-5.8 s (load 9). A cluster at --address keeps its own
-# configuration.
+# tasks' own CPU unchanged (10.5-10.9 s). The workers are spawned, as Dask's default: forked
+# from a forkserver (which imports Dask's preload, pandas too, first) they started no faster at
+# load 14 (23 s against 10 s once, 1.5-2.6 s against 3.7-5.8 s another time) and their tasks took
+# more CPU (11.8 against 10.9 s for 8 scores). A cluster at --address keeps its own configuration.
 LOCAL_CLUSTER_CONFIG = {
-    "distributed.worker.multiprocessing-method": "forkserver",
     "distributed.worker.profile.enabled": False,
     "distributed.admin.tick.interval": "500ms",
     "distributed.admin.system-monitor.interval": "2s",
