@@ -585,12 +585,13 @@ def reach_bounds_m(body: BodyModel) -> np.ndarray:
 
 def _point_accel_bound(ext: SplineExtrema, reach_m: np.ndarray) -> np.ndarray:
     """Per segment (n,): a bound [m/s^2] on the acceleration of any point of the arm or bow,
-    sum_j R_j |qdd_j| + 3 R_max (sum_j |qd_j|)^2 from the segment's peaks, R = reach_bounds_m.
-    (A point's velocity is sum_j qd_j z_j x (x - o_j); differentiated, the first term is the
-    joints' accelerations, the others the turning of the axes and of x - o_j, each at most
-    R_max sum |qd| times sum |qd|.)"""
+    sum_j R_j |qdd_j| + sum_j,k R_max(j,k) |qd_j| |qd_k| from the segment's peaks, R = reach_bounds_m.
+    A point's velocity is sum_k qd_k z_k x (x - o_k), so its acceleration is sum_k qdd_k z_k x (x - o_k)
+    plus sum_j,k qd_j qd_k d^2x / dq_j dq_k; for j <= k joint j turns z_k, o_k and x together, and
+    by Jacobi's identity d^2x / dq_j dq_k = z_j x (z_k x (x - o_k)), at most |x - o_k| <= R_k long."""
     qd, qdd = ext.qd_peak, ext.qdd_peak
-    return qdd @ reach_m + 3.0 * reach_m.max() * qd.sum(axis=1) ** 2
+    later = reach_m[np.maximum.outer(np.arange(6), np.arange(6))]  # R of the later joint of each pair
+    return qdd @ reach_m + np.einsum("nj,jk,nk->n", qd, later, qd)
 
 
 def _bound_between(tr: Trajectory, t: np.ndarray, d: np.ndarray, moved: np.ndarray, accel: np.ndarray,

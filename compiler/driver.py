@@ -151,31 +151,36 @@ def _compile(score_path: str | Path, opts: CompileOptions,
 
     planner = Planner(rig, opts.profile, checks=opts.checks)
     fallbacks: list[Diagnostic] = []
+    builds: dict = {}  # the phrases' trajectories by their content (passes.lowering.phrase_build)
     for attempt in range(MAX_ROLL_REPLANS + 1):
         diags = list(fallbacks)
-        score, perf = _plan(score_path, opts, rig, bowings, planner, diags, after)
+        try:
+            score, perf = _plan(score_path, opts, rig, bowings, planner, diags, after)
+        except CelloccError as exc:
+            if not opts.no_roll_before or opts.no_roll_before == frozenset(range(len(score.notes))):
+                raise  # the first plan, or the one without rolls: the compile's own failure
+            # lifted rolls move the bow's places after them: a crossing there may have no path; lifted
+            # everywhere, the places are those of a compile without rolls
+            fallbacks.append(Diagnostic(Level.INFO, "legato-fallback",
+                                        f"with the rolls too fast for the arm lifted, the plan fails ({exc.message}): "
+                                        "every crossing is lifted"))
+            opts = replace(opts, no_roll_before=frozenset(range(len(score.notes))))
+            continue
         summary = summarise(perf, rig)
-        held_scale: float | None = opts.tempo_scale
-        search: TempoSearch | None = None
-        if summary.late_notes:
+        if summary.late_notes and opts.timing == "strict":  # lifting rolls only adds time: refused now
             search = search_tempo_scale(score_path, opts, rig, bowings, planner, perf)
-            held_scale = search.scale
             late = summary.late
-            hint = search.hint() + _local_alternative(late, opts.timing)
-            if opts.timing == "strict":
-                listing = ", ".join(f"note {pn.note.index} (bar {pn.note.bar} beat {pn.note.beat:g}) "
-                                    f"{lat * 1000:.0f} ms late" for pn, lat in late[:8])
-                more = f" and {len(late) - 8} more" if len(late) > 8 else ""
-                raise TimingError(f"{len(late)} notes cannot start on time: {listing}{more}; {hint}",
-                                  path=str(score_path), where=late[0][0].note.where)
-            diags.append(Diagnostic(Level.WARNING, "tempo",
-                                    f"{len(late)} notes start late (at most {summary.max_lateness_s * 1000:.0f} ms"
-                                    f"{', not recovered by the end' if summary.end_lateness_s > REPORT_THRESHOLD_S else ', each recovered'}"
-                                    f"); {hint}"))
+            listing = ", ".join(f"note {pn.note.index} (bar {pn.note.bar} beat {pn.note.beat:g}) "
+                                f"{lat * 1000:.0f} ms late" for pn, lat in late[:8])
+            more = f" and {len(late) - 8} more" if len(late) > 8 else ""
+            raise TimingError(f"{len(late)} notes cannot start on time: {listing}{more}; "
+                              f"{search.hint() + _local_alternative(late, opts.timing)}",
+                              path=str(score_path), where=late[0][0].note.where)
+        tempo_at = len(diags)  # the tempo diagnostic's place, once the plan that is lowered is known
 
         t0 = time.perf_counter()
         try:
-            prog = Lower(planner, opts.motion).run(perf, rig, diags)
+            prog = Lower(planner, opts.motion, builds).run(perf, rig, diags)
         except RollsTooFast as exc:
             if attempt == MAX_ROLL_REPLANS:
                 raise  # internal: the last plan has no roll
@@ -196,6 +201,18 @@ def _compile(score_path: str | Path, opts: CompileOptions,
     prog = replace(prog, name=urscript.program_name(Path(score_path).stem))
     prog.verify()
     after("lowering", prog, t0)
+    # the tempo search runs once, on the plan that is lowered (a plan whose rolls were too fast is not)
+    held_scale: float | None = opts.tempo_scale
+    search: TempoSearch | None = None
+    if summary.late_notes:
+        search = search_tempo_scale(score_path, opts, rig, bowings, planner, perf)
+        held_scale = search.scale
+        late = summary.late
+        diags.insert(tempo_at, Diagnostic(
+            Level.WARNING, "tempo",
+            f"{len(late)} notes start late (at most {summary.max_lateness_s * 1000:.0f} ms"
+            f"{', not recovered by the end' if summary.end_lateness_s > REPORT_THRESHOLD_S else ', each recovered'}"
+            f"); {search.hint() + _local_alternative(late, opts.timing)}"))
     diags += planner.lift_diagnostics(perf.lifts)  # only where the program lifts
 
     if opts.dump_ir_after is not None:
@@ -216,18 +233,23 @@ def _compile(score_path: str | Path, opts: CompileOptions,
     timings["backend"] = time.perf_counter() - t0
     report = build_report(score_path, score, rig, perf, prog, check, diags, opts, held_scale, planner, search)
     report["note_table"] = table
+    report["roll_plans"] = attempt + 1  # plans made: the first, and one again each time rolls were too fast
     return CompileResult(script, report, diags, dumps, timings, perf, prog)
 
 
 def _size_and_time(bowed: Performance, bow_time, timer, rig: Rig, opts: CompileOptions, after,
-                   diags: list[Diagnostic], verify: bool = True) -> Performance:
-    """Strokes, transitions and timing; verify=False only for an estimated sizing round."""
+                   diags: list[Diagnostic], verify: bool = True, plan_rolls: bool | None = None) -> Performance:
+    """Strokes, transitions and timing; verify=False only for an estimated sizing round. plan_rolls
+    (default: verify): give the rolls their RollPlans. A roll takes no time on the score's clock, so
+    its plan changes no time; only lowering reads it, and the double-stop bands it needs cost most of
+    a trial plan (an estimated round, or the tempo search's) with rolls."""
     perf = bowed
     planner = timer.planner if isinstance(timer, EstimatingTimer) else timer
     rolls = roll_policy(opts)
     geometry = geometry_of(planner) if rolls.enabled else None
+    planned = geometry if (verify if plan_rolls is None else plan_rolls) else None
     for p in (SizeStrokes(bow_time, planner, rolls, geometry), InsertTransitions(rolls, geometry),
-              ScheduleTiming(timer, opts.timing, geometry)):
+              ScheduleTiming(timer, opts.timing, planned)):
         t0 = time.perf_counter()
         perf = p.run(perf, rig, diags)
         if verify:
@@ -309,10 +331,12 @@ def _size(bowed: Performance, planner: Planner, rig: Rig, opts: CompileOptions,
 
 
 def _time_exactly(bowed: Performance, bow_time, planner: Planner, rig: Rig, opts: CompileOptions,
-                  diags: list[Diagnostic], after: Callable[[str, object, float], None]) -> Performance:
-    """The last round, timed by the planner itself and verified."""
+                  diags: list[Diagnostic], after: Callable[[str, object, float], None],
+                  plan_rolls: bool = True) -> Performance:
+    """The last round, timed by the planner itself and verified (the rolls planned unless plan_rolls
+    is False: a trial plan of the tempo search, whose times are all it needs)."""
     round_diags: list[Diagnostic] = []
-    perf = _size_and_time(bowed, bow_time, planner, rig, opts, after, round_diags)
+    perf = _size_and_time(bowed, bow_time, planner, rig, opts, after, round_diags, plan_rolls=plan_rolls)
     diags += round_diags
     return perf
 
@@ -510,7 +534,7 @@ def search_tempo_scale(score_path, opts: CompileOptions, rig: Rig, bowings, plan
                     bow_time, est = _size(bowed, planner, rig, trial, lambda *a: None)
                 replans += 1
                 bowed, bow_time = _rebowed(bowed, bow_time, bowings, planner, rig, trial, lambda *a: None)
-                exact = _time_exactly(bowed, bow_time, planner, rig, trial, [], lambda *a: None)
+                exact = _time_exactly(bowed, bow_time, planner, rig, trial, [], lambda *a: None, plan_rolls=False)
                 held = summarise(exact, rig)
                 if held.late_notes == 0:
                     return found(scale)

@@ -5,11 +5,12 @@ legato`: each phrase (notes joined by rolls or plain bow changes) is one continu
 (compiler.legato.trajectory); lifts, retakes, rests, the approach and the retreat stay moves. A
 phrase whose trajectory would pass the joint limits is lowered with moves instead (an info
 diagnostic, `legato-fallback`, names it); one with rolls cannot be (a roll takes no time), so
-RollsTooFast names its rolls for the driver to lift them and plan again."""
+RollsTooFast names the rolls over a limit (those whose time holds the over-limit segments; all of the
+phrase's where one lies outside every roll) for the driver to lift them and plan again."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -59,6 +60,61 @@ def phrases(perf: Performance) -> list[list]:
         else:
             open_phrase = None
             out.append([item])
+    return out
+
+
+def phrase_build(builds: dict | None, group: list, pl: Planner, rig: Rig, start_tick: int, q_start: np.ndarray,
+                 label: str, *more) -> tuple:
+    """(legato.trajectory.build of the phrase, None), or (None, why) where its IK loses the path.
+    builds ({content: result}) holds the results made before: the key is everything the build
+    reads (the phrase's items, its start tick, the joints it starts from, its label and `more`
+    arguments; the rig and the planner are the compile's)."""
+    key = (tuple(group), start_tick, np.asarray(q_start, dtype=float).tobytes(), label, *more)
+    if builds is not None and key in builds:
+        return builds[key]
+    from compiler.legato.trajectory import build
+    try:
+        out = (build(group, pl, rig, start_tick, q_start, label, *more), None)
+    except KinematicsError as exc:
+        out = (None, exc.message)
+    if builds is not None:
+        builds[key] = out
+    return out
+
+
+# An over-limit segment this close [s] to a roll's time (its lead and trail about the onset) is the
+# roll's: the spline's knots are 16 ms apart outside a roll, and the motion runs some ms ahead.
+ROLL_REACH_S = 0.05
+
+
+def rolls_over(traj, rolls: list[Transition], start_tick: int, rig: Rig) -> dict[int, str] | None:
+    """{note a roll leads to: why} for the rolls of a phrase whose trajectory `traj` passes a joint
+    limit inside the roll's time (from lead_s before its onset to trail_s after, ROLL_REACH_S
+    wider), each named by its worst figure; None where an over-limit segment is in no roll's time
+    (a bow change's, say: lifting a roll would not cure it)."""
+    from compiler.motion_model import quintic_extrema
+
+    period, lim = rig.limits.control_period_s, rig.limits
+    ext = quintic_extrema(traj.coefficients(period), np.diff(traj.knot_ticks) * period)
+    frac = np.stack([(ext.qd_peak / lim.joint_speed_max_rad_s).max(axis=1),
+                     (ext.qdd_peak / lim.joint_accel_max_rad_s2).max(axis=1),
+                     (ext.jerk_peak / lim.joint_jerk_max_rad_s3).max(axis=1)], axis=1)  # (segments, 3)
+    bad = np.flatnonzero(frac.max(axis=1) > 1.0)
+    t0 = (traj.start_tick - start_tick + traj.knot_ticks[:-1]) * period  # on the phrase's clock
+    t1 = (traj.start_tick - start_tick + traj.knot_ticks[1:]) * period
+    lo = np.array([r.span.start_s - r.roll.lead_s for r in rolls])
+    hi = np.array([r.span.start_s + r.roll.trail_s for r in rolls])
+    # per bad segment and roll: how far apart their times are (0 where they overlap)
+    gap = np.maximum(np.maximum(lo[None, :] - t1[bad, None], t0[bad, None] - hi[None, :]), 0.0)
+    owner = np.argmin(gap, axis=1)
+    if bad.size == 0 or (gap[np.arange(bad.size), owner] > ROLL_REACH_S).any():
+        return None
+    out: dict[int, str] = {}
+    for k in np.unique(owner):
+        mine = bad[owner == k]
+        seg, what = np.unravel_index(int(np.argmax(frac[mine])), (mine.size, 3))
+        out[rolls[k].before_note] = (f"its joint {('speed', 'acceleration', 'jerk')[what]} would reach "
+                                     f"{frac[mine[seg], what]:.0%} of the rig's limit")
     return out
 
 
@@ -203,6 +259,9 @@ class Lower:
 
     planner: Planner
     motion: str = DEFAULT_MOTION
+    # the phrases' builds by content (phrase_build), kept by the driver across its plans (a plan that
+    # lifts a roll changes only some phrases); None: none kept
+    builds: dict | None = field(default=None, compare=False)
     name = "lowering"
 
     def run(self, perf: Performance, rig: Rig, diags: list[Diagnostic]) -> MotionProgram:
@@ -247,7 +306,7 @@ class Lower:
             if isinstance(item, PerfNote):
                 # double stops are drawn with moves (the trajectory's poses are single-string ones)
                 legato = self.motion == "legato" and not any(x.double_stop for x in group if isinstance(x, PerfNote))
-                if legato and self._phrase(b, group, at, pl, rig, diags, too_fast):
+                if legato and self._phrase(b, group, at, pl, rig, diags, too_fast, self.builds):
                     continue
                 for pn in group:
                     self._note(b, pn, at, pl, ends)
@@ -282,28 +341,24 @@ class Lower:
 
     @staticmethod
     def _phrase(b: _Builder, group: list, at, pl: Planner, rig: Rig, diags: list[Diagnostic],
-                too_fast: dict[int, str]) -> bool:
+                too_fast: dict[int, str], builds: dict | None = None) -> bool:
         """The phrase as one Trajectory (True), or False where it must be lowered with moves (a note
-        diagnostic says why; a phrase with rolls is recorded in too_fast instead)."""
-        from compiler.legato.trajectory import build
-
+        diagnostic says why; a phrase with rolls records the rolls to lift in too_fast instead)."""
         notes = [it for it in group if isinstance(it, PerfNote)]
         first, last = notes[0].note, notes[-1].note
         label = f"phrase of notes {first.index}-{last.index}"
         b.wait(at(notes[0].sounding.start_s), f"before note {first.index}")
-        rolls = [it.before_note for it in group if isinstance(it, Transition)]
-        try:
-            built = build(group, pl, rig, at(0.0), b.q, label)
-            why = None
+        rolls = [it for it in group if isinstance(it, Transition)]
+        built, why = phrase_build(builds, group, pl, rig, at(0.0), b.q, label)
+        if built is not None:
             worst = max(("speed", built.speed_fraction), ("acceleration", built.accel_fraction),
                         ("jerk", built.jerk_fraction), key=lambda kv: kv[1])
             if worst[1] > 1.0:
                 why = f"its joint {worst[0]} would reach {worst[1]:.0%} of the rig's limit at note {built.worst_note}"
-        except KinematicsError as exc:
-            why = exc.message
         if why is not None:
             if rolls:  # lowered again by the driver with these rolls lifted; here the builder skips the phrase
-                too_fast.update({n: why for n in rolls})
+                over = None if built is None else rolls_over(built.trajectory, rolls, at(0.0), rig)
+                too_fast.update(over if over is not None else {r.before_note: why for r in rolls})
                 end = notes[-1]
                 b._pose = pl.pose_on(end.string, end.u_end)
                 b.q = pl.q_at(b._pose, b.q, label)

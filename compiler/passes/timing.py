@@ -162,7 +162,7 @@ class ScheduleTiming:
             for j in range(note_pos[k] + 1, note_pos[k + 1]):
                 if isinstance(items[j], Transition) and items[j].kind is TransitionKind.ROLL:
                     found.append((j, k))
-        if not found:
+        if not found or self.roll_geometry is None:  # the driver's estimated and trial rounds: times only
             return
         bands = self.roll_geometry.bands([(items[j].from_string, items[j].to_string, items[j].u_from,
                                            items[j].from_contact[1]) for j, _ in found])

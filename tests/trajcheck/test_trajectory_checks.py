@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import yaml
 
-from compiler.checks import (TRAJECTORY_BODY_TICKS, _note_at, _starts, check_motion, check_trajectory,
-                             reach_bounds_m, trajectory_clearance)
+from compiler.checks import (TRAJECTORY_BODY_TICKS, _note_at, _point_accel_bound, _starts, check_motion,
+                             check_trajectory, reach_bounds_m, trajectory_clearance)
 from compiler.solids import dh_frames
 from compiler.driver import CompileOptions, build_report
 from compiler.errors import KinematicsError, TimingError
@@ -221,6 +221,35 @@ def test_the_reach_bounds_hold_in_any_configuration(planner):
             far[j] = max(far[j], float((np.linalg.norm(p - o, axis=1) + r).max()))
     assert np.all(far <= bound)
     assert np.all(far >= 0.6 * bound)  # and not needlessly loose
+
+
+def test_the_point_acceleration_bound_holds_along_trajectories(planner, waypoints):
+    """_point_accel_bound bounds the acceleration of every piece end of the arm and bow (by second
+    differences of their positions, every 0.5 ms) in each segment: along the TOPP-RA transfer path and
+    a fast dip; and its largest is within 10x of the largest one found (not needlessly loose: the
+    bound before, 3 R_max (sum_j |qd_j|)^2 for the second term, was 25x and 8x the largest found; this
+    one is 8.5x and 5.9x)."""
+    body = planner.body
+    reach = reach_bounds_m(body)
+    q0 = waypoints[len(waypoints) // 2]
+    for tr in (toppra_trajectory(waypoints, 1.0, 4.0),
+               there_and_back(planner.model, q0, np.array([0.0, 0.0, -0.05]), 10, PERIOD_S, "dip")):
+        bound = _point_accel_bound(quintic_extrema(tr.coefficients(PERIOD_S), np.diff(tr.knot_ticks) * PERIOD_S),
+                                   reach)
+        h = 1e-4
+        t = np.arange(h, tr.duration_ticks * PERIOD_S - h, 5e-4)
+        W = [dh_frames(tr.sample(t + d, PERIOD_S)[0]) for d in (-h, 0.0, h)]
+        worst = np.zeros(len(t))
+        for f, e in zip(np.r_[body._frame, body._frame], np.r_[body._a, body._b]):
+            x = [np.einsum("nij,j->ni", w[f, :, :3, :3], e) + w[f, :, :3, 3] for w in W]
+            worst = np.maximum(worst, np.linalg.norm(x[0] - 2 * x[1] + x[2], axis=1) / h ** 2)
+        seg = np.clip(np.searchsorted(tr.knot_ticks * PERIOD_S, t, side="right") - 1, 0, tr.n_segments - 1)
+        # a second difference over +-h averages the acceleration there: within the segment's bound, or
+        # its neighbour's across a knot
+        near = np.maximum(bound[seg], bound[np.clip(seg + 1, 0, tr.n_segments - 1)])
+        near = np.maximum(near, bound[np.clip(seg - 1, 0, tr.n_segments - 1)])
+        assert np.all(worst <= near * (1 + 1e-6) + 1e-6)
+        assert worst.max() >= bound.max() / 10
 
 
 def test_a_dip_between_two_samples_is_found(shipped_rig, planner, twinkle):
