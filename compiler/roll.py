@@ -289,16 +289,19 @@ def _edges(plan: BowPlan, from_s: String, to_s: String, b: ArrayLike, force_n: A
     if not holds(np.zeros(len(b))).all():
         raise ValueError(f"the double stop {from_s.value}-{to_s.value} does not {what}")
 
-    def edge(outer: float) -> NDArray[np.float64]:
-        inside, outside = np.zeros(len(b)), np.full(len(b), outer)
-        to_the_end = holds(outside)
-        for _ in range(_BAND_STEPS):
-            mid = 0.5 * (inside + outside)
-            hit = holds(mid)
-            inside, outside = np.where(hit, mid, inside), np.where(hit, outside, mid)
-        return np.where(to_the_end, outer, outside)  # the side where it no longer holds
-
-    return edge(-1.0), edge(1.0)
+    # both sides bisected in one batch (rows n.. are the side toward +1): each step is one contact call
+    n = len(b)
+    twice = np.r_[np.arange(n), np.arange(n)]
+    ds, f, sp = _subset(ds, twice), _part(f, twice), _part(sp, twice)  # what holds() reads
+    outer = np.r_[np.full(n, -1.0), np.full(n, 1.0)]
+    inside, outside = np.zeros(2 * n), outer.copy()
+    to_the_end = holds(outside)
+    for _ in range(_BAND_STEPS):
+        mid = 0.5 * (inside + outside)
+        hit = holds(mid)
+        inside, outside = np.where(hit, mid, inside), np.where(hit, outside, mid)
+    edges = np.where(to_the_end, outer, outside)  # the side where it no longer holds
+    return edges[:n], edges[n:]
 
 
 def double_stop_band(plan: BowPlan, from_s: String, to_s: String, b: ArrayLike, *, force_n: ArrayLike | None = None,
