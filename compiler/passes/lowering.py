@@ -10,7 +10,7 @@ phrase's where one lies outside every roll) for the driver to lift them and plan
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -65,16 +65,25 @@ def phrases(perf: Performance) -> list[list]:
 
 def phrase_build(builds: dict | None, group: list, pl: Planner, rig: Rig, start_tick: int, q_start: np.ndarray,
                  label: str, *more) -> tuple:
-    """(legato.trajectory.build of the phrase, None), or (None, why) where its IK loses the path.
-    builds ({content: result}) holds the results made before: the key is everything the build
-    reads (the phrase's items, its start tick, the joints it starts from, its label and `more`
-    arguments; the rig and the planner are the compile's)."""
+    """(legato.trajectory.build of the phrase, why it cannot be played or None): why where its IK
+    loses the path (no build) or a joint passes a limit. A phrase that can be played has its knots
+    thinned (legato.knots.thinned: what is emitted and checked). builds ({content: result}) holds
+    the results made before: the key is everything the build reads (the phrase's items, its start
+    tick, the joints it starts from, its label and `more` arguments; the rig and the planner are
+    the compile's)."""
     key = (tuple(group), start_tick, np.asarray(q_start, dtype=float).tobytes(), label, *more)
     if builds is not None and key in builds:
         return builds[key]
+    from compiler.legato.knots import thinned
     from compiler.legato.trajectory import build
     try:
-        out = (build(group, pl, rig, start_tick, q_start, label, *more), None)
+        built = build(group, pl, rig, start_tick, q_start, label, *more)
+        worst = max(("speed", built.speed_fraction), ("acceleration", built.accel_fraction),
+                    ("jerk", built.jerk_fraction), key=lambda kv: kv[1])
+        if worst[1] > 1.0:
+            out = (built, f"its joint {worst[0]} would reach {worst[1]:.0%} of the rig's limit at note {built.worst_note}")
+        else:
+            out = (replace(built, trajectory=thinned(built.trajectory, rig.limits.control_period_s)), None)
     except KinematicsError as exc:
         out = (None, exc.message)
     if builds is not None:
@@ -350,11 +359,6 @@ class Lower:
         b.wait(at(notes[0].sounding.start_s), f"before note {first.index}")
         rolls = [it for it in group if isinstance(it, Transition)]
         built, why = phrase_build(builds, group, pl, rig, at(0.0), b.q, label)
-        if built is not None:
-            worst = max(("speed", built.speed_fraction), ("acceleration", built.accel_fraction),
-                        ("jerk", built.jerk_fraction), key=lambda kv: kv[1])
-            if worst[1] > 1.0:
-                why = f"its joint {worst[0]} would reach {worst[1]:.0%} of the rig's limit at note {built.worst_note}"
         if why is not None:
             if rolls:  # lowered again by the driver with these rolls lifted; here the builder skips the phrase
                 over = None if built is None else rolls_over(built.trajectory, rolls, at(0.0), rig)

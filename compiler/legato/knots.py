@@ -1,0 +1,81 @@
+"""Fewer knots for a trajectory where one quintic between two of its knots stays on it.
+
+A phrase's spline has a knot every 16 ms (4 ms in a roll: legato.trajectory); each is 19 numbers of
+script (about 210 bytes). `thinned` keeps a subset of the knots, unchanged (q, qd, qdd), such that
+each new segment, the quintic with its two knots' states (as the script evaluates it), is within
+TOLERANCE_RAD of the original at every tick, and no joint's peak speed, acceleration or jerk in it
+passes the original's largest over the segments it replaces: the checks then judge the thinned
+trajectory (which is what is emitted) and find it no nearer any limit.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from compiler.ir.motion import Trajectory, quintic_coefficients
+from compiler.motion_model import quintic_extrema
+
+# Largest joint deviation [rad] from the original at a tick: about 0.01 mm at the bow (reaches of
+# 0.7-1.9 m about the joints, the wrists' the shortest).
+TOLERANCE_RAD = 5e-6
+# A thinned segment is at most this long [ticks] (100 ms: marks and the script's chunking stay
+# as fine-grained as before).
+MAX_SEGMENT_TICKS = 50
+# and spans at most this many of the original segments (bounds the candidates a knot is tried with).
+MAX_SEGMENT_KNOTS = 12
+# Rounding of the peaks' comparison [fraction].
+_SLACK = 1e-9
+
+
+def thinned(tr: Trajectory, period_s: float, tolerance_rad: float = TOLERANCE_RAD) -> Trajectory:
+    """tr with the knots it does not need left out: every candidate segment (from each knot to each
+    later one within MAX_SEGMENT_TICKS) judged in one batch, then greedy from the start (from each
+    kept knot, the farthest whose segment passes)."""
+    ticks = tr.knot_ticks
+    n = len(ticks) - 1
+    if n < 2:
+        return tr
+    q_ref = tr.sample(np.arange(ticks[-1] + 1) * period_s, period_s)[0]  # the original at every tick
+    ext = quintic_extrema(tr.coefficients(period_s), np.diff(ticks) * period_s)
+    peaks = np.stack([ext.qd_peak, ext.qdd_peak, ext.jerk_peak], axis=1)  # (n, 3, 6)
+    # candidates (i, j), j >= i + 2 (i + 1 is the original segment: always fine)
+    reach = np.minimum(np.searchsorted(ticks, ticks + MAX_SEGMENT_TICKS, side="right") - 1,
+                       np.arange(n + 1) + MAX_SEGMENT_KNOTS)  # farthest j per i
+    i = np.repeat(np.arange(n + 1), np.maximum(reach - np.arange(n + 1) - 1, 0))
+    if not i.size:
+        return tr
+    first = np.r_[0, np.cumsum(np.maximum(reach - np.arange(n + 1) - 1, 0))[:-1]]
+    j = i + 2 + (np.arange(i.size) - first[i])
+    T = (ticks[j] - ticks[i]) * period_s
+    c = quintic_coefficients(T, tr.q_rad[i], tr.qd_rad_s[i], tr.qdd_rad_s2[i], tr.q_rad[j], tr.qd_rad_s[j],
+                             tr.qdd_rad_s2[j])  # (m, 6, 6)
+    # each candidate at the ticks inside it, all in one flat batch
+    lengths = ticks[j] - ticks[i]
+    pair = np.repeat(np.arange(i.size), lengths - 1)
+    off = np.arange(pair.size) - np.repeat(np.cumsum(lengths - 1) - (lengths - 1), lengths - 1) + 1
+    u = (off * period_s)[:, None]
+    cc = c[pair]  # (k, 6, 6)
+    q = cc[..., 0] + u * (cc[..., 1] + u * (cc[..., 2] + u * (cc[..., 3] + u * (cc[..., 4] + u * cc[..., 5]))))
+    far_off = np.abs(q - q_ref[ticks[i][pair] + off]).max(axis=1) > tolerance_rad
+    close = np.bincount(pair, weights=far_off, minlength=i.size) == 0
+    ok = np.zeros(i.size, dtype=bool)
+    if close.any():
+        e = quintic_extrema(c[close], T[close])
+        new = np.stack([e.qd_peak, e.qdd_peak, e.jerk_peak], axis=1)  # (k, 3, 6)
+        # the replaced segments' (i .. j - 1) largest peaks, per joint
+        most = np.empty_like(new)
+        ci, cj = i[close], j[close]
+        for L in np.unique(cj - ci):
+            sel = np.flatnonzero(cj - ci == L)
+            most[sel] = np.max(np.stack([peaks[ci[sel] + d] for d in range(L)]), axis=0)
+        ok[np.flatnonzero(close)] = (new <= most * (1.0 + _SLACK)).all(axis=(1, 2))
+    far = np.arange(1, n + 2)  # per knot, the farthest knot its kept segment may reach (i + 1 at least)
+    np.maximum.at(far, i[ok], j[ok])
+    keep = [0]
+    while keep[-1] < n:
+        keep.append(int(far[keep[-1]]))
+    if len(keep) == n + 1:
+        return tr
+    k = np.array(keep)
+    return replace(tr, knot_ticks=ticks[k], q_rad=tr.q_rad[k], qd_rad_s=tr.qd_rad_s[k], qdd_rad_s2=tr.qdd_rad_s2[k])
