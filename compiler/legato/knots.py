@@ -30,8 +30,8 @@ _SLACK = 1e-9
 
 def thinned(tr: Trajectory, period_s: float, tolerance_rad: float = TOLERANCE_RAD) -> Trajectory:
     """tr with the knots it does not need left out: every candidate segment (from each knot to each
-    later one within MAX_SEGMENT_TICKS) judged in one batch, then greedy from the start (from each
-    kept knot, the farthest whose segment passes)."""
+    later one within MAX_SEGMENT_TICKS and MAX_SEGMENT_KNOTS) judged in batches, then greedy from the
+    start (from each kept knot, the farthest whose segment passes)."""
     ticks = tr.knot_ticks
     n = len(ticks) - 1
     if n < 2:
@@ -50,28 +50,35 @@ def thinned(tr: Trajectory, period_s: float, tolerance_rad: float = TOLERANCE_RA
     T = (ticks[j] - ticks[i]) * period_s
     c = quintic_coefficients(T, tr.q_rad[i], tr.qd_rad_s[i], tr.qdd_rad_s2[i], tr.q_rad[j], tr.qd_rad_s[j],
                              tr.qdd_rad_s2[j])  # (m, 6, 6)
-    # each candidate at the ticks inside it, all in one flat batch
+    # each candidate at the ticks inside it: one product per length (ticks) of candidate
     lengths = ticks[j] - ticks[i]
-    pair = np.repeat(np.arange(i.size), lengths - 1)
-    off = np.arange(pair.size) - np.repeat(np.cumsum(lengths - 1) - (lengths - 1), lengths - 1) + 1
-    u = (off * period_s)[:, None]
-    cc = c[pair]  # (k, 6, 6)
-    q = cc[..., 0] + u * (cc[..., 1] + u * (cc[..., 2] + u * (cc[..., 3] + u * (cc[..., 4] + u * cc[..., 5]))))
-    far_off = np.abs(q - q_ref[ticks[i][pair] + off]).max(axis=1) > tolerance_rad
-    close = np.bincount(pair, weights=far_off, minlength=i.size) == 0
-    ok = np.zeros(i.size, dtype=bool)
-    if close.any():
-        e = quintic_extrema(c[close], T[close])
+    close = np.ones(i.size, dtype=bool)
+    for L in np.unique(lengths):
+        sel = np.flatnonzero(lengths == L)
+        off = np.arange(1, L)
+        q = c[sel] @ ((off * period_s)[None, :] ** np.arange(6)[:, None])  # (k, 6, L - 1)
+        ref = q_ref[ticks[i[sel]][:, None] + off].transpose(0, 2, 1)
+        close[sel] = (np.abs(q - ref) <= tolerance_rad).all(axis=(1, 2))
+    # per knot, the farthest candidate that is close and no nearer a limit than the segments it
+    # replaces (i .. j - 1, per joint): the close ones judged farthest first, a round per rank
+    far = np.arange(1, n + 2)  # i + 1 at least: the original segment
+    order = np.lexsort((-j, i))
+    cand = order[close[order]]
+    rank = np.arange(cand.size) - np.searchsorted(i[cand], i[cand], side="left")
+    open_ = np.ones(n + 1, dtype=bool)
+    for r in range(int(rank.max()) + 1 if cand.size else 0):
+        k = cand[(rank == r) & open_[i[cand]]]
+        if not k.size:
+            break
+        e = quintic_extrema(c[k], T[k])
         new = np.stack([e.qd_peak, e.qdd_peak, e.jerk_peak], axis=1)  # (k, 3, 6)
-        # the replaced segments' (i .. j - 1) largest peaks, per joint
         most = np.empty_like(new)
-        ci, cj = i[close], j[close]
-        for L in np.unique(cj - ci):
-            sel = np.flatnonzero(cj - ci == L)
-            most[sel] = np.max(np.stack([peaks[ci[sel] + d] for d in range(L)]), axis=0)
-        ok[np.flatnonzero(close)] = (new <= most * (1.0 + _SLACK)).all(axis=(1, 2))
-    far = np.arange(1, n + 2)  # per knot, the farthest knot its kept segment may reach (i + 1 at least)
-    np.maximum.at(far, i[ok], j[ok])
+        for L in np.unique(j[k] - i[k]):
+            sel = np.flatnonzero(j[k] - i[k] == L)
+            most[sel] = np.max(np.stack([peaks[i[k][sel] + d] for d in range(L)]), axis=0)
+        ok = (new <= most * (1.0 + _SLACK)).all(axis=(1, 2))
+        far[i[k[ok]]] = j[k[ok]]
+        open_[i[k[ok]]] = False
     keep = [0]
     while keep[-1] < n:
         keep.append(int(far[keep[-1]]))

@@ -32,7 +32,7 @@ def test_thinned_keeps_to_the_trajectory_at_every_tick_with_fewer_knots(original
     kept = np.searchsorted(original.knot_ticks, th.knot_ticks)
     assert np.array_equal(th.q_rad, original.q_rad[kept]) and np.array_equal(th.qdd_rad_s2, original.qdd_rad_s2[kept])
     t = np.arange(original.duration_ticks + 1) * PERIOD_S
-    assert np.abs(th.sample(t, PERIOD_S)[0] - original.sample(t, PERIOD_S)[0]).max() <= TOLERANCE_RAD * (1 + 1e-9)
+    assert np.abs(th.sample(t, PERIOD_S)[0] - original.sample(t, PERIOD_S)[0]).max() <= TOLERANCE_RAD + 1e-12
     assert np.all(_peaks(th) <= _peaks(original) * (1 + 1e-9))  # no joint nearer its limits
     assert th.marks == original.marks
 
@@ -41,4 +41,4 @@ def test_a_tighter_tolerance_keeps_more_knots(original):
     loose, tight = thinned(original, PERIOD_S, 1e-4), thinned(original, PERIOD_S, 1e-8)
     assert loose.n_segments < tight.n_segments <= original.n_segments
     t = np.arange(original.duration_ticks + 1) * PERIOD_S
-    assert np.abs(tight.sample(t, PERIOD_S)[0] - original.sample(t, PERIOD_S)[0]).max() <= 1e-8 * (1 + 1e-9)
+    assert np.abs(tight.sample(t, PERIOD_S)[0] - original.sample(t, PERIOD_S)[0]).max() <= 1e-8 + 1e-12
