@@ -30,8 +30,8 @@ _SLACK = 1e-9
 
 def thinned(tr: Trajectory, period_s: float, tolerance_rad: float = TOLERANCE_RAD) -> Trajectory:
     """tr with the knots it does not need left out: every candidate segment (from each knot to each
-    later one within MAX_SEGMENT_TICKS and MAX_SEGMENT_KNOTS) judged in batches, then greedy from the
-    start (from each kept knot, the farthest whose segment passes)."""
+    later one within MAX_SEGMENT_TICKS and MAX_SEGMENT_KNOTS) judged for closeness in batches, greedy
+    from the start (from each kept knot, the farthest close one whose peaks are no nearer a limit)."""
     ticks = tr.knot_ticks
     n = len(ticks) - 1
     if n < 2:
@@ -59,29 +59,29 @@ def thinned(tr: Trajectory, period_s: float, tolerance_rad: float = TOLERANCE_RA
         q = c[sel] @ ((off * period_s)[None, :] ** np.arange(6)[:, None])  # (k, 6, L - 1)
         ref = q_ref[ticks[i[sel]][:, None] + off].transpose(0, 2, 1)
         close[sel] = (np.abs(q - ref) <= tolerance_rad).all(axis=(1, 2))
-    # per knot, the farthest candidate that is close and no nearer a limit than the segments it
-    # replaces (i .. j - 1, per joint): the close ones judged farthest first, a round per rank
-    far = np.arange(1, n + 2)  # i + 1 at least: the original segment
+    # per knot, the farthest close candidate no nearer a limit than the segments it replaces (i .. j - 1,
+    # per joint): judged for the knots the walk reaches, all of a knot's candidates at once, the walk
+    # made again until it reaches no knot not judged
     order = np.lexsort((-j, i))
-    cand = order[close[order]]
-    rank = np.arange(cand.size) - np.searchsorted(i[cand], i[cand], side="left")
-    open_ = np.ones(n + 1, dtype=bool)
-    for r in range(int(rank.max()) + 1 if cand.size else 0):
-        k = cand[(rank == r) & open_[i[cand]]]
-        if not k.size:
+    order = order[close[order]]
+    start = np.searchsorted(i[order], np.arange(n + 2))
+    far = np.arange(1, n + 2)  # i + 1 at least: the original segment
+    judged = np.zeros(n + 1, dtype=bool)
+    while True:
+        keep = [0]
+        while keep[-1] < n:
+            keep.append(int(far[keep[-1]]))
+        todo = [x for x in keep[:-1] if not judged[x]]
+        judged[todo] = True
+        rows = np.concatenate([order[start[x]:start[x + 1]] for x in todo]) if todo else np.zeros(0, int)
+        if not rows.size:
             break
-        e = quintic_extrema(c[k], T[k])
+        x_, y_ = i[rows], j[rows]
+        e = quintic_extrema(c[rows], T[rows])
         new = np.stack([e.qd_peak, e.qdd_peak, e.jerk_peak], axis=1)  # (k, 3, 6)
-        most = np.empty_like(new)
-        for L in np.unique(j[k] - i[k]):
-            sel = np.flatnonzero(j[k] - i[k] == L)
-            most[sel] = np.max(np.stack([peaks[i[k][sel] + d] for d in range(L)]), axis=0)
+        most = np.stack([peaks[x:y].max(axis=0) for x, y in zip(x_, y_)])
         ok = (new <= most * (1.0 + _SLACK)).all(axis=(1, 2))
-        far[i[k[ok]]] = j[k[ok]]
-        open_[i[k[ok]]] = False
-    keep = [0]
-    while keep[-1] < n:
-        keep.append(int(far[keep[-1]]))
+        np.maximum.at(far, x_[ok], y_[ok])
     if len(keep) == n + 1:
         return tr
     k = np.array(keep)
