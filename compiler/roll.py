@@ -242,12 +242,14 @@ def _blend_frames(T_a: NDArray[np.float64], T_b: NDArray[np.float64], w: NDArray
 
 def _poses(plan: BowPlan, from_s: String, to_s: String, ds: _DoubleStop, b_to: NDArray[np.float64],
            phase: NDArray[np.float64], force_n: NDArray[np.float64] | None,
-           sp: NDArray[np.float64] | None) -> NDArray[np.float64]:
-    """The roll's poses at phases (n,) through the double stops ds landing on b_to (n,) of to_s."""
+           sp_to: NDArray[np.float64] | None) -> NDArray[np.float64]:
+    """The roll's poses at phases (n,) through the double stops ds landing on b_to (n,) of to_s, toward
+    to_s's planned coordinates at sounding points sp_to (None: the plan's)."""
     T = np.empty((len(phase), 4, 4))
     on_from, on_to = phase < CORNER_PHASE, phase > -CORNER_PHASE
     T_from = _from_side(plan, from_s, _subset(ds, on_from), phase[on_from])
-    T_to = _to_side(plan, to_s, b_to[on_to], phase[on_to], _subset(ds, on_to), _part(force_n, on_to), _part(sp, on_to))
+    T_to = _to_side(plan, to_s, b_to[on_to], phase[on_to], _subset(ds, on_to), _part(force_n, on_to),
+                    _part(sp_to, on_to))
     both = on_from & on_to
     T[on_from], T[on_to] = T_from, T_to
     x = (phase[both] + CORNER_PHASE) / (2.0 * CORNER_PHASE)
@@ -256,12 +258,17 @@ def _poses(plan: BowPlan, from_s: String, to_s: String, ds: _DoubleStop, b_to: N
 
 
 def roll_transforms(plan: BowPlan, from_s: String, to_s: String, b: ArrayLike, phase: ArrayLike,
-                    force_n: ArrayLike | None = None, sounding_point_m: ArrayLike | None = None) -> NDArray[np.float64]:
+                    force_n: ArrayLike | None = None, sounding_point_m: ArrayLike | None = None,
+                    to_sounding_point_m: ArrayLike | None = None) -> NDArray[np.float64]:
     """T_base_tcp (n, 4, 4) of a roll from from_s to its neighbour to_s at phases (n,) in [-1, 1]:
     phase <= 0 on from_s at bow fraction b (of from_s), > 0 on to_s at bow fraction b (of to_s);
-    see the module docstring. Continuous at 0 where b on to_s = crossing_place(b on from_s)."""
+    see the module docstring. Continuous at 0 where b on to_s = crossing_place(b on from_s).
+    sounding_point_m is from_s's (the double stop's, as in crossing_place); to_sounding_point_m
+    the one to_s's side goes to (None: the same), so that notes at different sounding points roll
+    without a jump at the double stop."""
     _adjacent(from_s, to_s)
-    b, ph, f, sp = _batch(b, phase, force_n, sounding_point_m)
+    b, ph, f, sp, sp_to = _batch(b, phase, force_n, sounding_point_m,
+                                 sounding_point_m if to_sounding_point_m is None else to_sounding_point_m)
     if np.any(~(np.abs(ph) <= 1.0)):
         raise ValueError("a roll's phase lies in [-1, 1]")
     T = np.empty((len(b), 4, 4))
@@ -269,7 +276,7 @@ def roll_transforms(plan: BowPlan, from_s: String, to_s: String, b: ArrayLike, p
         if m.any():
             bm, fm, spm = b[m], _part(f, m), _part(sp, m)
             ds = _landing_on(plan, from_s, to_s, bm, fm, spm) if landed else _double_stop(plan, from_s, to_s, bm, fm, spm)
-            T[m] = _poses(plan, from_s, to_s, ds, bm if landed else ds.b_to, ph[m], fm, spm)
+            T[m] = _poses(plan, from_s, to_s, ds, bm if landed else ds.b_to, ph[m], fm, _part(sp_to, m))
     return T
 
 

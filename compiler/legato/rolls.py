@@ -16,9 +16,12 @@ from compiler.bow_plan import BowPlan
 from compiler.ir.common import String
 from compiler.ir.performance import RollPlan
 
-# A roll takes at most this share of each of the notes it lies in (so the roll out of a note
-# and the roll into it never overlap).
+# A roll takes at most this share of a note it lies in with another roll (so the roll out of a note
+# and the roll into it never overlap), and LONE_NOTE_SHARE of a note it alone lies in: its deceleration
+# goes as the square of its peak rate, so the longer the gentler (the fast etude's eighths: 17.8/s and
+# about 3x the wrist's acceleration cap at 0.45 of each note, 8.9/s at 0.9).
 ROLL_NOTE_SHARE = 0.45
+LONE_NOTE_SHARE = 0.9
 # The roll's peak rate is at least this [phase/s]: slower, the instants the strings are touched and
 # left are the more sensitive to a small error of the arm's pose (etude_crossings at 4.3/s: the new
 # string touched 12 ms before the onset, planned 10).
@@ -161,6 +164,11 @@ def _reached(w: float, half_s: float, t_s: float) -> float:
     return float(w * half_s * np.interp(min(t_s, half_s) / half_s, _X, _G_COVER))
 
 
+def roll_room_s(sounding_s: float, shared: bool) -> float:
+    """The longest half of a roll [s] in a note sounding sounding_s, shared with another roll or not."""
+    return (ROLL_NOTE_SHARE if shared else LONE_NOTE_SHARE) * sounding_s
+
+
 def plan_roll(band: tuple[float, float], tolerance_s: float, before_s: float, after_s: float,
               phase_from: float = -1.0, phase_to: float = 1.0) -> RollPlan:
     """The gentlest roll from phase_from to phase_to whose double stop lies within tolerance_s
@@ -170,13 +178,13 @@ def plan_roll(band: tuple[float, float], tolerance_s: float, before_s: float, af
     and falls to 0 at the roll's ends: w g(t / h) over each half of length h (g: see RAMP_SHARE),
     which covers w h / 2; so h = 2 |end| / w, the acceleration is 0 at the onset and at the ends.
     w is the least that crosses the band within the
-    tolerance either side and keeps each half within ROLL_NOTE_SHARE of its note (before_s,
-    after_s: their sounding lengths), and at least MIN_RATE_PER_S; the trajectory checks the joint
-    limits it leads to."""
+    tolerance either side and keeps each half within before_s, after_s (the room in the notes either
+    side, `roll_room_s`), and at least MIN_RATE_PER_S; the trajectory checks the joint limits it
+    leads to."""
     lo, hi = band
     c_lo, c_hi = min(lo, 0.0), max(hi, 0.0)
     ends = (-phase_from, phase_to)
-    w = max(MIN_RATE_PER_S, ends[0] / (_AREA * ROLL_NOTE_SHARE * before_s), ends[1] / (_AREA * ROLL_NOTE_SHARE * after_s))
+    w = max(MIN_RATE_PER_S, ends[0] / (_AREA * before_s), ends[1] / (_AREA * after_s))
     for end, edge in zip(ends, (-c_lo, c_hi)):
         if _reached(w, end / (_AREA * w), tolerance_s) < edge:  # faster, by bisection on the monotone reach
             a, b = w, max(w, 2.0 * edge / tolerance_s) * 2.0

@@ -23,15 +23,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Ramp lengths [s], at most this share of the stroke (a ramp from rest: REST_SHARE, since its slow
-# start is silent twice as long as a bow change's).
+# Ramp lengths [s], at most this share of the stroke (a ramp from rest: REST_SHARE).
 RAMP_SHARE = 0.25
-REST_SHARE = 0.15
+REST_SHARE = 0.3
 # A bow change's ramp: with 50 ms, Twinkle at mf (the dynamics pass's 0.15 m/s) needs 110-127 % of
 # the wrist's 30 rad/s^2 at its bow changes and rolls; with 100 ms every roll fits (27.5 rad/s^2),
 # the bow below 0.01 m/s about 6 ms either side of the change.
 CHANGE_RAMP_S = 0.1
-REST_RAMP_S = 0.06
+# A ramp from or to rest (a phrase's ends): its raised cosine peaks at pi V / (2 r); at 60 ms and
+# 0.15 of the stroke, lightly_row's first stroke (0.13 m/s from the frog) needed 163 % of the
+# shoulder's acceleration cap, at 150 ms and 0.3 of it 65 %. Its slow start is silent about
+# 0.18 r at 0.13 m/s (verify's 0.01 m/s), 27 ms of a 0.56 s note.
+REST_RAMP_S = 0.15
 CONT_RAMP_S = 0.05
 
 

@@ -42,6 +42,10 @@ SOUNDING_LEAD_S = 0.004
 WARP_SHARE = 0.25
 WARP_MAX_S = 0.1
 ROLL_KNOT_TICKS = 2
+# A change of force or sounding point between notes on one string blends over this either side of the
+# onset [s], at most this share of either note (see _playing).
+NOTE_BLEND_S = 0.15
+NOTE_BLEND_SHARE = 0.45
 # scipy's quintic spline needs at least this many samples
 MIN_KNOTS = 6
 
@@ -180,7 +184,7 @@ def _poses(pieces: list[_Piece], rolls: list[Transition], pl, t_s: np.ndarray) -
         b[sel] = p.u_start + (p.u_end - p.u_start) * frac
     b = np.clip(b, 0.0, 1.0)
     # per-note force and sounding point (PerfNote.playing, the dynamics pass); None: the rig's
-    force, point = _playing(pieces, which)
+    force, point = _playing(pieces, which, t_s, rolls)
     if force is not None:  # a note without them plays the plan's
         force = np.where(np.isnan(force), pl.bow_plan.force_n, force)
         for k, p in enumerate(pieces):
@@ -197,10 +201,16 @@ def _poses(pieces: list[_Piece], rolls: list[Transition], pl, t_s: np.ndarray) -
             from compiler.roll import crossing_place, departure_place, roll_transforms
             phase = roll_phase(r.roll, t_s[sel] - zero)
             phase = np.where(t_s[sel] >= zero, np.maximum(phase, 1e-12), np.minimum(phase, 0.0))
-            # the bow lightens to the crossing force at the double stop, from the note's own force
-            note_force = np.full(int(sel.sum()), pl.bow_plan.force_n) if force is None else force[sel]
+            # each side of the double stop at its own note's force and sounding point (the samples
+            # between the clock's onset and the double stop are the next note's on the clock, not
+            # the roll's: a jump there, where notes differ, costs 100x the acceleration cap)
+            ends = _roll_notes(pieces, r, pl)
+            on_from = phase <= 0.0
+            # the bow lightens to the crossing force at the double stop, from the notes' own forces
+            note_force = np.where(on_from, ends[0][0], ends[1][0])
             taper = roll_force(r.roll, phase, note_force, pl.rig.crossing.crossing_force_n)
-            sp = None if point is None else point[sel]
+            sp = None if point is None else np.full(int(sel.sum()), ends[0][1])
+            sp_to = None if point is None else np.full(int(sel.sum()), ends[1][1])
             # roll_transforms reads b on the string the phase is on; from the clock's onset on, the
             # strokes' b is of to_s: between it and the double stop, mapped back (and the other way)
             bs, after = b[sel], t_s[sel] >= on
@@ -210,7 +220,7 @@ def _poses(pieces: list[_Piece], rolls: list[Transition], pl, t_s: np.ndarray) -
                     bs[m] = place(pl.bow_plan, r.from_string, r.to_string, bs[m], force_n=taper[m],
                                   sounding_point_m=None if sp is None else sp[m])
             out[sel] = roll_transforms(pl.bow_plan, r.from_string, r.to_string, bs, phase, force_n=taper,
-                                       sounding_point_m=sp)
+                                       sounding_point_m=sp, to_sounding_point_m=sp_to)
             rolled |= sel
     for k, p in enumerate(pieces):
         sel = (which == k) & ~rolled
@@ -220,18 +230,47 @@ def _poses(pieces: list[_Piece], rolls: list[Transition], pl, t_s: np.ndarray) -
     return out
 
 
-def _playing(pieces: list[_Piece], which: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """Per sample, the force [N] and sounding point [m] of its note's `playing` (NaN where a note has
-    none), or (None, None) where no note of the phrase has them."""
+def _roll_notes(pieces: list[_Piece], r: Transition, pl) -> tuple[tuple[float, float], tuple[float, float]]:
+    """((force [N], sounding point [m]) of the note a roll leaves, (those of the note it reaches)):
+    their `playing`, else the plan's force and its sounding point where the roll leaves / lands."""
+    out = []
+    for index, s, end in ((r.before_note - 1, r.from_string, True), (r.before_note, r.to_string, False)):
+        p = next(p for p in pieces if p.note.note.index == index)
+        if p.note.playing is not None:
+            out.append((p.note.playing.force_n, p.note.playing.sounding_point_m))
+        else:
+            u = p.note.u_end if end else p.note.u_start
+            out.append((pl.bow_plan.force_n, float(pl.bow_plan.coordinates(s, np.array([u])).sounding_point_m[0])))
+    return out[0], out[1]
+
+
+def _playing(pieces: list[_Piece], which: np.ndarray, t_s: np.ndarray,
+             rolls: list[Transition]) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Per sample at t_s, the force [N] and sounding point [m] of its note's `playing` (NaN where a note
+    has none), or (None, None) where no note of the phrase has them. Where a note follows another on
+    the same string at another force or sounding point (a dynamic's change), the two blend over
+    NOTE_BLEND_S either side of the onset (at most NOTE_BLEND_SHARE of either note): a step there is a
+    step of the pose (twinkle_bowed's f to subito p in a slur, 11 mm of sounding point: 39x the
+    acceleration cap). A roll blends its own way (roll_transforms)."""
     plays = [p.note.playing for p in pieces]
     if all(x is None for x in plays):
         return None, None
-
-    def col(name: str) -> np.ndarray:
+    rolled = {r.before_note for r in rolls}
+    cols = []
+    for name in ("force_n", "sounding_point_m"):
         v = np.array([np.nan if x is None else getattr(x, name) for x in plays])
-        return v[which]
-
-    return col("force_n"), col("sounding_point_m")
+        out = v[which]
+        for k in range(1, len(pieces)):
+            a, b = pieces[k - 1], pieces[k]
+            if a.note is b.note or b.note.note.index in rolled or v[k - 1] == v[k]:
+                continue
+            half = min(NOTE_BLEND_S, NOTE_BLEND_SHARE * a.note.sounding.duration_s,
+                       NOTE_BLEND_SHARE * b.note.sounding.duration_s)
+            near = np.abs(t_s - b.t0_s) < half
+            x = (t_s[near] - b.t0_s + half) / (2.0 * half)
+            out[near] = v[k - 1] + (v[k] - v[k - 1]) * x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
+        cols.append(out)
+    return cols[0], cols[1]
 
 
 def _marks(items: list, tick) -> list[Mark]:

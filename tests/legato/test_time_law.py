@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from compiler.legato.rolls import plan_roll, roll_phase
+from compiler.legato.rolls import plan_roll, roll_phase, roll_room_s
 from compiler.legato.time_law import End, StrokeLaw
 
 
@@ -67,6 +67,16 @@ def test_the_roll_phase_crosses_the_double_stop_band_within_the_tolerance():
 
 
 def test_the_roll_keeps_inside_its_share_of_the_notes():
-    plan = plan_roll((-0.05, 0.05), 0.010, 0.2, 0.3)
-    assert plan.lead_s <= 0.45 * 0.2 + 1e-12 and plan.trail_s <= 0.45 * 0.3 + 1e-12
-    assert math.isclose(max(plan.lead_s / 0.2, plan.trail_s / 0.3), 0.45)
+    # the note before shares its length with another roll (0.45 of it), the one after does not (0.9)
+    before, after = roll_room_s(0.2, True), roll_room_s(0.3, False)
+    assert (before, after) == pytest.approx((0.45 * 0.2, 0.9 * 0.3))
+    plan = plan_roll((-0.05, 0.05), 0.010, before, after)
+    assert plan.lead_s <= before + 1e-12 and plan.trail_s <= after + 1e-12
+    assert math.isclose(max(plan.lead_s / before, plan.trail_s / after), 1.0)
+
+
+def test_a_roll_with_room_is_gentler():
+    # the peak rate (and with it the deceleration, w^2 / 2 per unit of phase) falls as the room grows
+    tight = plan_roll((-0.05, 0.05), 0.010, roll_room_s(0.25, True), roll_room_s(0.25, True))
+    roomy = plan_roll((-0.05, 0.05), 0.010, roll_room_s(0.25, False), roll_room_s(0.25, False))
+    assert roomy.speed_per_s == pytest.approx(tight.speed_per_s / 2.0)
