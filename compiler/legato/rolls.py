@@ -26,6 +26,9 @@ LONE_NOTE_SHARE = 0.9
 # left are the more sensitive to a small error of the arm's pose (etude_crossings at 4.3/s: the new
 # string touched 12 ms before the onset, planned 10).
 MIN_RATE_PER_S = 8.0
+# The band is planned to be crossed this much inside the tolerance [s]: verify samples every control
+# period, and a touch planned exactly at the tolerance fell on its sample (Twinkle's D->A at the frog).
+TOUCH_MARGIN_S = 0.00025
 
 
 @dataclass(frozen=True)
@@ -183,6 +186,7 @@ def plan_roll(band: tuple[float, float], tolerance_s: float, before_s: float, af
     leads to."""
     lo, hi = band
     c_lo, c_hi = min(lo, 0.0), max(hi, 0.0)
+    tolerance_s -= TOUCH_MARGIN_S
     ends = (-phase_from, phase_to)
     w = max(MIN_RATE_PER_S, ends[0] / (_AREA * before_s), ends[1] / (_AREA * after_s))
     for end, edge in zip(ends, (-c_lo, c_hi)):

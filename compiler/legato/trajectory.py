@@ -42,6 +42,8 @@ SOUNDING_LEAD_S = 0.004
 WARP_SHARE = 0.25
 WARP_MAX_S = 0.1
 ROLL_KNOT_TICKS = 2
+# The start's offset (see build) fades out over at least this [s].
+START_FADE_MIN_S = 0.05
 # A change of force or sounding point between notes on one string blends over this either side of the
 # onset [s], at most this share of either note (see _playing).
 NOTE_BLEND_S = 0.15
@@ -131,6 +133,11 @@ def build(items: list, pl, rig, start_tick: int, q_start: np.ndarray, label: str
         i = res.branch_flips[0]
         raise KinematicsError(f"{label}: the IK branch flips at {t_s[i]:.3f} s")
     q = np.array(res.q)
+    # the arm starts where lowering left it, which may be a little off the first pose (a rest's
+    # reseat at the note before's force: 1-2 mrad, 6x the jerk cap as a step); the offset fades out
+    # over the first stroke's ramp from rest
+    x = np.clip((t_s - t_s[0]) / max(pieces[0].law.r0_s, START_FADE_MIN_S), 0.0, 1.0)
+    q += np.outer(1.0 - x * x * x * (10.0 + x * (-15.0 + 6.0 * x)), q_start - q[0])
     q[0] = q_start
     from scipy.interpolate import make_interp_spline  # scipy comes with toppra; imported when used
 
@@ -184,9 +191,8 @@ def _poses(pieces: list[_Piece], rolls: list[Transition], pl, t_s: np.ndarray) -
         b[sel] = p.u_start + (p.u_end - p.u_start) * frac
     b = np.clip(b, 0.0, 1.0)
     # per-note force and sounding point (PerfNote.playing, the dynamics pass); None: the rig's
-    force, point = _playing(pieces, which, t_s, rolls)
+    force, point = _playing(pieces, which, t_s, rolls, pl.bow_plan.force_n)
     if force is not None:  # a note without them plays the plan's
-        force = np.where(np.isnan(force), pl.bow_plan.force_n, force)
         for k, p in enumerate(pieces):
             sel = (which == k) & np.isnan(point)
             if sel.any():
@@ -204,13 +210,13 @@ def _poses(pieces: list[_Piece], rolls: list[Transition], pl, t_s: np.ndarray) -
             # each side of the double stop at its own note's force and sounding point (the samples
             # between the clock's onset and the double stop are the next note's on the clock, not
             # the roll's: a jump there, where notes differ, costs 100x the acceleration cap)
-            ends = _roll_notes(pieces, r, pl)
-            on_from = phase <= 0.0
+            pn_from, sp_from, pn_to, sp_to = _roll_notes(pieces, r, pl)
             # the bow lightens to the crossing force at the double stop, from the notes' own forces
-            note_force = np.where(on_from, ends[0][0], ends[1][0])
+            note_force = np.where(phase <= 0.0, _hairpin_n(pn_from, t_s[sel], pl.bow_plan.force_n),
+                                  _hairpin_n(pn_to, t_s[sel], pl.bow_plan.force_n))
             taper = roll_force(r.roll, phase, note_force, pl.rig.crossing.crossing_force_n)
-            sp = None if point is None else np.full(int(sel.sum()), ends[0][1])
-            sp_to = None if point is None else np.full(int(sel.sum()), ends[1][1])
+            sp = None if point is None else np.full(int(sel.sum()), sp_from)
+            sp_to = None if point is None else np.full(int(sel.sum()), sp_to)
             # roll_transforms reads b on the string the phase is on; from the clock's onset on, the
             # strokes' b is of to_s: between it and the double stop, mapped back (and the other way)
             bs, after = b[sel], t_s[sel] >= on
@@ -230,47 +236,62 @@ def _poses(pieces: list[_Piece], rolls: list[Transition], pl, t_s: np.ndarray) -
     return out
 
 
-def _roll_notes(pieces: list[_Piece], r: Transition, pl) -> tuple[tuple[float, float], tuple[float, float]]:
-    """((force [N], sounding point [m]) of the note a roll leaves, (those of the note it reaches)):
-    their `playing`, else the plan's force and its sounding point where the roll leaves / lands."""
+def _hairpin_n(pn: PerfNote, t_s: np.ndarray, plan_force_n: float) -> np.ndarray:
+    """The note's force [N] at times t_s: from its playing's force_start_n to force_end_n across its
+    sounding span (held outside it), as lowering seats it and its moves press; the plan's without playing."""
+    p = pn.playing
+    if p is None:
+        return np.full(len(t_s), plan_force_n)
+    x = np.clip((np.asarray(t_s) - pn.sounding.start_s) / pn.sounding.duration_s, 0.0, 1.0)
+    return p.force_start_n + (p.force_end_n - p.force_start_n) * x
+
+
+def _roll_notes(pieces: list[_Piece], r: Transition, pl) -> tuple[PerfNote, float, PerfNote, float]:
+    """(the note a roll leaves, its sounding point [m], the note it reaches, its sounding point): their
+    `playing`'s, else the plan's where the roll leaves / lands."""
     out = []
     for index, s, end in ((r.before_note - 1, r.from_string, True), (r.before_note, r.to_string, False)):
-        p = next(p for p in pieces if p.note.note.index == index)
-        if p.note.playing is not None:
-            out.append((p.note.playing.force_n, p.note.playing.sounding_point_m))
+        pn = next(p for p in pieces if p.note.note.index == index).note
+        if pn.playing is not None:
+            out += [pn, pn.playing.sounding_point_m]
         else:
-            u = p.note.u_end if end else p.note.u_start
-            out.append((pl.bow_plan.force_n, float(pl.bow_plan.coordinates(s, np.array([u])).sounding_point_m[0])))
-    return out[0], out[1]
+            u = pn.u_end if end else pn.u_start
+            out += [pn, float(pl.bow_plan.coordinates(s, np.array([u])).sounding_point_m[0])]
+    return out[0], out[1], out[2], out[3]
 
 
-def _playing(pieces: list[_Piece], which: np.ndarray, t_s: np.ndarray,
-             rolls: list[Transition]) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """Per sample at t_s, the force [N] and sounding point [m] of its note's `playing` (NaN where a note
-    has none), or (None, None) where no note of the phrase has them. Where a note follows another on
-    the same string at another force or sounding point (a dynamic's change), the two blend over
-    NOTE_BLEND_S either side of the onset (at most NOTE_BLEND_SHARE of either note): a step there is a
-    step of the pose (twinkle_bowed's f to subito p in a slur, 11 mm of sounding point: 39x the
-    acceleration cap). A roll blends its own way (roll_transforms)."""
-    plays = [p.note.playing for p in pieces]
-    if all(x is None for x in plays):
+def _playing(pieces: list[_Piece], which: np.ndarray, t_s: np.ndarray, rolls: list[Transition],
+             plan_force_n: float) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Per sample at t_s, the force [N] (`_hairpin_n`) and sounding point [m] of its note's `playing`
+    (the plan's force, and NaN for the point, where a note has none), or (None, None) where no note
+    of the phrase has them. Where a note follows another on the same string at another force or
+    sounding point (a dynamic's change), the two blend over NOTE_BLEND_S either side of the onset (at
+    most NOTE_BLEND_SHARE of either note): a step there is a step of the pose (twinkle_bowed's f to
+    subito p in a slur, 11 mm of sounding point: 39x the acceleration cap). A roll blends its own way
+    (roll_transforms, roll_force)."""
+    if all(p.note.playing is None for p in pieces):
         return None, None
     rolled = {r.before_note for r in rolls}
-    cols = []
-    for name in ("force_n", "sounding_point_m"):
-        v = np.array([np.nan if x is None else getattr(x, name) for x in plays])
-        out = v[which]
-        for k in range(1, len(pieces)):
-            a, b = pieces[k - 1], pieces[k]
-            if a.note is b.note or b.note.note.index in rolled or v[k - 1] == v[k]:
-                continue
-            half = min(NOTE_BLEND_S, NOTE_BLEND_SHARE * a.note.sounding.duration_s,
-                       NOTE_BLEND_SHARE * b.note.sounding.duration_s)
-            near = np.abs(t_s - b.t0_s) < half
-            x = (t_s[near] - b.t0_s + half) / (2.0 * half)
-            out[near] = v[k - 1] + (v[k] - v[k - 1]) * x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
-        cols.append(out)
-    return cols[0], cols[1]
+    point_of = np.array([np.nan if p.note.playing is None else p.note.playing.sounding_point_m for p in pieces])
+    force, point = np.empty(len(t_s)), point_of[which]
+    for k, p in enumerate(pieces):
+        sel = which == k
+        force[sel] = _hairpin_n(p.note, t_s[sel], plan_force_n)
+    for k in range(1, len(pieces)):
+        a, b = pieces[k - 1], pieces[k]
+        if a.note is b.note:
+            continue
+        if b.note.note.index in rolled:
+            continue
+        half = min(NOTE_BLEND_S, NOTE_BLEND_SHARE * a.note.sounding.duration_s,
+                   NOTE_BLEND_SHARE * b.note.sounding.duration_s)
+        near = np.abs(t_s - b.t0_s) < half
+        x = (t_s[near] - b.t0_s + half) / (2.0 * half)
+        w = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
+        fa, fb = _hairpin_n(a.note, t_s[near], plan_force_n), _hairpin_n(b.note, t_s[near], plan_force_n)
+        force[near] = fa + (fb - fa) * w
+        point[near] = point_of[k - 1] + (point_of[k] - point_of[k - 1]) * w
+    return force, point
 
 
 def _marks(items: list, tick) -> list[Mark]:
