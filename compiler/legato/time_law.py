@@ -3,8 +3,11 @@
 Each stroke covers its length h = 0..L [m of hair] in its planned time T. Its speed is a cruise
 V with a ramp at each end, chosen by what is there:
 
-- REST (the phrase starts or ends): speed and acceleration 0, raised-cosine ramp
-  v = V (1 - cos(pi t / r)) / 2, covering V r / 2;
+- REST (the phrase starts or ends): speed and acceleration 0, then an S-curve: the acceleration
+  rises linearly over REST_JERK_SHARE of the ramp to A = V / (r - tau), holds, and falls the same
+  way, covering V r / 2. Against a raised cosine (whose acceleration peaks at pi V / (2 r)) it
+  needs 0.57 of the peak for the same start: the bow reaches contact.min_bow_speed_m_s (the sound's
+  start) tau / 2 + v_min / A after rest, 15 ms at r = 0.12 s, V = 0.13 m/s;
 - CHANGE (a bow change): speed 0 at a non-zero acceleration, quarter-sine ramp
   v = V sin(pi t / (2 r)), covering 2 V r / pi. The bow is slower than v_min only for about
   2 r v_min / (pi V) either side: 3 ms at r = 50 ms, V = 0.1 m/s, v_min = 0.01 m/s;
@@ -30,11 +33,11 @@ REST_SHARE = 0.3
 # the wrist's 30 rad/s^2 at its bow changes and rolls; with 100 ms every roll fits (27.5 rad/s^2),
 # the bow below 0.01 m/s about 6 ms either side of the change.
 CHANGE_RAMP_S = 0.1
-# A ramp from or to rest (a phrase's ends): its raised cosine peaks at pi V / (2 r); at 60 ms and
-# 0.15 of the stroke, lightly_row's first stroke (0.13 m/s from the frog) needed 163 % of the
-# shoulder's acceleration cap, at 150 ms and 0.3 of it 65 %. Its slow start is silent about
-# 0.18 r at 0.13 m/s (verify's 0.01 m/s), 27 ms of a 0.56 s note.
-REST_RAMP_S = 0.15
+# A ramp from or to rest (a phrase's ends). As a raised cosine of 60 ms (0.15 of the stroke),
+# lightly_row's first stroke (0.13 m/s from the frog) needed 163 % of the shoulder's acceleration
+# cap; a longer raised cosine starts the sound later (0.18 r at 0.13 m/s: 27 ms at 150 ms).
+REST_RAMP_S = 0.12
+REST_JERK_SHARE = 0.125
 CONT_RAMP_S = 0.05
 
 
@@ -112,7 +115,12 @@ def _ramp_distance(kind: End, r: float, V: float, v_edge: float, x: np.ndarray) 
     if r <= 0.0:
         return np.zeros_like(x)
     if kind is End.REST:
-        return 0.5 * V * (x - r / math.pi * np.sin(math.pi * x / r))
+        tau = REST_JERK_SHARE * r
+        A = V / (r - tau)
+        back = r - x
+        return np.where(x < tau, A * x ** 3 / (6.0 * tau),
+                        np.where(back > tau, A * tau * tau / 6.0 + 0.5 * A * ((x - 0.5 * tau) ** 2 - 0.25 * tau * tau),
+                                 0.5 * V * r - V * back + A * back ** 3 / (6.0 * tau)))
     if kind is End.CHANGE:
         return V * (2.0 * r / math.pi) * (1.0 - np.cos(math.pi * x / (2.0 * r)))
     return v_edge * x + 0.5 * (V - v_edge) * (x - r / math.pi * np.sin(math.pi * x / r))
@@ -120,7 +128,11 @@ def _ramp_distance(kind: End, r: float, V: float, v_edge: float, x: np.ndarray) 
 
 def _ramp_speed(kind: End, r: float, V: float, v_edge: float, x: np.ndarray) -> np.ndarray:
     if kind is End.REST:
-        return 0.5 * V * (1.0 - np.cos(math.pi * x / r))
+        tau = REST_JERK_SHARE * r
+        A = V / (r - tau)
+        back = r - x
+        return np.where(x < tau, A * x * x / (2.0 * tau),
+                        np.where(back > tau, A * (x - 0.5 * tau), V - A * back * back / (2.0 * tau)))
     if kind is End.CHANGE:
         return V * np.sin(math.pi * x / (2.0 * r))
     return v_edge + 0.5 * (V - v_edge) * (1.0 - np.cos(math.pi * x / r))

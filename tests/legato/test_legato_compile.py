@@ -12,7 +12,7 @@ from compiler import contract
 from compiler.driver import CompileOptions, _plan, compile_score
 from compiler.ir.motion import Mark, Trajectory
 from compiler.ir.performance import TransitionKind
-from compiler.legato.rolls import RollGeometry, roll_phase
+from compiler.legato.rolls import RollGeometry, roll_phase, roll_room_s
 from compiler.planning import Planner
 from compiler.rig import load_rig
 from compiler.sim.verify import Verifier
@@ -77,7 +77,9 @@ def test_a_roll_takes_no_time_on_the_score_clock_and_the_onset_holds(midi, loose
     assert tol == 0.05
     assert roll_phase(roll.roll, np.array([-tol]))[0] <= lo + 1e-12
     assert roll_phase(roll.roll, np.array([tol]))[0] >= hi - 1e-12
-    assert roll.roll.lead_s <= 0.45 * before.sounding.duration_s and roll.roll.trail_s <= 0.45 * after.sounding.duration_s
+    # the only roll: each half within the room of a note no other roll shares
+    assert roll.roll.lead_s <= roll_room_s(before.sounding.duration_s, False)
+    assert roll.roll.trail_s <= roll_room_s(after.sounding.duration_s, False)
 
 
 def test_moves_and_lifts_choose_no_roll(midi, rig):
