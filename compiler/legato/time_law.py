@@ -26,9 +26,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Ramp lengths [s], at most this share of the stroke (a ramp from rest: REST_SHARE).
-RAMP_SHARE = 0.25
+# Ramp lengths [s], at most this share of the stroke (a ramp from rest: REST_SHARE). A bow change's
+# acceleration goes as V / r: at 0.25 the fast etude's eighths (0.25 s, 0.12 m/s, r = 62 ms) needed
+# 106 % of the shoulder's cap at the frog's bow changes; at 0.4 (r = 0.1 s) about 80 %.
+RAMP_SHARE = 0.4
 REST_SHARE = 0.3
+# A phrase's last stroke may slow to rest over more of itself (no onset waits on it): the fast
+# etude's last eighth at 0.3 needed 154 % of the shoulder's jerk cap.
+REST_END_SHARE = 0.5
 # A bow change's ramp: with 50 ms, Twinkle at mf (the dynamics pass's 0.15 m/s) needs 110-127 % of
 # the wrist's 30 rad/s^2 at its bow changes and rolls; with 100 ms every roll fits (27.5 rad/s^2),
 # the bow below 0.01 m/s about 6 ms either side of the change.
@@ -65,9 +70,9 @@ class StrokeLaw:
     def make(cls, duration_s: float, length_m: float, start: End, end: End, v_in: float = 0.0,
              v_out: float = 0.0) -> StrokeLaw:
         T = duration_s
-        r0, r1 = (min((REST_SHARE if e is End.REST else RAMP_SHARE) * T,
+        r0, r1 = (min((share if e is End.REST else RAMP_SHARE) * T,
                       {End.REST: REST_RAMP_S, End.CHANGE: CHANGE_RAMP_S, End.CONT: CONT_RAMP_S}[e])
-                  for e in (start, end))
+                  for e, share in ((start, REST_SHARE), (end, REST_END_SHARE)))
         c0, d0 = _ramp_area(start, r0, v_in)
         c1, d1 = _ramp_area(end, r1, v_out)
         V = (length_m - d0 - d1) / (T - r0 - r1 + c0 + c1)
