@@ -87,7 +87,7 @@ class RollGeometry:
         if landing is None:
             return None  # lifted anyway: the landing is off the bow
         lo, hi = self.band(from_s, to_s, b, sounding_point_m)
-        rate = max(-lo, hi) / tolerance_s
+        rate = max(-lo, hi) / (tolerance_s - TOUCH_MARGIN_S)  # plan_roll's least rate at the onset
         phase = np.linspace(lo, hi, SCREEN_PHASES)
         T = roll_transforms(self.plan, from_s, to_s, np.where(phase <= 0.0, b, landing), phase, force_n=self.force_n,
                             sounding_point_m=sounding_point_m)

@@ -235,3 +235,39 @@ def test_a_rock_clears_the_other_string_by_the_clearance(plan):
             assert gap_other[1] < ROCK_CLEARANCE_M and gap_other[3] < ROCK_CLEARANCE_M
             light_from, light_to = (e[0] for e in rock_phases(plan, from_s, to_s, b, force_n=0.8))
             assert on_from < light_from and light_to < on_to
+
+
+def test_notes_at_different_sounding_points_roll_without_a_jump(plan):
+    """The string left keeps its note's sounding point up to the double stop and the string reached
+    goes to its own note's: continuous at 0 (as one point), on the new note's plan at +1, and the hair
+    presses the string it is on by what the force needs where it meets it, all the way."""
+    b = np.linspace(0.2, 0.8, 4)
+    sp_from, sp_to = 0.078, 0.066  # m from the bridge: twinkle_bowed's p note on A, then mf on D
+    phases = np.linspace(-1.0, 1.0, 201)
+    tol = plan.contact.penetration_tolerance_m
+    for from_s, to_s in PAIRS:
+        b_to = crossing_place(plan, from_s, to_s, b, sounding_point_m=sp_from)
+        on = ~np.isnan(b_to)
+        if not on.any():
+            continue
+        args = dict(sounding_point_m=sp_from, to_sounding_point_m=sp_to)
+        at_zero = roll_transforms(plan, from_s, to_s, b[on], 0.0, **args)
+        just_after = roll_transforms(plan, from_s, to_s, b_to[on], 1e-12, **args)
+        assert np.abs(at_zero[:, :3, 3] - just_after[:, :3, 3]).max() < 1e-6  # m
+        assert np.abs(at_zero[:, :3, :3] - just_after[:, :3, :3]).max() < 1e-6  # rad
+        end = roll_transforms(plan, from_s, to_s, b_to[on], 1.0, **args)
+        np.testing.assert_allclose(end, plan.transforms(to_s, b_to[on], sounding_point_m=np.full(on.sum(), sp_to)),
+                                   atol=1e-12)
+        u = b[on][0]
+        T = roll_transforms(plan, from_s, to_s, np.where(phases <= 0, u, b_to[on][0]), phases, **args)
+        st = plan.bow.state(T)
+        k, j = from_s.order, to_s.order
+        side = np.where(phases <= 0, k, j)
+        rows = np.arange(len(phases))
+        need = np.array([plan.penetration_at(s, st.hair_place_m[i:i + 1, s], st.sounding_point_m[i:i + 1, s])[0]
+                         for i, s in enumerate(side)])
+        assert np.abs(st.penetration_m[rows, side] - need).max() <= tol
+        # the left note's point, but for microns in the pivot's blend
+        left = st.sounding_point_m[phases <= 0, k] - sp_from
+        assert np.abs(left[phases[phases <= 0] < -roll_module.CORNER_PHASE]).max() < 1e-9
+        assert np.abs(left).max() < 1e-5
