@@ -66,13 +66,18 @@ class StrokeLaw:
     r1_s: float
     cruise_m_s: float
 
+    def change_accel_m_s2(self, at_end: bool) -> float:
+        """The bow's acceleration at a CHANGE end's zero speed (quarter sine: pi V / (2 r))."""
+        return math.pi * self.cruise_m_s / (2.0 * (self.r1_s if at_end else self.r0_s))
+
     @classmethod
     def make(cls, duration_s: float, length_m: float, start: End, end: End, v_in: float = 0.0,
-             v_out: float = 0.0) -> StrokeLaw:
+             v_out: float = 0.0, ramps_s: tuple[float | None, float | None] = (None, None)) -> StrokeLaw:
+        """ramps_s: a ramp's length where given (at most its share of the stroke), else its default."""
         T = duration_s
         r0, r1 = (min((share if e is End.REST else RAMP_SHARE) * T,
-                      {End.REST: REST_RAMP_S, End.CHANGE: CHANGE_RAMP_S, End.CONT: CONT_RAMP_S}[e])
-                  for e, share in ((start, REST_SHARE), (end, REST_END_SHARE)))
+                      {End.REST: REST_RAMP_S, End.CHANGE: CHANGE_RAMP_S, End.CONT: CONT_RAMP_S}[e] if r is None else r)
+                  for e, share, r in ((start, REST_SHARE, ramps_s[0]), (end, REST_END_SHARE, ramps_s[1])))
         c0, d0 = _ramp_area(start, r0, v_in)
         c1, d1 = _ramp_area(end, r1, v_out)
         V = (length_m - d0 - d1) / (T - r0 - r1 + c0 + c1)

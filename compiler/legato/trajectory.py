@@ -100,6 +100,34 @@ def phrase_pieces(items: list) -> list[_Piece]:
                 ends.append((End.CONT, v))
         law = StrokeLaw.make(t1 - t0, st.length_m, ends[0][0], ends[1][0], ends[0][1], ends[1][1])
         out.append(_Piece(pn, i, pn.string, st.u_start, st.u_end, t0, t1, law))
+    return _matched_changes(out)
+
+
+# Rounds of matching the two sides' accelerations at bow changes (each round resizes the faster side).
+MATCH_ROUNDS = 3
+
+
+def _matched_changes(pieces: list[_Piece]) -> list[_Piece]:
+    """The pieces with each bow change's faster side ramped longer (within its share), so that both sides
+    reach zero speed at the same acceleration: at equal ramps they differ as their speeds do, and the
+    step is a spike of jerk (notes at p then mf around a change at the frog: 105 % of the shoulder's
+    jerk cap)."""
+    out = list(pieces)
+    for _ in range(MATCH_ROUNDS):
+        for k in range(1, len(out)):
+            a, b = out[k - 1], out[k]
+            if a.law.end is not End.CHANGE or b.law.start is not End.CHANGE:
+                continue
+            acc_a, acc_b = a.law.change_accel_m_s2(True), b.law.change_accel_m_s2(False)
+            which, law, acc, other = (k - 1, a.law, acc_a, acc_b) if acc_a > acc_b else (k, b.law, acc_b, acc_a)
+            if acc <= other * (1.0 + 1e-3):
+                continue
+            at_end = which == k - 1
+            r = (law.r1_s if at_end else law.r0_s) * acc / other
+            ramps = (law.r0_s, r) if at_end else (r, law.r1_s)
+            new = StrokeLaw.make(law.duration_s, law.length_m, law.start, law.end, law.v_in_m_s, law.v_out_m_s, ramps)
+            p = out[which]
+            out[which] = _Piece(p.note, p.index, p.string, p.u_start, p.u_end, p.t0_s, p.t1_s, new)
     return out
 
 

@@ -209,3 +209,19 @@ def test_a_crossing_force_outside_a_strings_window_is_refused(rig_with):
     with pytest.raises(RigError, match=r"crossing.crossing_force_n = 0.2 N lies outside a string's contact force window"):
         load_rig(rig_with(crossing_force_n=0.2))
     assert load_rig(rig_with(crossing_force_n=0.5)).crossing.crossing_force_n == 0.5
+
+
+def test_a_roll_between_notes_at_different_dynamics_stays_within_the_limits_and_verifies(midi, rig):
+    # mp on D, then mf on A: the notes' forces, sounding points and bow speeds differ either side of the
+    # roll and its bow change (a step of the pose there cost 100x the acceleration cap before each side
+    # kept its own note's; equal ramps at the bow change, 105 % of the jerk cap). p to f there (24 mm of
+    # sounding point) still needs 113 % and is lifted.
+    notes = [(0, 1, D3, 64), (1, 1, D3, 64), (2, 1, A3, 90), (3, 1, A3, 90)]
+    res = compile_score(midi(notes), CompileOptions(motion="legato"))
+    plays = [pn.playing for pn in res.performance.notes]
+    assert plays[1].sounding_point_m != plays[2].sounding_point_m and plays[1].force_n != plays[2].force_n
+    assert res.report["rolls"] == 1  # kept: lowering lifts a roll whose trajectory passes any joint limit
+    assert not [d for d in res.diagnostics if d.code == "legato-fallback"]
+    out = Verifier(rig.raw, rig.path).verify(res.script, "score.script")
+    assert out.ok, [f.line("score.script") for f in out.failures]
+    assert out.report["note_results"][2]["silent_before_s"] <= 0.02

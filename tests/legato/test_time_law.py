@@ -80,3 +80,15 @@ def test_a_roll_with_room_is_gentler():
     tight = plan_roll((-0.05, 0.05), 0.010, roll_room_s(0.25, True), roll_room_s(0.25, True))
     roomy = plan_roll((-0.05, 0.05), 0.010, roll_room_s(0.25, False), roll_room_s(0.25, False))
     assert roomy.speed_per_s == pytest.approx(tight.speed_per_s / 2.0)
+
+
+def test_a_bow_change_between_strokes_at_different_speeds_meets_zero_speed_at_one_acceleration():
+    from compiler.legato.trajectory import _matched_changes, _Piece
+    slow = StrokeLaw.make(0.5, 0.05, End.REST, End.CHANGE)
+    fast = StrokeLaw.make(0.5, 0.09, End.CHANGE, End.REST)
+    assert fast.change_accel_m_s2(False) > 1.5 * slow.change_accel_m_s2(True)  # equal ramps: a step
+    pieces = [_Piece(None, 0, None, 0.0, 0.2, 0.0, 0.5, slow), _Piece(None, 0, None, 0.2, 0.0, 0.5, 1.0, fast)]
+    a, b = (p.law for p in _matched_changes(pieces))
+    assert b.change_accel_m_s2(False) == pytest.approx(a.change_accel_m_s2(True), rel=0.01)
+    assert b.r0_s > fast.r0_s and a == slow  # the faster side ramps longer
+    assert b.distance_m(np.array([0.5]))[0] == pytest.approx(0.09)  # and still covers its stroke
