@@ -270,8 +270,7 @@ def _hairpin_n(pn: PerfNote, t_s: np.ndarray, plan_force_n: float) -> np.ndarray
     p = pn.playing
     if p is None:
         return np.full(len(t_s), plan_force_n)
-    x = np.clip((np.asarray(t_s) - pn.sounding.start_s) / pn.sounding.duration_s, 0.0, 1.0)
-    return p.force_start_n + (p.force_end_n - p.force_start_n) * x
+    return p.force_at(np.clip((np.asarray(t_s) - pn.sounding.start_s) / pn.sounding.duration_s, 0.0, 1.0))
 
 
 def _roll_notes(pieces: list[_Piece], r: Transition, pl) -> tuple[PerfNote, float, PerfNote, float]:
