@@ -32,9 +32,7 @@ import numpy as np
 RAMP_SHARE = 0.4
 REST_SHARE = 0.3
 # A phrase's last stroke may slow to rest over more of itself (no onset waits on it): the fast
-# etude's last eighth at 0.3 needed 154 % of the shoulder's jerk cap. Not a stroke that also starts
-# at rest (a phrase of one stroke): its note may be cut to the sounding floor, and both slow ends
-# count against it (the etude's notes after lifts sounded 28.8 % of 30 %).
+# etude's last eighth at 0.3 needed 154 % of the shoulder's jerk cap.
 REST_END_SHARE = 0.5
 # A bow change's ramp: with 50 ms, Twinkle at mf (the dynamics pass's 0.15 m/s) needs 110-127 % of
 # the wrist's 30 rad/s^2 at its bow changes and rolls; with 100 ms every roll fits (27.5 rad/s^2),
@@ -79,8 +77,7 @@ class StrokeLaw:
         T = duration_s
         r0, r1 = (min((share if e is End.REST else RAMP_SHARE) * T,
                       {End.REST: REST_RAMP_S, End.CHANGE: CHANGE_RAMP_S, End.CONT: CONT_RAMP_S}[e] if r is None else r)
-                  for e, share, r in ((start, REST_SHARE, ramps_s[0]),
-                                      (end, REST_SHARE if start is End.REST else REST_END_SHARE, ramps_s[1])))
+                  for e, share, r in ((start, REST_SHARE, ramps_s[0]), (end, REST_END_SHARE, ramps_s[1])))
         c0, d0 = _ramp_area(start, r0, v_in)
         c1, d1 = _ramp_area(end, r1, v_out)
         V = (length_m - d0 - d1) / (T - r0 - r1 + c0 + c1)
