@@ -3,8 +3,11 @@
 Each stroke covers its length h = 0..L [m of hair] in its planned time T. Its speed is a cruise
 V with a ramp at each end, chosen by what is there:
 
-- REST (the phrase starts or ends): speed and acceleration 0, raised-cosine ramp
-  v = V (1 - cos(pi t / r)) / 2, covering V r / 2;
+- REST (the phrase starts or ends): speed and acceleration 0, then an S-curve: the acceleration
+  rises linearly over REST_JERK_SHARE of the ramp to A = V / (r - tau), holds, and falls the same
+  way, covering V r / 2. Against a raised cosine (whose acceleration peaks at pi V / (2 r)) it
+  needs 0.57 of the peak for the same start: the bow reaches contact.min_bow_speed_m_s (the sound's
+  start) tau / 2 + v_min / A after rest, 15 ms at r = 0.12 s, V = 0.13 m/s;
 - CHANGE (a bow change): speed 0 at a non-zero acceleration, quarter-sine ramp
   v = V sin(pi t / (2 r)), covering 2 V r / pi. The bow is slower than v_min only for about
   2 r v_min / (pi V) either side: 3 ms at r = 50 ms, V = 0.1 m/s, v_min = 0.01 m/s;
@@ -23,15 +26,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Ramp lengths [s], at most this share of the stroke (a ramp from rest: REST_SHARE, since its slow
-# start is silent twice as long as a bow change's).
-RAMP_SHARE = 0.25
-REST_SHARE = 0.15
+# Ramp lengths [s], at most this share of the stroke (a ramp from rest: REST_SHARE). A bow change's
+# acceleration goes as V / r: at 0.25 the fast etude's eighths (0.25 s, 0.12 m/s, r = 62 ms) needed
+# 106 % of the shoulder's cap at the frog's bow changes; at 0.4 (r = 0.1 s) about 80 %.
+RAMP_SHARE = 0.4
+REST_SHARE = 0.3
+# A phrase's last stroke may slow to rest over more of itself (no onset waits on it): the fast
+# etude's last eighth at 0.3 needed 154 % of the shoulder's jerk cap.
+REST_END_SHARE = 0.5
 # A bow change's ramp: with 50 ms, Twinkle at mf (the dynamics pass's 0.15 m/s) needs 110-127 % of
 # the wrist's 30 rad/s^2 at its bow changes and rolls; with 100 ms every roll fits (27.5 rad/s^2),
 # the bow below 0.01 m/s about 6 ms either side of the change.
 CHANGE_RAMP_S = 0.1
-REST_RAMP_S = 0.06
+# A ramp from or to rest (a phrase's ends). As a raised cosine of 60 ms (0.15 of the stroke),
+# lightly_row's first stroke (0.13 m/s from the frog) needed 163 % of the shoulder's acceleration
+# cap; a longer raised cosine starts the sound later (0.18 r at 0.13 m/s: 27 ms at 150 ms).
+REST_RAMP_S = 0.12
+REST_JERK_SHARE = 0.125
 CONT_RAMP_S = 0.05
 
 
@@ -55,13 +66,18 @@ class StrokeLaw:
     r1_s: float
     cruise_m_s: float
 
+    def change_accel_m_s2(self, at_end: bool) -> float:
+        """The bow's acceleration at a CHANGE end's zero speed (quarter sine: pi V / (2 r))."""
+        return math.pi * self.cruise_m_s / (2.0 * (self.r1_s if at_end else self.r0_s))
+
     @classmethod
     def make(cls, duration_s: float, length_m: float, start: End, end: End, v_in: float = 0.0,
-             v_out: float = 0.0) -> StrokeLaw:
+             v_out: float = 0.0, ramps_s: tuple[float | None, float | None] = (None, None)) -> StrokeLaw:
+        """ramps_s: a ramp's length where given (at most its share of the stroke), else its default."""
         T = duration_s
-        r0, r1 = (min((REST_SHARE if e is End.REST else RAMP_SHARE) * T,
-                      {End.REST: REST_RAMP_S, End.CHANGE: CHANGE_RAMP_S, End.CONT: CONT_RAMP_S}[e])
-                  for e in (start, end))
+        r0, r1 = (min((share if e is End.REST else RAMP_SHARE) * T,
+                      {End.REST: REST_RAMP_S, End.CHANGE: CHANGE_RAMP_S, End.CONT: CONT_RAMP_S}[e] if r is None else r)
+                  for e, share, r in ((start, REST_SHARE, ramps_s[0]), (end, REST_END_SHARE, ramps_s[1])))
         c0, d0 = _ramp_area(start, r0, v_in)
         c1, d1 = _ramp_area(end, r1, v_out)
         V = (length_m - d0 - d1) / (T - r0 - r1 + c0 + c1)
@@ -109,7 +125,12 @@ def _ramp_distance(kind: End, r: float, V: float, v_edge: float, x: np.ndarray) 
     if r <= 0.0:
         return np.zeros_like(x)
     if kind is End.REST:
-        return 0.5 * V * (x - r / math.pi * np.sin(math.pi * x / r))
+        tau = REST_JERK_SHARE * r
+        A = V / (r - tau)
+        back = r - x
+        return np.where(x < tau, A * x ** 3 / (6.0 * tau),
+                        np.where(back > tau, A * tau * tau / 6.0 + 0.5 * A * ((x - 0.5 * tau) ** 2 - 0.25 * tau * tau),
+                                 0.5 * V * r - V * back + A * back ** 3 / (6.0 * tau)))
     if kind is End.CHANGE:
         return V * (2.0 * r / math.pi) * (1.0 - np.cos(math.pi * x / (2.0 * r)))
     return v_edge * x + 0.5 * (V - v_edge) * (x - r / math.pi * np.sin(math.pi * x / r))
@@ -117,7 +138,11 @@ def _ramp_distance(kind: End, r: float, V: float, v_edge: float, x: np.ndarray) 
 
 def _ramp_speed(kind: End, r: float, V: float, v_edge: float, x: np.ndarray) -> np.ndarray:
     if kind is End.REST:
-        return 0.5 * V * (1.0 - np.cos(math.pi * x / r))
+        tau = REST_JERK_SHARE * r
+        A = V / (r - tau)
+        back = r - x
+        return np.where(x < tau, A * x * x / (2.0 * tau),
+                        np.where(back > tau, A * (x - 0.5 * tau), V - A * back * back / (2.0 * tau)))
     if kind is End.CHANGE:
         return V * np.sin(math.pi * x / (2.0 * r))
     return v_edge + 0.5 * (V - v_edge) * (1.0 - np.cos(math.pi * x / r))

@@ -43,6 +43,12 @@ SOUNDING_LEAD_S = 0.004
 WARP_SHARE = 0.25
 WARP_MAX_S = 0.1
 ROLL_KNOT_TICKS = 2
+# The start's offset (see build) fades out over at least this [s].
+START_FADE_MIN_S = 0.05
+# A change of force or sounding point between notes on one string blends over this either side of the
+# onset [s], at most this share of either note (see _playing).
+NOTE_BLEND_S = 0.15
+NOTE_BLEND_SHARE = 0.45
 # scipy's quintic spline needs at least this many samples
 MIN_KNOTS = 6
 
@@ -95,6 +101,34 @@ def phrase_pieces(items: list) -> list[_Piece]:
                 ends.append((End.CONT, v))
         law = StrokeLaw.make(t1 - t0, st.length_m, ends[0][0], ends[1][0], ends[0][1], ends[1][1])
         out.append(_Piece(pn, i, pn.string, st.u_start, st.u_end, t0, t1, law))
+    return _matched_changes(out)
+
+
+# Rounds of matching the two sides' accelerations at bow changes (each round resizes the faster side).
+MATCH_ROUNDS = 3
+
+
+def _matched_changes(pieces: list[_Piece]) -> list[_Piece]:
+    """The pieces with each bow change's faster side ramped longer (within its share), so that both sides
+    reach zero speed at the same acceleration: at equal ramps they differ as their speeds do, and the
+    step is a spike of jerk (notes at p then mf around a change at the frog: 105 % of the shoulder's
+    jerk cap)."""
+    out = list(pieces)
+    for _ in range(MATCH_ROUNDS):
+        for k in range(1, len(out)):
+            a, b = out[k - 1], out[k]
+            if a.law.end is not End.CHANGE or b.law.start is not End.CHANGE:
+                continue
+            acc_a, acc_b = a.law.change_accel_m_s2(True), b.law.change_accel_m_s2(False)
+            which, law, acc, other = (k - 1, a.law, acc_a, acc_b) if acc_a > acc_b else (k, b.law, acc_b, acc_a)
+            if acc <= other * (1.0 + 1e-3):
+                continue
+            at_end = which == k - 1
+            r = (law.r1_s if at_end else law.r0_s) * acc / other
+            ramps = (law.r0_s, r) if at_end else (r, law.r1_s)
+            new = StrokeLaw.make(law.duration_s, law.length_m, law.start, law.end, law.v_in_m_s, law.v_out_m_s, ramps)
+            p = out[which]
+            out[which] = _Piece(p.note, p.index, p.string, p.u_start, p.u_end, p.t0_s, p.t1_s, new)
     return out
 
 
@@ -133,6 +167,11 @@ def build(items: list, pl, rig, start_tick: int, q_start: np.ndarray, label: str
         i = res.branch_flips[0]
         raise KinematicsError(f"{label}: the IK branch flips at {t_s[i]:.3f} s")
     q = np.array(res.q)
+    # the arm starts where lowering left it, which may be a little off the first pose (a rest's
+    # reseat at the note before's force: 1-2 mrad, 6x the jerk cap as a step); the offset fades out
+    # over the first stroke's ramp from rest
+    x = np.clip((t_s - t_s[0]) / max(pieces[0].law.r0_s, START_FADE_MIN_S), 0.0, 1.0)
+    q += np.outer(1.0 - x * x * x * (10.0 + x * (-15.0 + 6.0 * x)), q_start - q[0])
     q[0] = q_start
     from scipy.interpolate import make_interp_spline  # scipy comes with toppra; imported when used
 
@@ -202,9 +241,8 @@ def _poses(pieces: list[_Piece], rolls: list[Transition], pl, t_s: np.ndarray) -
         b[sel] = p.u_start + (p.u_end - p.u_start) * frac
     b = np.clip(b, 0.0, 1.0)
     # per-note force and sounding point (PerfNote.playing, the dynamics pass); None: the rig's
-    force, point = _playing(pieces, which)
+    force, point = _playing(pieces, which, t_s, rolls, pl.bow_plan.force_n)
     if force is not None:  # a note without them plays the plan's
-        force = np.where(np.isnan(force), pl.bow_plan.force_n, force)
         for k, p in enumerate(pieces):
             sel = (which == k) & np.isnan(point)
             if sel.any():
@@ -219,10 +257,16 @@ def _poses(pieces: list[_Piece], rolls: list[Transition], pl, t_s: np.ndarray) -
             from compiler.roll import crossing_place, departure_place, roll_transforms
             phase = roll_phase(r.roll, t_s[sel] - zero)
             phase = np.where(t_s[sel] >= zero, np.maximum(phase, 1e-12), np.minimum(phase, 0.0))
-            # the bow lightens to the crossing force at the double stop, from the note's own force
-            note_force = np.full(int(sel.sum()), pl.bow_plan.force_n) if force is None else force[sel]
+            # each side of the double stop at its own note's force and sounding point (the samples
+            # between the clock's onset and the double stop are the next note's on the clock, not
+            # the roll's: a jump there, where notes differ, costs 100x the acceleration cap)
+            pn_from, sp_from, pn_to, sp_to = _roll_notes(pieces, r, pl)
+            # the bow lightens to the crossing force at the double stop, from the notes' own forces
+            note_force = np.where(phase <= 0.0, _hairpin_n(pn_from, t_s[sel], pl.bow_plan.force_n),
+                                  _hairpin_n(pn_to, t_s[sel], pl.bow_plan.force_n))
             taper = roll_force(r.roll, phase, note_force, pl.rig.crossing.crossing_force_n)
-            sp = None if point is None else point[sel]
+            sp = None if point is None else np.full(int(sel.sum()), sp_from)
+            sp_to = None if point is None else np.full(int(sel.sum()), sp_to)
             # roll_transforms reads b on the string the phase is on; from the clock's onset on, the
             # strokes' b is of to_s: between it and the double stop, mapped back (and the other way)
             bs, after = b[sel], t_s[sel] >= on
@@ -232,7 +276,7 @@ def _poses(pieces: list[_Piece], rolls: list[Transition], pl, t_s: np.ndarray) -
                     bs[m] = place(pl.bow_plan, r.from_string, r.to_string, bs[m], force_n=taper[m],
                                   sounding_point_m=None if sp is None else sp[m])
             out[sel] = roll_transforms(pl.bow_plan, r.from_string, r.to_string, bs, phase, force_n=taper,
-                                       sounding_point_m=sp)
+                                       sounding_point_m=sp, to_sounding_point_m=sp_to)
             rolled |= sel
     for k, p in enumerate(pieces):
         sel = (which == k) & ~rolled
@@ -242,18 +286,61 @@ def _poses(pieces: list[_Piece], rolls: list[Transition], pl, t_s: np.ndarray) -
     return out
 
 
-def _playing(pieces: list[_Piece], which: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """Per sample, the force [N] and sounding point [m] of its note's `playing` (NaN where a note has
-    none), or (None, None) where no note of the phrase has them."""
-    plays = [p.note.playing for p in pieces]
-    if all(x is None for x in plays):
+def _hairpin_n(pn: PerfNote, t_s: np.ndarray, plan_force_n: float) -> np.ndarray:
+    """The note's force [N] at times t_s: from its playing's force_start_n to force_end_n across its
+    sounding span (held outside it), as lowering seats it and its moves press; the plan's without playing."""
+    p = pn.playing
+    if p is None:
+        return np.full(len(t_s), plan_force_n)
+    return p.force_at(np.clip((np.asarray(t_s) - pn.sounding.start_s) / pn.sounding.duration_s, 0.0, 1.0))
+
+
+def _roll_notes(pieces: list[_Piece], r: Transition, pl) -> tuple[PerfNote, float, PerfNote, float]:
+    """(the note a roll leaves, its sounding point [m], the note it reaches, its sounding point): their
+    `playing`'s, else the plan's where the roll leaves / lands."""
+    out = []
+    for index, s, end in ((r.before_note - 1, r.from_string, True), (r.before_note, r.to_string, False)):
+        pn = next(p for p in pieces if p.note.note.index == index).note
+        if pn.playing is not None:
+            out += [pn, pn.playing.sounding_point_m]
+        else:
+            u = pn.u_end if end else pn.u_start
+            out += [pn, float(pl.bow_plan.coordinates(s, np.array([u])).sounding_point_m[0])]
+    return out[0], out[1], out[2], out[3]
+
+
+def _playing(pieces: list[_Piece], which: np.ndarray, t_s: np.ndarray, rolls: list[Transition],
+             plan_force_n: float) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Per sample at t_s, the force [N] (`_hairpin_n`) and sounding point [m] of its note's `playing`
+    (the plan's force, and NaN for the point, where a note has none), or (None, None) where no note
+    of the phrase has them. Where a note follows another on the same string at another force or
+    sounding point (a dynamic's change), the two blend over NOTE_BLEND_S either side of the onset (at
+    most NOTE_BLEND_SHARE of either note): a step there is a step of the pose (twinkle_bowed's f to
+    subito p in a slur, 11 mm of sounding point: 39x the acceleration cap). A roll blends its own way
+    (roll_transforms, roll_force)."""
+    if all(p.note.playing is None for p in pieces):
         return None, None
-
-    def col(name: str) -> np.ndarray:
-        v = np.array([np.nan if x is None else getattr(x, name) for x in plays])
-        return v[which]
-
-    return col("force_n"), col("sounding_point_m")
+    rolled = {r.before_note for r in rolls}
+    point_of = np.array([np.nan if p.note.playing is None else p.note.playing.sounding_point_m for p in pieces])
+    force, point = np.empty(len(t_s)), point_of[which]
+    for k, p in enumerate(pieces):
+        sel = which == k
+        force[sel] = _hairpin_n(p.note, t_s[sel], plan_force_n)
+    for k in range(1, len(pieces)):
+        a, b = pieces[k - 1], pieces[k]
+        if a.note is b.note:
+            continue
+        if b.note.note.index in rolled:
+            continue
+        half = min(NOTE_BLEND_S, NOTE_BLEND_SHARE * a.note.sounding.duration_s,
+                   NOTE_BLEND_SHARE * b.note.sounding.duration_s)
+        near = np.abs(t_s - b.t0_s) < half
+        x = (t_s[near] - b.t0_s + half) / (2.0 * half)
+        w = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
+        fa, fb = _hairpin_n(a.note, t_s[near], plan_force_n), _hairpin_n(b.note, t_s[near], plan_force_n)
+        force[near] = fa + (fb - fa) * w
+        point[near] = point_of[k - 1] + (point_of[k] - point_of[k - 1]) * w
+    return force, point
 
 
 def _marks(items: list, tick) -> list[Mark]:
