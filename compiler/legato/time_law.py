@@ -98,6 +98,16 @@ class StrokeLaw:
         h_end = full_end - _ramp_distance(self.end, self.r1_s, V, self.v_out_m_s, back)
         return np.where(t > T - self.r1_s, h + h_end, h)
 
+    def rest_start_time_to_s(self, v_m_s: float) -> float:
+        """When a stroke from REST first slides at v_m_s (< the cruise) [s]: the S-curve's inverse."""
+        tau = REST_JERK_SHARE * self.r0_s
+        A = self.cruise_m_s / (self.r0_s - tau)
+        if v_m_s <= 0.5 * A * tau:  # in the jerk phase, v = A x^2 / (2 tau)
+            return math.sqrt(2.0 * tau * v_m_s / A)
+        if v_m_s <= self.cruise_m_s - 0.5 * A * tau:  # the constant acceleration, v = A (x - tau / 2)
+            return 0.5 * tau + v_m_s / A
+        return self.r0_s - math.sqrt(2.0 * tau * (self.cruise_m_s - v_m_s) / A)
+
     def speed_m_s(self, t_s: np.ndarray) -> np.ndarray:
         """h'(t) [m/s] (for tests and reports)."""
         T, V = self.duration_s, self.cruise_m_s

@@ -218,8 +218,7 @@ def start_lead_s(law: StrokeLaw, min_speed_m_s: float, late_s: float) -> float:
     takes to reach that speed; 0 for a stroke that does not start from rest."""
     if law.start is not End.REST or law.cruise_m_s <= min_speed_m_s:
         return 0.0
-    # the raised-cosine ramp v = V (1 - cos(pi t / r)) / 2 (time_law) reaches v at r / pi acos(1 - 2 v / V)
-    return late_s + law.r0_s / math.pi * math.acos(1.0 - 2.0 * min_speed_m_s / law.cruise_m_s)
+    return late_s + law.rest_start_time_to_s(min_speed_m_s)
 
 
 def _note_at(pieces: list[_Piece], t_s: float) -> int:
