@@ -21,13 +21,19 @@ def _n(pitch: str, beats: float = 1.0, *marks) -> note.Note:
     return n
 
 
-def twinkle() -> stream.Score:
+def _cello_part(bpm: int) -> tuple[stream.Part, stream.Measure]:
+    """A cello part and its first measure: bass clef, 4/4, a quarter = bpm, p."""
     part = stream.Part()
     part.partName = "Violoncello"
     m1 = stream.Measure(number=1)
     m1.append([clef.BassClef(), meter.TimeSignature("4/4")])
-    m1.insert(0, tempo.MetronomeMark(number=96, referent=1.0))
+    m1.insert(0, tempo.MetronomeMark(number=bpm, referent=1.0))
     m1.insert(0, dynamics.Dynamic("p"))
+    return part, m1
+
+
+def twinkle() -> stream.Score:
+    part, m1 = _cello_part(96)
     m1.append([_n("D3", 1, articulations.DownBow()), _n("D3", 1, articulations.UpBow()),
                _n("A3", 1, articulations.DownBow()), _n("A3", 1, articulations.UpBow())])
     m2 = stream.Measure(number=2)
@@ -64,12 +70,7 @@ def etude() -> stream.Score:
     """Six bars on the open strings, a repeat with two endings: bow marks, a slur across D and A, a
     slur on one string, a tie, two tempo marks, p/mf/f with sf and fp, a crescendo and a diminuendo,
     staccato, accent, tenuto and portato, a grace note, double stops on D+A and G+D, a fermata."""
-    part = stream.Part()
-    part.partName = "Violoncello"
-    m1 = stream.Measure(number=1)
-    m1.append([clef.BassClef(), meter.TimeSignature("4/4")])
-    m1.insert(0, tempo.MetronomeMark(number=60, referent=1.0))
-    m1.insert(0, dynamics.Dynamic("p"))
+    part, m1 = _cello_part(60)
     m1.leftBarline = bar.Repeat(direction="start")
     s1 = [_n("D3"), _n("A3")]  # a slurred crossing: D to A in one bow
     m1.append([_n("D3", 1, articulations.DownBow()), _n("D3", 1, articulations.UpBow()), *s1])

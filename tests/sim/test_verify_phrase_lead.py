@@ -32,7 +32,7 @@ def test_the_lead_is_the_lag_and_the_ramp_to_the_sounding_speed():
 def test_a_phrase_after_a_wait_sounds_at_its_onset(midi):
     rig = load_rig(RIG_PATH)
     res = compile_score(midi(SAME_STRING), CompileOptions(motion="legato"))
-    prog, period = res.motion, res.motion.period_s
+    prog = res.motion
     trajs = [i for i in prog.instrs if isinstance(i, Trajectory)]
     assert len(trajs) == 2
     for traj in trajs:
