@@ -75,6 +75,7 @@ class Built:
     jerk_fraction: float
     worst_note: int  # the note at the worst peak
     after: list  # marks at the trajectory's end tick: ordinary Marks after it
+    segment_fractions: np.ndarray  # (segments, 3): limit_fractions of the trajectory
 
 
 def phrase_pieces(items: list) -> list[_Piece]:
@@ -185,15 +186,21 @@ def build(items: list, pl, rig, start_tick: int, q_start: np.ndarray, label: str
     inside = tuple(m for m in marks if m.tick < t1)
     traj = Trajectory(int(knots[0]), knots - knots[0], q, qd, qdd, inside, label)
     # the exact peaks compiler.checks judges the trajectory by (one implementation of them)
-    ext = quintic_extrema(traj.coefficients(period), np.diff(traj.knot_ticks) * period)
-    lim = rig.limits
-    v = ext.qd_peak / lim.joint_speed_max_rad_s
-    a = ext.qdd_peak / lim.joint_accel_max_rad_s2
-    j = ext.jerk_peak / lim.joint_jerk_max_rad_s3
-    worst_seg = int(np.argmax(np.maximum(np.maximum(v, a), j).max(axis=1)))
-    return Built(traj, float(v.max()), float(a.max()), float(j.max()),
+    frac = limit_fractions(traj, rig)
+    worst_seg = int(np.argmax(frac.max(axis=1)))
+    return Built(traj, *(float(x) for x in frac.max(axis=0)),
                  _note_at(pieces, (int(traj.knot_ticks[worst_seg]) + traj.start_tick - start_tick) * period),
-                 marks[len(inside):])
+                 marks[len(inside):], frac)
+
+
+def limit_fractions(traj: Trajectory, rig) -> np.ndarray:
+    """(segments, 3): each segment's peak joint speed, acceleration and jerk over the joint's limit,
+    the worst joint's, from the exact peaks compiler.checks judges the trajectory by."""
+    period, lim = rig.limits.control_period_s, rig.limits
+    ext = quintic_extrema(traj.coefficients(period), np.diff(traj.knot_ticks) * period)
+    return np.stack([(ext.qd_peak / lim.joint_speed_max_rad_s).max(axis=1),
+                     (ext.qdd_peak / lim.joint_accel_max_rad_s2).max(axis=1),
+                     (ext.jerk_peak / lim.joint_jerk_max_rad_s3).max(axis=1)], axis=1)
 
 
 def motion_clock(t_s: np.ndarray, start_s: float, end_s: float, ahead_s: float, lead_s: float = 0.0) -> np.ndarray:

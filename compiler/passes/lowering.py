@@ -79,7 +79,7 @@ def phrase_build(builds: dict | None, group: list, pl: Planner, rig: Rig, start_
     if builds is not None and key in builds:
         return builds[key]
     from compiler.legato.knots import thinned
-    from compiler.legato.trajectory import build
+    from compiler.legato.trajectory import build, limit_fractions
     try:
         built = build(group, pl, rig, start_tick, q_start, label, *more)
         worst = max(("speed", built.speed_fraction), ("acceleration", built.accel_fraction),
@@ -87,7 +87,8 @@ def phrase_build(builds: dict | None, group: list, pl: Planner, rig: Rig, start_
         if worst[1] > 1.0:
             out = (built, f"its joint {worst[0]} would reach {worst[1]:.0%} of the rig's limit at note {built.worst_note}")
         else:
-            out = (replace(built, trajectory=thinned(built.trajectory, rig.limits.control_period_s)), None)
+            thin = thinned(built.trajectory, rig.limits.control_period_s)
+            out = (replace(built, trajectory=thin, segment_fractions=limit_fractions(thin, rig)), None)
     except KinematicsError as exc:
         out = (None, exc.message)
     if builds is not None:
@@ -100,18 +101,12 @@ def phrase_build(builds: dict | None, group: list, pl: Planner, rig: Rig, start_
 ROLL_REACH_S = 0.05
 
 
-def rolls_over(traj, rolls: list[Transition], start_tick: int, rig: Rig) -> dict[int, str] | None:
-    """{note a roll leads to: why} for the rolls of a phrase whose trajectory `traj` passes a joint
-    limit inside the roll's time (from lead_s before its onset to trail_s after, ROLL_REACH_S
-    wider), each named by its worst figure; None where an over-limit segment is in no roll's time
-    (a bow change's, say: lifting a roll would not cure it)."""
-    from compiler.motion_model import quintic_extrema
-
-    period, lim = rig.limits.control_period_s, rig.limits
-    ext = quintic_extrema(traj.coefficients(period), np.diff(traj.knot_ticks) * period)
-    frac = np.stack([(ext.qd_peak / lim.joint_speed_max_rad_s).max(axis=1),
-                     (ext.qdd_peak / lim.joint_accel_max_rad_s2).max(axis=1),
-                     (ext.jerk_peak / lim.joint_jerk_max_rad_s3).max(axis=1)], axis=1)  # (segments, 3)
+def rolls_over(built, rolls: list[Transition], start_tick: int, rig: Rig) -> dict[int, str] | None:
+    """{note a roll leads to: why} for the rolls of a phrase whose build (legato.trajectory.Built)
+    passes a joint limit inside the roll's time (from lead_s before its onset to trail_s after,
+    ROLL_REACH_S wider), each named by its worst figure; None where an over-limit segment is in no
+    roll's time (a bow change's, say: lifting a roll would not cure it)."""
+    traj, frac, period = built.trajectory, built.segment_fractions, rig.limits.control_period_s
     bad = np.flatnonzero(frac.max(axis=1) > 1.0)
     t0 = (traj.start_tick - start_tick + traj.knot_ticks[:-1]) * period  # on the phrase's clock
     t1 = (traj.start_tick - start_tick + traj.knot_ticks[1:]) * period
@@ -370,7 +365,7 @@ class Lower:
         built, why = phrase_build(builds, group, pl, rig, at(0.0), b.q, label, idle)
         if why is not None:
             if rolls:  # lowered again by the driver with these rolls lifted; here the builder skips the phrase
-                over = None if built is None else rolls_over(built.trajectory, rolls, at(0.0), rig)
+                over = None if built is None else rolls_over(built, rolls, at(0.0), rig)
                 too_fast.update(over if over is not None else {r.before_note: why for r in rolls})
                 end = notes[-1]
                 b._pose = pl.pose_on(end.string, end.u_end)
