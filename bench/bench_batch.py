@@ -161,10 +161,14 @@ def finish_batch(proc: subprocess.Popen, launched: float, dataset: Path) -> dict
     for t in sorted(tasks, key=lambda t: t["start"]):
         per_worker.setdefault(t["pid"], []).append(t)
     idle = sum(b["start"] - a["end"] for ts in per_worker.values() for a, b in zip(ts, ts[1:]))
+    first_starts, last_ends = [ts[0]["start"] for ts in per_worker.values()], [ts[-1]["end"] for ts in per_worker.values()]
     task_cpu = sum(t["cpu_s"] for t in tasks)
     return {"wall": child["end"] - launched, "n": len(tasks), "task_cpu": task_cpu,
             "thread_cpu": sum(t["thread_cpu_s"] for t in tasks), "minflt": sum(t["minflt"] for t in tasks),
             "waiting": sum(t["end"] - t["start"] - t["cpu_s"] for t in tasks), "idle": idle,
+            # mean over the workers: their first task after the first one, their last before the last one
+            "stagger": sum(first_starts) / len(first_starts) - min(first_starts),
+            "tail": max(last_ends) - sum(last_ends) / len(last_ends),
             "first": min(t["start"] for t in tasks) - launched, "after": child["end"] - max(t["end"] for t in tasks),
             "parent_cpu": child["parent_cpu_s"], "outside": child["workers_cpu_s"] - task_cpu,
             "workers": len(per_worker)}
@@ -175,8 +179,10 @@ def print_tasks(b: dict, indent: str = " " * 13) -> None:
     print(f"{indent}per score: task CPU {b['task_cpu'] / n:.2f} s (its thread {b['thread_cpu'] / n:.2f} s), "
           f"{b['minflt'] / n / 1000:.1f} k minor page faults; in all: tasks' CPU {b['task_cpu']:.1f} s, "
           f"waiting for a core {b['waiting']:.1f} s", flush=True)
-    print(f"{indent}wall: first task after {b['first']:.1f} s, {b['workers']} workers idle between tasks "
-          f"{b['idle']:.1f} s, exit {b['after']:.1f} s after the last; CPU outside the tasks: "
+    print(f"{indent}wall: first task after {b['first']:.1f} s; {b['workers']} worker(s) idle between tasks "
+          f"{b['idle']:.1f} s, their first task {b['stagger']:.1f} s after the first one and their last "
+          f"{b['tail']:.1f} s before the last one (means); the batch ends {b['after']:.1f} s after it; "
+          f"CPU outside the tasks: "
           f"workers {b['outside']:.1f} s, parent {b['parent_cpu']:.1f} s", flush=True)
 
 
@@ -288,13 +294,15 @@ def _per_score(r: dict, o: dict) -> str:
 
 
 def _split(r: dict, o: dict) -> str:
-    """Where r's extra wall time over o's goes: start-up, the tasks' CPU and waiting and the workers'
-    idle time (each over the workers, which share them), shut-down."""
+    """Where r's extra wall time over o's goes; each is a term of wall = first + stagger + (tasks' CPU +
+    waiting + idle) / workers + tail + after (see finish_batch)."""
     a, b = r["tasks"], o["tasks"]
-    parts = {"start-up": a["first"] - b["first"],
+    parts = {"first task": a["first"] - b["first"],
              "tasks' CPU": a["task_cpu"] / a["workers"] - b["task_cpu"] / b["workers"],
              "waiting": a["waiting"] / a["workers"] - b["waiting"] / b["workers"],
              "idle": a["idle"] / a["workers"] - b["idle"] / b["workers"],
+             "workers starting apart": a["stagger"] - b["stagger"],
+             "ending apart": a["tail"] - b["tail"],
              "shut-down": a["after"] - b["after"]}
     return (f"{r['wall'] - o['wall']:+.1f} s = " + ", ".join(f"{k} {v:+.1f}" for k, v in parts.items()))
 
