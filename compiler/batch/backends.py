@@ -226,11 +226,14 @@ LOCAL_CLUSTER_CONFIG = {
 
 
 def _local_worker_environ() -> dict[str, Any]:
-    """Dask's environment for the workers its nannies spawn, without MALLOC_TRIM_THRESHOLD_: setting
-    it (Dask sets 65536, against unmanaged memory) also fixes glibc's mmap threshold, so every
-    numpy array above 128 KiB is mapped and unmapped again, page faults and all. Measured on
-    Twinkle's task in one warm worker: 1.8-2.6 s of the task thread's CPU with it, 1.5-1.7 s
-    without, as in the local pool (1.5-2.3 s); a score's memory is a few hundred MB."""
+    """Dask's environment for the workers its nannies spawn, without MALLOC_TRIM_THRESHOLD_: without
+    the key the nanny sets nothing, so a worker inherits its parent's environment and mallocs as the
+    local pool's workers do (or as the user's own MALLOC_* say). Dask's 65536 (against unmanaged
+    memory) also fixes glibc's mmap threshold, so every numpy array above 128 KiB is mapped and
+    unmapped again, page faults and all. Measured with the variable against without: the local
+    pool's tasks 5.5x the minor page faults and 1.30x the CPU (`bench_batch.py 4 jobs2+trim`, load
+    6.5-9.2); Twinkle's and the conductor étude's task in one process 3-5x and +15-25 %. A score's
+    memory is a few hundred MB."""
     import dask
 
     env = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))

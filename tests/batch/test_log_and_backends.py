@@ -6,7 +6,9 @@ import contextlib
 import csv
 import io
 import json
+import os
 import shutil
+import subprocess
 import sys
 
 import pytest
@@ -138,3 +140,30 @@ def test_parquet_holds_every_log_with_its_score(first_run, corpus, tmp_path):
         first = part.slice(0, 1).to_pylist()[0]
         assert first["event_label"] == rows[0]["event_label"] and first["event_flag"] == int(rows[0]["event_flag"])
         assert first["q_elbow"] == float(rows[0]["q_elbow"]) and first["current_note_number"] is None
+
+
+_WORKER_SETTINGS = """
+import json, os
+from compiler.batch import backends
+
+def settings():
+    import os, dask
+    return [os.environ.get("MALLOC_TRIM_THRESHOLD_"), dask.config.get("distributed.worker.profile.enabled")]
+
+client, cluster = backends.dask_client(1, None)
+try:
+    print(json.dumps(list(client.run(settings).values())))
+finally:
+    client.close()
+    cluster.close()
+"""
+
+
+def test_local_cluster_workers_keep_glibcs_default_malloc_and_run_without_the_profiler():
+    """Dask's nannies would set MALLOC_TRIM_THRESHOLD_=65536 in a worker unless its parent has the
+    variable: glibc's default there, as in the local pool (see backends._local_worker_environ)."""
+    pytest.importorskip("dask.distributed", reason="the dask extra is not installed (pip install 'cellocc[dask]')")
+    env = {k: v for k, v in os.environ.items() if k != "MALLOC_TRIM_THRESHOLD_"}
+    p = subprocess.run([sys.executable, "-c", _WORKER_SETTINGS], capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout.strip().splitlines()[-1]) == [[None, False]]
