@@ -232,7 +232,7 @@ def _local_worker_environ() -> dict[str, Any]:
     memory) also fixes glibc's mmap threshold, so every numpy array above 128 KiB is mapped and
     unmapped again, page faults and all. Measured with the variable against without: the local
     pool's tasks 5.5x the minor page faults and 1.30x the CPU (`bench_batch.py 4 jobs2+trim`, load
-    6.5-9.2); Twinkle's and the conductor étude's task in one process 3-5x and +15-25 %. A score's
+    6.5-9.2); Twinkle's and the conductor étude's tasks in one process 3-5x and +12-24 %. A score's
     memory is a few hundred MB."""
     import dask
 
