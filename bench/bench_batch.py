@@ -146,7 +146,8 @@ def start_batch(folder: Path, dataset: Path, mode: str) -> tuple[subprocess.Pope
     base = mode.removesuffix(TRIM)
     env = {**os.environ, **(TRIM_ENV if mode.endswith(TRIM) else {})}
     cmd = [*BATCH, str(folder), "-o", str(dataset), "-q", *BATCH_MODES[base]]
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env), time.time()
+    launched = time.time()
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env), launched
 
 
 def finish_batch(proc: subprocess.Popen, launched: float, dataset: Path) -> dict:
