@@ -248,7 +248,8 @@ def _size_and_time(bowed: Performance, bow_time, timer, rig: Rig, opts: CompileO
     rolls = roll_policy(opts)
     geometry = geometry_of(planner) if rolls.enabled else None
     planned = geometry if (verify if plan_rolls is None else plan_rolls) else None
-    for p in (SizeStrokes(bow_time, planner, rolls, geometry), InsertTransitions(rolls, geometry),
+    for p in (SizeStrokes(bow_time, planner, rolls, geometry, presses=opts.motion == "moves"),
+              InsertTransitions(rolls, geometry),
               ScheduleTiming(timer, opts.timing, planned)):
         t0 = time.perf_counter()
         perf = p.run(perf, rig, diags)
@@ -289,6 +290,11 @@ def _plan(score_path, opts: CompileOptions, rig: Rig, bowings, planner: Planner,
     score, bowed = _bowed(score_path, opts, rig, bowings, diags, after)
     bow_time, _ = _size(bowed, planner, rig, opts, after)
     bowed, bow_time = _rebowed(bowed, bow_time, bowings, planner, rig, opts, after)
+    if bow_time is not None:  # forces for the speeds the strokes reach in their bow times
+        t0 = time.perf_counter()
+        bowed = AssignDynamics(bow_time_s=bow_time).run(bowed, rig, [])  # its diagnostics are the first run's
+        bowed.verify(Stage.DYNAMICS)
+        after("dynamics", bowed, t0)
     return score, _time_exactly(bowed, bow_time, planner, rig, opts, diags, after)
 
 
@@ -593,7 +599,7 @@ def _stroke_speed_m_s(pn, planner: Planner) -> float:
     bow = cruise = 0.0
     for st in pn.strokes:
         places = [st.u_start] + stroke_places(planner, pn, st)
-        d = st.share * pn.sounding.duration_s
+        d = st.share * pn.sounding.duration_s - st.press_s
         bow += st.length_m
         for a, b in zip(places, places[1:]):
             t = d * (abs(b - a) / abs(st.u_end - st.u_start) if st.u_end != st.u_start else 1.0 / (len(places) - 1))

@@ -15,6 +15,10 @@ Bounds, in this order:
 - the bow: a note (a slur: the whole slur) may use `usable_bow` of the bow's length in its
   written time; a longer one is bowed slower (the force follows the speed: both limits are
   proportional to it);
+- the stroke: a short one cannot reach the level's speed within the bow's acceleration bound
+  (the pass gives the speed it reaches, `passes.stroke_sizing.reachable_speed_m_s`), and the
+  force is the window's at that speed, not the level's (0.17 s before a crossing reaches
+  0.085 m/s: mf's 1.45 N on A pressed 0.92 F_max there, and the string scratched off pitch);
 - the force: at most `max_force_n` and within the string's `contact.strings.X.force_window_n`.
   Where the level's force is above that, the sounding point moves away from the bridge (the
   window's forces fall as beta^(w-2)), up to `max_sounding_point`; beyond that the bow slows;
@@ -158,8 +162,9 @@ class Bowed:
 
 def bowed_at(table: DynamicsTable, strings: StringConstants, contact: ContactModel, k: int, level: float,
              max_speed_m_s: float) -> Bowed:
-    """The bowing of string k (0..3 = A..C) at a level, at most max_speed_m_s (the bow's bound),
-    within the force bounds (the module docstring's order)."""
+    """The bowing of string k (0..3 = A..C) at a level, at most max_speed_m_s (the bow's and the
+    stroke's bound), within the force bounds (the module docstring's order): the force keeps the
+    level's place in the window at the speed the bow really has (a slower bow presses less)."""
     v, beta, w = table.at_level(level)
     v = min(v, max_speed_m_s)
     lo_n, hi_n = (float(x) for x in contact.force_window_n[k])

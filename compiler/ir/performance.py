@@ -55,6 +55,9 @@ class Stroke:
     share: float  # fraction of the note's sounding time this stroke takes, (0, 1]
     case: SizingCase
     min_duration_s: float = 0.0  # shortest time it can be drawn in within the rig's limits (timing keeps to it)
+    # --motion moves: the time [s] the bow stands after it, at the note's last stroke, pressing to the next
+    # note's depth (stroke_sizing.press_time_s; lowering): the stroke is drawn in its share less this
+    press_s: float = 0.0
 
     def __post_init__(self) -> None:
         for name, u in (("u_start", self.u_start), ("u_end", self.u_end)):
@@ -150,7 +153,7 @@ class PerfNote:
     @property
     def min_sounding_s(self) -> float:
         """Shortest sounding [s] in which every stroke keeps to its min_duration_s."""
-        return max((st.min_duration_s / st.share for st in self.strokes), default=0.0)
+        return max(((st.min_duration_s + st.press_s) / st.share for st in self.strokes), default=0.0)
 
     # the passes rebuild thousands of these per sizing round: the constructor, not dataclasses.replace
     def with_strokes(self, strokes: tuple[Stroke, ...]) -> PerfNote:

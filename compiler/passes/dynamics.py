@@ -1,4 +1,4 @@
-"""Dynamics: each note's bow speed, force and sounding point from its level, length and articulation."""
+"""Dynamics: each note's bow speed, force and sounding point from its level, length, bowed time and articulation."""
 from __future__ import annotations
 
 import math
@@ -8,7 +8,7 @@ from compiler.dynamics import Bowed, DynamicsTable, bowed_at, force_in_window_n
 from compiler.errors import Diagnostic, Level
 from compiler.ir.performance import Performance, PerfNote, Playing, Stage, bow_groups
 from compiler.ir.score import Articulation, Dynamic, ScoreNote
-from compiler.passes.stroke_sizing import DURATION_CAP_S
+from compiler.passes.stroke_sizing import DURATION_CAP_S, reachable_speed_m_s
 from compiler.rig import Rig
 from compiler.schelleng import StringConstants
 
@@ -39,10 +39,17 @@ def sounding_fraction(n: ScoreNote, table: DynamicsTable) -> float:
 @dataclass(frozen=True)
 class AssignDynamics:
     """Needs bowing; guarantees (profile default) every note a Playing inside Schelleng's window for its
-    string, at most FORCE_MAX_FRACTION of its F_max (accents: their attack up to the window's top),
-    within the bow's length for the note (or its slur) and the rig's force bounds; the paper profile
-    keeps the rig's one force and sounding point (playing None), as the paper did."""
+    string, at most FORCE_MAX_FRACTION of its F_max (accents: their attack up to the window's top), at
+    a speed the stroke reaches: within the bow's length for the note (or its slur) and the stroke's
+    acceleration bound over its bowed time; the paper profile keeps the rig's one force and sounding
+    point (playing None), as the paper did.
 
+    bow_time_s: per note, how long the bow is drawn (the sizing rounds': a crossing takes its time
+    from the note before it); None: the written sounding time. A short stroke cannot reach the
+    level's speed (stroke sizing caps it at the bow's acceleration bound): its force is chosen for
+    the speed it reaches, where the level's force would press near F_max and the string scratch."""
+
+    bow_time_s: tuple[float, ...] | None = None
     name = "dynamics"
     stage = Stage.DYNAMICS
 
@@ -70,6 +77,13 @@ class AssignDynamics:
                                         f"{need_m * 1000:.0f} mm of bow at the written dynamic in "
                                         f"{sum(written) / n_bows:.2f} s: bowed {scale:.0%} as fast to fit in the bow",
                                         notes[g[0]].where))
+            # the stroke's own bound: its cruise speed (the group's, time-weighted) within what its
+            # bowed time allows at the bow's acceleration (stroke sizing draws no longer a stroke)
+            bowed = [self.bow_time_s[i] for i in g] if self.bow_time_s is not None else written
+            cruise = scale * sum(v * d for v, d in zip(speeds, bowed)) / sum(bowed) if sum(bowed) > 0 else 0.0
+            reach = reachable_speed_m_s(sum(bowed) / n_bows, rig.bowing.max_bow_accel_m_s2)
+            if cruise > reach:
+                scale *= reach / cruise
             for i, v in zip(g, speeds):
                 playing[i] = self._playing(notes[i], table, strings, contact, v * scale)
         items = tuple(it.with_playing(playing[it.note.index]) if isinstance(it, PerfNote) else it

@@ -20,6 +20,8 @@ from compiler.errors import CelloccError, Diagnostic, IRVerificationError, Kinem
 from compiler.ir.common import String, note_name
 from compiler.ir.motion import Comment, Mark, MotionProgram, Move, MoveKind, Wait
 from compiler.ir.performance import Performance, PerfNote, PerfRest, Transition, TransitionKind
+from compiler.kinematics.pose import matrix_to_pose
+from compiler.passes.stroke_sizing import press_force_n
 from compiler.planning import (JOINT_RAMP_FRACTION, MIN_DISTANCE, STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S,
                                Planner, trapezoid_av)
 from compiler.rig import Rig
@@ -214,6 +216,20 @@ def place_contact(pn: PerfNote, i: int, j: int, places: list[float]) -> tuple[fl
     return p.force_at(done / total if total > 0 else 1.0), p.sounding_point_m
 
 
+def _pressed_pose(pl: Planner, s: String, u: float, force_n: float, sounding_point_m: float,
+                  at_sounding_point_m: float) -> np.ndarray:
+    """The pose (6,) on s at bow fraction u with the penetration planned for force_n at
+    sounding_point_m, but at_sounding_point_m from the bridge. A press after a note ends here
+    (pn's place and sounding point, the next note's depth: a move along the hair's depth only), and
+    an accent's attack after it (at the attack's force: a short move need not cross the strings'
+    length to the new sounding point; the moves after it do)."""
+    bp = pl.bow_plan
+    c = bp.coordinates(s, [u], force_n, sounding_point_m)
+    T = bp.bow.pose(s.order, c.hair_place_m, c.penetration_m, [at_sounding_point_m], c.inclination_deg,
+                    c.skew_deg, c.tilt_deg)
+    return matrix_to_pose(T, bp.near_rotvec[s.order])[0]
+
+
 def _stroke_ends(perf: Performance, pl: Planner) -> dict:
     """{(string, u, force, sounding point, double-stop string or None): (raw (8, 6), valid (8,))} the IK
     branches of every stroke move's end pose, solved in one batch (the lowering picks each one nearest
@@ -318,8 +334,10 @@ class Lower:
                 legato = self.motion == "legato" and not any(x.double_stop for x in group if isinstance(x, PerfNote))
                 if legato and self._phrase(b, group, at, pl, rig, diags, too_fast, self.builds):
                     continue
-                for pn in group:
-                    self._note(b, pn, at, pl, ends)
+                pressed_at = None
+                for k, pn in enumerate(group):  # a note followed directly (a bow change) may press for the next
+                    nxt = group[k + 1] if k + 1 < len(group) and isinstance(group[k + 1], PerfNote) else None
+                    pressed_at = self._note(b, pn, at, pl, ends, nxt if self.motion == "moves" else None, pressed_at)
             elif isinstance(item, PerfRest):
                 self._rest(b, item, at, pl, rig)
             elif isinstance(item, Transition):
@@ -389,7 +407,12 @@ class Lower:
         return True
 
     @staticmethod
-    def _note(b: _Builder, pn: PerfNote, at, pl: Planner, ends: dict) -> None:
+    def _note(b: _Builder, pn: PerfNote, at, pl: Planner, ends: dict, nxt: PerfNote | None = None,
+              pressed_at: float | None = None) -> float | None:
+        """pn's strokes as straight moves; where its last stroke has a press (sized for nxt, the note
+        its bow changes to: stroke_sizing.press_time_s), the stroke ends that much sooner and, after
+        the END flag, the bow stands and presses to nxt's depth; the sounding point [m] it pressed at
+        is returned (None: no press). pressed_at: the one the press before pn left the bow at."""
         n = pn.note
         with_ds = "" if pn.double_stop is None else \
             f" with {note_name(n.double_stop_pitch)} on {pn.double_stop.value} (double stop)"
@@ -402,6 +425,11 @@ class Lower:
         for i, st in enumerate(pn.strokes):
             end_s = t + st.share * span.duration_s
             end_tick = at(end_s)
+            press_ticks = round(st.press_s / b.period_s) if i == last and nxt is not None else 0
+            if press_ticks and end_tick - b.tick > 2 * press_ticks + 1:
+                end_tick -= press_ticks
+            else:
+                press_ticks = 0  # none sized, or a retake between: drawn over the next note's first move
             if i == last and end_tick - b.tick > 1:
                 end_tick -= 1  # the note's END flag gets the last control period (below)
             if i == 0:
@@ -415,7 +443,12 @@ class Lower:
             for j, u in enumerate(places, 1):
                 contact = place_contact(pn, i, j - 1, places)
                 pose = pl.pose_on(pn.string, u, *contact, partner=pn.double_stop)
-                raw, valid = ends.get((pn.string, u, *contact, pn.double_stop), (None, None))
+                attack = i == 0 and j == 1 and len(places) > 1 and pn.playing is not None and pn.playing.attack_s > 0
+                if attack and pressed_at is not None:
+                    pose = _pressed_pose(pl, pn.string, u, *contact, pressed_at)
+                    contact = None  # no precomputed IK branches for it
+                raw, valid = (None, None) if contact is None else ends.get((pn.string, u, *contact, pn.double_stop),
+                                                                           (None, None))
                 if raw is None:  # at a wrist singularity ik_near takes the previous wrist 3
                     q = pl.q_at(pose, b.q, f"note {n.index}", n.where)
                 else:
@@ -433,7 +466,14 @@ class Lower:
         # written in the same period as the next START would never show (the group's logs show every
         # note's END). The bow stands on the string for that period, as at any bow change.
         b.mark(n.index, ev.note_event(pn.string, end=True), f"note {n.index} end")
+        if press_ticks:
+            pose = _pressed_pose(pl, pn.string, pn.strokes[-1].u_end, press_force_n(nxt), nxt.playing.sounding_point_m,
+                                 pn.playing.sounding_point_m)
+            q = pl.q_at(pose, b.q, f"note {n.index} press for note {nxt.note.index}", n.where)
+            b.move(MoveKind.MOVEL, q, pose, b.tick + press_ticks, f"note {n.index} press for note {nxt.note.index}",
+                   0.5)
         b.wait(at(span.end_s), f"end of note {n.index}")
+        return pn.playing.sounding_point_m if press_ticks else None
 
     @staticmethod
     def _rest(b: _Builder, rest: PerfRest, at, pl: Planner, rig: Rig) -> None:

@@ -33,6 +33,24 @@ def alpha(duration_s: float) -> float:
 RAMP_ACCEL_FACTOR = 16.0 / 3.0
 
 
+def cruise_time_s(bowed_s: float, moves: int = 1) -> float:
+    """Of a stroke bowed for bowed_s [s] in `moves` moves (each from rest to rest), the time between
+    the moves' ramps: the stroke's length over it is the speed the bow cruises at."""
+    return bowed_s - moves * min(STROKE_RAMP_FRACTION * bowed_s / moves, STROKE_RAMP_MAX_S)
+
+
+def accel_bound_m(bowed_s: float, max_bow_accel_m_s2: float) -> float:
+    """The longest stroke [m] drawn in bowed_s [s] within max_bow_accel_m_s2 (ramps of a quarter)."""
+    return max_bow_accel_m_s2 * bowed_s ** 2 / RAMP_ACCEL_FACTOR
+
+
+def reachable_speed_m_s(bowed_s: float, max_bow_accel_m_s2: float) -> float:
+    """The fastest speed [m/s] a stroke bowed for bowed_s [s] cruises at: the longest stroke within
+    the acceleration bound (stroke_fraction's) over its cruise time; a T = 0.17 s note before a
+    crossing reaches a T / 4 = 0.085 m/s at 2 m/s^2."""
+    return accel_bound_m(bowed_s, max_bow_accel_m_s2) / cruise_time_s(bowed_s)
+
+
 def stroke_fraction(written_s: float, bowed_s: float, bow_length_m: float, profile: str,
                     min_bow_speed_m_s: float, max_bow_accel_m_s2: float, bow_speed_m_s: float | None = None,
                     moves: int = 1) -> float:
@@ -47,12 +65,73 @@ def stroke_fraction(written_s: float, bowed_s: float, bow_length_m: float, profi
     if profile == "paper":
         frac = alpha(written_s)
     elif bow_speed_m_s is not None:  # the speed between the moves' ramps (what verify's median sees)
-        ramp = min(STROKE_RAMP_FRACTION * bowed_s / moves, STROKE_RAMP_MAX_S)
-        frac = bow_speed_m_s * (bowed_s - moves * ramp) / bow_length_m
+        frac = bow_speed_m_s * cruise_time_s(bowed_s, moves) / bow_length_m
     else:
         frac = max(alpha(bowed_s), min_bow_speed_m_s * bowed_s / bow_length_m)
-    frac = min(frac, max_bow_accel_m_s2 * bowed_s ** 2 / RAMP_ACCEL_FACTOR / bow_length_m)
+    frac = min(frac, accel_bound_m(bowed_s, max_bow_accel_m_s2) / bow_length_m)
     return min(frac, 1.0)
+
+
+# --motion moves: a bow change whose depth changes by less than this is not pressed first (the
+# stroke's first move draws it; a sixth of the contact's 0.3 mm penetration tolerance).
+PRESS_MIN_M = 5e-5
+# Bow places at which the change of depth of a press is taken (its largest: one time wherever it is).
+PRESS_SAMPLES = 33
+# The press's tool acceleration [m/s^2]: twice the strokes' bound (rig bowing.max_bow_accel_m_s2) for
+# a move of a few millimetres; on the shipped rig its joints then reach about 43 % of their
+# acceleration caps (Twinkle, minuet_g, sf_fp), and the compile's checks hold every move to them.
+PRESS_ACCEL_M_S2 = 4.0
+# A press takes its time from the note before it, which may lose at most this fraction of its speed
+# to it (its stroke within the acceleration bound in the time left); else the note keeps its ramp.
+PRESS_SPEED_COST = 0.05
+
+
+def press_force_n(pn: PerfNote) -> float:
+    """The force [N] a note's first move starts from where it is pressed first: its attack's, else
+    its hairpin's start."""
+    p = pn.playing
+    return p.attack_force_n if p.attack_s > 0 else p.force_start_n
+
+
+def press_time_s(plan, before: PerfNote, after: PerfNote, period_s: float) -> float:
+    """--motion moves: the time [s, whole periods] of the depth-only move at the bow change from
+    `before` to `after` on one string (the lowering's press: it sets the new note's force before its
+    stroke, as a cellist sets the weight at the change); 0 for double stops, notes without Playing,
+    other strings, or a change of depth under PRESS_MIN_M. The depth is the largest change of planned
+    penetration over the bow (the same wherever the bow changes, so the sizing budgets the time the
+    lowering takes), drawn in a triangle at PRESS_ACCEL_M_S2 (from rest to rest)."""
+    if (before.string is not after.string or before.double_stop is not None or after.double_stop is not None
+            or before.playing is None or after.playing is None):
+        return 0.0
+    k = before.string.order
+    u = np.linspace(plan.hair_place_m[k, 0], plan.hair_place_m[k, 1], PRESS_SAMPLES)
+    was = plan.penetration_at(k, u, np.full_like(u, before.playing.sounding_point_m), before.playing.force_end_n)
+    now = plan.penetration_at(k, u, np.full_like(u, after.playing.sounding_point_m), press_force_n(after))
+    depth = float(np.max(np.abs(now - was)))
+    if depth < PRESS_MIN_M:
+        return 0.0
+    return math.ceil(2.0 * math.sqrt(depth / PRESS_ACCEL_M_S2) / period_s - 1e-9) * period_s
+
+
+def presses_s(perf: Performance, plan, rig: Rig, bowed_s) -> dict[int, float]:
+    """{note index: its press_time_s} for every note a note on the same string follows directly (no
+    rest, no transition, no staccato's silence between: a plain bow change, lowered in one phrase)
+    and that has the time to spare: bowed_s(note) [s] less the press still reaches (1 -
+    PRESS_SPEED_COST) of its planned speed within the bow's acceleration bound and sounds 1.25 x the
+    rig's min_sounding_fraction of its written length (a short note before or after a crossing keeps
+    its ramp)."""
+    items = perf.items
+    out = {}
+    for a, z in zip(items, items[1:]):
+        if (isinstance(a, PerfNote) and isinstance(z, PerfNote) and a.playing is not None
+                and abs(a.note.onset_s + a.playing.sounding_fraction * a.note.duration_s - z.note.onset_s) < 1e-9):
+            t = press_time_s(plan, a, z, rig.limits.control_period_s)
+            left = bowed_s(a) - t
+            if (t > 0 and left >= 1.25 * rig.bowing.min_sounding_fraction * a.note.duration_s
+                    and reachable_speed_m_s(left, rig.bowing.max_bow_accel_m_s2)
+                    >= (1.0 - PRESS_SPEED_COST) * a.playing.bow_speed_m_s):
+                out[a.note.index] = t
+    return out
 
 
 def stroke_contact(pn: PerfNote) -> tuple[float | None, float | None]:
@@ -110,6 +189,8 @@ class SizeStrokes:
     planner: Planner | None = None  # the joint-limit check of strokes (checks.stroke_min_durations_s)
     rolls: RollPolicy = RollPolicy()
     roll_geometry: RollGeometry | None = None
+    # --motion moves: a note's bowed time leaves the press at its bow change (presses_s) out
+    presses: bool = False
     name = "strokes"
     stage = Stage.STROKES
 
@@ -119,7 +200,8 @@ class SizeStrokes:
         from compiler.bow_plan import BowPlan
         plan = self.planner.bow_plan if self.planner is not None else BowPlan.from_rig(rig)
         bow_len = {s: plan.length_m(s) for s in {pn.string for pn in perf.notes}}
-        slurs = self._slur_times(perf.notes)
+        press = presses_s(perf, plan, rig, self._bowed_s) if self.presses and perf.profile != "paper" else {}
+        slurs = self._slur_times(perf.notes, press)
         items = []
         prev: PerfNote | None = None
         after_rest = False
@@ -136,7 +218,7 @@ class SizeStrokes:
                 if landing is not None:  # off the bow: the crossing lifts, and lands at the same place
                     u = landing
             strokes, u, last_bow = self._size_note(item, u, last_bow, rig, bow_len[item.string], perf.profile, diags,
-                                                   slurs.get(item.note.index), plan)
+                                                   slurs.get(item.note.index), plan, press.get(item.note.index, 0.0))
             prev = item.with_strokes(strokes)
             items.append(prev)
             after_rest = False
@@ -197,25 +279,28 @@ class SizeStrokes:
             return self.bow_time_s[pn.note.index]
         return pn.note.duration_s * (pn.playing.sounding_fraction if pn.playing is not None else 1.0)
 
-    def _slur_times(self, notes: tuple[PerfNote, ...]) -> dict[int, tuple[float, float, float | None]]:
+    def _slur_times(self, notes: tuple[PerfNote, ...], press: dict[int, float]
+                    ) -> dict[int, tuple[float, float, float | None]]:
         """Note index -> (written, bowed seconds, bow [m] at the notes' speeds or None) of the whole slur
-        it is in: a slur's first note and the SLURRED notes after it are one bow, sized together."""
+        it is in: a slur's first note and the SLURRED notes after it are one bow, sized together
+        (bowed: without their presses)."""
         groups = bow_groups(notes)
         times = {}
         for g in (g for g in groups if len(g) > 1):
             written = sum(notes[i].note.duration_s for i in g)
-            bowed = sum(self._bowed_s(notes[i]) for i in g)
+            bowed = sum(self._bowed_s(notes[i]) - press.get(i, 0.0) for i in g)
             played = all(notes[i].playing is not None for i in g)
-            bow_m = sum(notes[i].playing.bow_speed_m_s * self._bowed_s(notes[i]) for i in g) if played else None
+            bow_m = sum(notes[i].playing.bow_speed_m_s * (self._bowed_s(notes[i]) - press.get(i, 0.0))
+                        for i in g) if played else None
             times.update({i: (written, bowed, bow_m) for i in g})
         return times
 
     def _size_note(self, pn: PerfNote, u: float | None, last_bow: Bow | None, rig: Rig, bow_len: float, profile: str,
-                   diags: list[Diagnostic], slur: tuple[float, float, float | None] | None = None, plan=None
-                   ) -> tuple[tuple[Stroke, ...], float, Bow]:
+                   diags: list[Diagnostic], slur: tuple[float, float, float | None] | None = None, plan=None,
+                   press_s: float = 0.0) -> tuple[tuple[Stroke, ...], float, Bow]:
         tol = rig.bowing.finish_tolerance_m / bow_len
         written = pn.note.duration_s
-        d = self._bowed_s(pn)
+        d = self._bowed_s(pn) - press_s  # the press at its end stands the bow still
         speed = pn.playing.bow_speed_m_s if pn.playing is not None else None
         n_bows = max(1, math.ceil(written / DURATION_CAP_S - 1e-9)) if slur is None else 1
         frac = stroke_fraction(written / n_bows, d / n_bows, bow_len, profile, rig.bowing.min_bow_speed_m_s,
@@ -282,7 +367,7 @@ class SizeStrokes:
                 # step, and the timing pass gives the note the time to draw it
                 end = _advance(u, bow, 1.0 / U_GRID)
             strokes.append(Stroke(bow=bow, u_start=u, u_end=end, length_m=abs(end - u) * bow_len,
-                                  share=1.0 / n_bows, case=case))
+                                  share=1.0 / n_bows, case=case, press_s=press_s if i == n_bows - 1 else 0.0))
             u = end
         if n_bows > 1:
             diags.append(Diagnostic(Level.INFO, "multi-bow", f"{d:.2f} s note played with {n_bows} bows",

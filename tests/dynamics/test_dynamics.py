@@ -212,7 +212,46 @@ def test_the_dynamics_ir_dump(compiled):
     assert text.count("playing level=") == 9
 
 
-# -- the force's ceiling, and a short stroke's speed ------------------------------------------------
+# -- a short stroke: the force for the speed it reaches ---------------------------------------------
+
+def _bowed_levels(rig_obj):
+    """levels.musicxml through the frontend, strings and bowing: what the dynamics pass takes."""
+    from compiler.frontend.score_file import read_score
+    from compiler.passes.bowing import AssignBowing
+    from compiler.passes.strings import AssignStrings
+    score, _ = read_score(DATA / "levels.musicxml", limits=rig_obj.score_limits)
+    return AssignBowing(None).run(AssignStrings().run(score, rig_obj, "default", []), rig_obj, [])
+
+
+def test_a_short_stroke_is_pressed_for_the_speed_it_reaches_not_the_levels():
+    from compiler.dynamics import FORCE_MAX_FRACTION, window_position
+    from compiler.passes.dynamics import AssignDynamics
+    from compiler.passes.stroke_sizing import reachable_speed_m_s
+    rig_obj = load_rig(default_target())
+    strings = StringConstants.from_contact(rig_obj.contact)
+    bowed = _bowed_levels(rig_obj)
+    written = [pn.note.duration_s for pn in bowed.notes]
+    short = 5  # f, D, before the crossing to A: give it 0.17 s of bow, as a crossing would
+    times = tuple(0.17 if i == short else t for i, t in enumerate(written))
+    plain = AssignDynamics().run(bowed, rig_obj, []).notes
+    cut = AssignDynamics(bow_time_s=times).run(bowed, rig_obj, []).notes
+    reach = reachable_speed_m_s(0.17, rig_obj.bowing.max_bow_accel_m_s2)
+    assert reach == pytest.approx(2.0 * 0.17 / 4)  # T / 4 at 2 m/s^2: the ramps are a quarter each
+    p0, p1 = plain[short].playing, cut[short].playing
+    assert p0.bow_speed_m_s == pytest.approx(0.19)  # f's speed: a 1 s note reaches it
+    assert p1.bow_speed_m_s == pytest.approx(reach)
+    k = bowed.notes[short].string.order
+    beta = p1.sounding_point_m / strings.length_m[k]
+    lo, hi = force_limits_n(strings, k, p1.bow_speed_m_s, p1.sounding_point_m)
+    # the level's force at the speed really reached would press near F_max: the cause of issue 14's misses
+    assert p0.force_n / hi > 0.9
+    assert lo < p1.force_n <= FORCE_MAX_FRACTION * hi
+    # at the level's place in the window, as the full-length note plays it
+    assert window_position(strings, k, p1.bow_speed_m_s, beta, p1.force_n) == pytest.approx(
+        window_position(strings, k, p0.bow_speed_m_s, p0.sounding_point_m / strings.length_m[k], p0.force_n),
+        abs=1e-9)
+    assert all(a.playing == b.playing for i, (a, b) in enumerate(zip(plain, cut)) if i != short)
+
 
 def test_no_force_is_planned_above_the_ceiling_of_f_max_but_an_accents_attack():
     from compiler.dynamics import FORCE_MAX_FRACTION, bowed_at
@@ -229,12 +268,6 @@ def test_no_force_is_planned_above_the_ceiling_of_f_max_but_an_accents_attack():
             assert b.force_n > 0.6 * hi  # held at the ceiling, not dropped: the level asks for more
 
 
-@pytest.mark.xfail(strict=True, reason="Twinkle's 0.17 s notes before a lifted crossing (moves) reach 0.085-0.094 m/s "
-                   "within the bow's 2 m/s^2, and the dynamics pass plans them at mf's 0.15 m/s and its force (0.84-0.92 "
-                   "F_max at the speed reached: notes 15 and 29 miss their pitch in listen). Planning them at the speed "
-                   "reached lowers their force below the note before on the same string, and the moves lowering ramps "
-                   "the depth from that note's over the new note's first move: 5 of 9 goldens then stray 0.5-1.8 mm "
-                   "from the planned penetration (tests/contact/test_strokes.py, 0.3 mm). README, Listen")
 def test_verify_measures_the_dynamics_bow_speed_on_every_twinkle_note_short_ones_too(verifier):
     """The dynamics pass's speed (the one its force is chosen for) is the speed the arm bows: Twinkle's
     0.17 s notes before a crossing (moves) included, which are played at 0.085-0.09 m/s, not mf's 0.15.

@@ -85,14 +85,9 @@ def _all_in_pitch(header, controls, instrument) -> None:
     assert not off, off
 
 
-@pytest.mark.xfail(strict=True,
-                   reason="notes 15 (A: 1.45 N, 0.92 F_max at 0.085 m/s) and 29 (D: 2.10 N, 0.84 F_max at 0.094 m/s), "
-                          "0.17 s between a bow change and a crossing: the dynamics pass sizes the force for the planned "
-                          "0.15 m/s, the arm reaches 0.085-0.094 m/s in so short a stroke, and the attack after the "
-                          "reversal has not reached Helmholtz motion 42 ms in. Sizing it for the speed reached fixes the "
-                          "pitch but the moves lowering then ramps the depth from the note before (README, Listen)")
 def test_every_twinkle_note_sounds_at_its_open_strings_pitch(twinkle, instrument):
-    """The default motion (moves)."""
+    """The default motion; notes 15 and 29 (0.17 s before a lifted crossing) missed until the dynamics
+    pass chose their force for the speed their stroke reaches."""
     _all_in_pitch(*twinkle, instrument)
 
 
@@ -125,8 +120,8 @@ def _pitch_error_at(controls: Controls, instrument, string: int, k0: int, k1: in
 
 
 def test_short_a_notes_sound_their_pitch_inside_the_window_but_not_near_f_max(twinkle, instrument):
-    """Why Twinkle's short notes miss: the attack after the bow change at their operating point, not
-    the measurement. The two 0.17 s notes on A (15 and 22; the bow reverses into them, a crossing
+    """Why Twinkle's short notes missed until the dynamics pass chose their force for the speed their
+    stroke reaches: the attack after the bow change at that operating point, not the measurement. The two 0.17 s notes on A (15 and 22; the bow reverses into them, a crossing
     follows) are rendered from their replayed controls with the force over the note replaced: at 0.5
     and 0.7 F_max and the window's geometric middle they sound A within 2 %; at 1.5 N (0.9 F_max at
     0.086 m/s, 68 mm from the bridge) neither has a pitch in its middle half, which starts 42 ms

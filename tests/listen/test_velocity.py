@@ -10,10 +10,9 @@ pass's (issue 13 item 3: `PerfNote.playing`). Without it, 110 and 30 compiled to
 (0.39 dB apart); with it, 9.3 dB (ff: 2.5 N at 0.22 m/s, 78 mm; pp: 0.68 N at 0.07 m/s, 86 mm).
 
 Until session 7 the notes were a quarter second long (half a beat), not the half second this text
-meant: a 0.25 s stroke reaches only 0.125 m/s within the bow's 2 m/s^2, and ff's 2.5 N, planned for
-0.22 m/s, pressed 0.95 F_max there (6.5 dB, on the raucous edge; the same fault as Twinkle's notes 15
-and 29). With a force chosen for the speed reached (0.55 F_max, 2.05 N at 62 mm) those quarter-second
-notes were 5.95 dB apart (measured on a branch, README Listen).
+meant: a 0.25 s stroke reaches only 0.125 m/s within the bow's 2 m/s^2, and ff's 2.5 N pressed
+0.95 F_max there (6.5 dB, raucous-edged). With the force chosen for the speed reached (0.55 F_max,
+2.05 N at 62 mm) those quarter-second notes are 5.95 dB apart.
 """
 from __future__ import annotations
 

@@ -95,33 +95,34 @@ def test_verify_hears_sf_and_fp_as_planned(compiled, verifier):
     results = res.report["note_results"]
     notes = r.performance.notes
     for pn, nr, row in zip(notes, results, r.report["note_table"]):
-        assert nr["sounding_s"] >= 0.9 * pn.sounding.duration_s  # of what the plan bows (crossings shorten)
-        if pn.note.index not in SWELLS:
-            _follows_the_plan(pn, nr, row, notes[pn.note.index - 1].playing.force_end_n if pn.note.index else 0.0)
+        # of what the plan bows: crossings shorten, and a press at a bow change stands the bow still
+        assert nr["sounding_s"] >= 0.9 * (pn.sounding.duration_s - pn.strokes[-1].press_s)
+        _follows_the_plan(pn, nr, row, notes[pn.note.index - 1].playing.force_end_n if pn.note.index else 0.0)
     # the sf in p: louder than its neighbours as heard, 2x in the median force x speed
     assert (results[1]["force_n"]["median"] * results[1]["bow_speed_m_s"]["median"]
             >= 2 * results[0]["force_n"]["median"] * results[0]["bow_speed_m_s"]["median"])
     assert results[1]["force_n"]["max"] == pytest.approx(2.5, rel=0.02)
 
 
-# The sf in the p bar (note 1) and the fp after it (note 2): the change of force at their bow change is
-# drawn over the note's first move (the lowering starts it from the pose the bow is in).
+# The sf in the p bar (note 1) and the fp after it (note 2): the bow presses to each one's force at
+# its bow change (a press after the note before: lowering), not over the note's first move.
 SWELLS = (1, 2)
 
 
-@pytest.mark.xfail(strict=True, reason="a change of force at a bow change is drawn over the next note's first "
-                                       "move: the sf is heard at 1.80 N for 2.5 (README, Dynamics: sf)")
 def test_the_sf_and_the_note_after_it_are_heard_at_their_own_force(compiled, verifier):
     r = compiled(SF_FP)
+    assert all(r.performance.notes[k - 1].strokes[-1].press_s > 0 for k in SWELLS)
     results = verifier.verify(r.script, "sf_fp.script").report["note_results"]
     for k in SWELLS:
         _follows_the_plan(r.performance.notes[k], results[k], r.report["note_table"][k],
                           r.performance.notes[k - 1].playing.force_end_n)
 
 
-@pytest.mark.xfail(strict=True, reason="the attack's move, cut to a third of a note shortened for a crossing, "
-                                       "is sized at the note's strongest force, not for its change of press: "
-                                       "joint 2 over its torque or acceleration limit (README, Dynamics: sf)")
+@pytest.mark.xfail(strict=True, reason="the attack's own move: a third of the bow of a note shortened for a "
+                                       "crossing, rest to rest in 88 ms (0.13 m/s), asks joint 2 for 17.5 rad/s^2 "
+                                       "(max 15). The press at the bow change now sets the sf's depth, and the "
+                                       "attack's move keeps the old sounding point (it asked 17 m/s^2 and 154 N m "
+                                       "before); what is left is the attack's rest-to-rest shape (README, Dynamics: sf)")
 def test_an_sf_on_a_short_note_before_a_crossing_compiles(xml):
     import xmlfix
 
