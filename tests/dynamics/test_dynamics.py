@@ -279,3 +279,47 @@ def test_verify_measures_the_dynamics_bow_speed_on_every_twinkle_note_short_ones
     assert sum(pn.playing.bow_speed_m_s < 0.1 for pn in notes) >= 4  # notes 1, 15, 22, 29
     for pn, nr in zip(notes, res.report["note_results"]):
         assert nr["bow_speed_m_s"]["median"] == pytest.approx(pn.playing.bow_speed_m_s, rel=0.1), pn.note.index
+
+
+# -- a change of force at a bow change: the press (--motion moves) ---------------------------------
+
+def test_a_bow_change_to_another_force_presses_along_the_hairs_depth_before_the_stroke(compiled):
+    """sf_fp.musicxml: p (0.95 N) -> sf (2.5 N) -> fp on D, bow changes on one string. After each
+    note's END flag the bow stands and presses (a movel of its own) from the note's depth to the
+    penetration planned for the next note's first move, at the same hair place and sounding point; its
+    time is the one the sizing budgeted (Stroke.press_s), and the note's stroke ends that much sooner."""
+    import numpy as np
+    from compiler import contract as ev
+    from compiler.bow_plan import BowPlan
+    from compiler.ir.motion import Mark, Move
+    from compiler.kinematics.pose import pose_to_matrix
+    from compiler.passes.stroke_sizing import press_force_n
+    rig_obj = load_rig(default_target())
+    plan = BowPlan.from_rig(rig_obj)
+    r = compiled("sf_fp.musicxml")
+    notes = r.performance.notes
+    instrs = r.motion.instrs
+    presses = [(k, ins) for k, ins in enumerate(instrs) if isinstance(ins, Move) and "press" in ins.label]
+    assert len(presses) >= 2
+    period = rig_obj.limits.control_period_s
+    for k, ins in presses:
+        i = int(ins.label.split()[1])
+        pn, nxt = notes[i], notes[i + 1]
+        assert pn.string is nxt.string and nxt.note.index == i + 1
+        assert ins.duration_ticks == round(pn.strokes[-1].press_s / period)
+        mark = instrs[k - 1]  # straight after the note's END flag
+        assert isinstance(mark, Mark) and mark.note_index == i and mark.event == ev.note_event(pn.string, end=True).code
+        before = next(x for x in reversed(instrs[:k]) if isinstance(x, Move))
+        st = plan.bow.state(np.array([pose_to_matrix(before.pose_target), pose_to_matrix(ins.pose_target)]))
+        s = pn.string.order
+        assert st.hair_place_m[1, s] == pytest.approx(st.hair_place_m[0, s], abs=1e-6)
+        assert st.sounding_point_m[1, s] == pytest.approx(st.sounding_point_m[0, s], abs=1e-6)
+        want = plan.planned_penetration_m(pn.string, st.hair_place_m[1:, s], press_force_n(nxt),
+                                          nxt.playing.sounding_point_m)[0]
+        was = plan.planned_penetration_m(pn.string, st.hair_place_m[:1, s], pn.playing.force_end_n,
+                                         pn.playing.sounding_point_m)[0]
+        assert -st.gap_m[1, s] == pytest.approx(want, abs=1e-6)
+        assert abs(want - was) > 5e-4  # a real change of depth (p -> sf: millimetres)
+        assert -st.gap_m[0, s] == pytest.approx(was, abs=3e-4)  # from where the stroke left it
+    # the sounding point does not move in the press; where the two notes' differ, the stroke moves it
+    assert notes[0].playing.sounding_point_m != notes[1].playing.sounding_point_m
