@@ -113,25 +113,33 @@ def press_time_s(plan, before: PerfNote, after: PerfNote, period_s: float) -> fl
     return math.ceil(2.0 * math.sqrt(depth / PRESS_ACCEL_M_S2) / period_s - 1e-9) * period_s
 
 
-def presses_s(perf: Performance, plan, rig: Rig, bowed_s) -> dict[int, float]:
-    """{note index: its press_time_s} for every note a note on the same string follows directly (no
-    rest, no transition, no staccato's silence between: a plain bow change, lowered in one phrase)
-    and that has the time to spare: bowed_s(note) [s] less the press still reaches (1 -
-    PRESS_SPEED_COST) of its planned speed within the bow's acceleration bound and sounds 1.25 x the
-    rig's min_sounding_fraction of its written length (a short note before or after a crossing keeps
-    its ramp)."""
+def presses_s(perf: Performance, plan, rig: Rig, bowed_s) -> tuple[dict[int, float], dict[int, float]]:
+    """({note index: its press_time_s}, {note index: the press_time_s drawn in its first move}).
+
+    A note is pressed after where a note on the same string follows directly (no rest, no
+    transition, no staccato's silence between: a plain bow change, lowered in one phrase) and it has
+    the time to spare: bowed_s(note) [s] less the press still reaches (1 - PRESS_SPEED_COST) of its
+    planned speed within the bow's acceleration bound and sounds 1.25 x the rig's
+    min_sounding_fraction of its written length. Elsewhere on one string (a short note before or
+    after a crossing, after a staccato) the next note's first move draws the change of depth: that
+    move is given the press's time too (its stroke's min_duration_s, which the timing pass keeps)."""
     items = perf.items
-    out = {}
+    pressed, drawn = {}, {}
     for a, z in zip(items, items[1:]):
-        if (isinstance(a, PerfNote) and isinstance(z, PerfNote) and a.playing is not None
-                and abs(a.note.onset_s + a.playing.sounding_fraction * a.note.duration_s - z.note.onset_s) < 1e-9):
-            t = press_time_s(plan, a, z, rig.limits.control_period_s)
-            left = bowed_s(a) - t
-            if (t > 0 and left >= 1.25 * rig.bowing.min_sounding_fraction * a.note.duration_s
-                    and reachable_speed_m_s(left, rig.bowing.max_bow_accel_m_s2)
-                    >= (1.0 - PRESS_SPEED_COST) * a.playing.bow_speed_m_s):
-                out[a.note.index] = t
-    return out
+        if not (isinstance(a, PerfNote) and isinstance(z, PerfNote)):
+            continue
+        t = press_time_s(plan, a, z, rig.limits.control_period_s)
+        if t <= 0:
+            continue
+        left = bowed_s(a) - t
+        if (abs(a.note.onset_s + a.playing.sounding_fraction * a.note.duration_s - z.note.onset_s) < 1e-9
+                and left >= 1.25 * rig.bowing.min_sounding_fraction * a.note.duration_s
+                and reachable_speed_m_s(left, rig.bowing.max_bow_accel_m_s2)
+                >= (1.0 - PRESS_SPEED_COST) * a.playing.bow_speed_m_s):
+            pressed[a.note.index] = t
+        else:
+            drawn[z.note.index] = t
+    return pressed, drawn
 
 
 def stroke_contact(pn: PerfNote) -> tuple[float | None, float | None]:
@@ -200,7 +208,8 @@ class SizeStrokes:
         from compiler.bow_plan import BowPlan
         plan = self.planner.bow_plan if self.planner is not None else BowPlan.from_rig(rig)
         bow_len = {s: plan.length_m(s) for s in {pn.string for pn in perf.notes}}
-        press = presses_s(perf, plan, rig, self._bowed_s) if self.presses and perf.profile != "paper" else {}
+        press, drawn = (presses_s(perf, plan, rig, self._bowed_s) if self.presses and perf.profile != "paper"
+                        else ({}, {}))
         slurs = self._slur_times(perf.notes, press)
         items = []
         prev: PerfNote | None = None
@@ -222,7 +231,12 @@ class SizeStrokes:
             prev = item.with_strokes(strokes)
             items.append(prev)
             after_rest = False
-        return replace(perf, items=self._with_min_durations(items))
+        items = self._with_min_durations(items)
+        if drawn:  # a change of depth drawn in a note's first move takes that move the press's time more
+            items = tuple(it.with_strokes((replace(it.strokes[0], min_duration_s=it.strokes[0].min_duration_s
+                                                   + drawn[it.note.index]),) + it.strokes[1:])
+                          if isinstance(it, PerfNote) and it.note.index in drawn else it for it in items)
+        return replace(perf, items=items)
 
     def _with_min_durations(self, items: list) -> tuple:
         """items with every stroke's min_duration_s (one batch per string)."""
