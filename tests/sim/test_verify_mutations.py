@@ -25,10 +25,11 @@ def test_twinkle_unmoved_presses_every_note_at_the_planned_force(verifier, unmov
     r = unmoved.report
     assert r["collisions"] == 0 and r["wrong_string_contact_s"] == 0.0 and r["min_note_contact_fraction"] == 1.0
     # the strokes press with each note's planned force (the dynamics pass; the script's note table:
-    # mf, 1.45 N on A and 2.1 N on D) to the lowering tolerance
+    # mf, 1.45 N on A and 2.1 N on D; the 0.17 s notes before a crossing at the speed their stroke
+    # reaches, 0.81 and 1.26 N, pressed at their bow change) to the lowering tolerance
     plan = {row.index: row.force_n for row in unmoved.header.notes}
-    assert sorted(set(plan.values())) == pytest.approx([1.453, 2.1], abs=0.001)
-    assert 1.3 < r["min_force_n"] <= r["max_force_n"] < 2.2
+    assert sorted(set(plan.values())) == pytest.approx([0.8135, 1.26, 1.453, 2.1], abs=0.001)
+    assert 0.9 * min(plan.values()) < r["min_force_n"] <= r["max_force_n"] < 2.2
     assert r["median_sounding_fraction"] > 0.9
     for note in r["note_results"]:
         f = plan[note["index"]]
