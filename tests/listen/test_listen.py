@@ -87,7 +87,8 @@ def _all_in_pitch(header, controls, instrument) -> None:
 
 def test_every_twinkle_note_sounds_at_its_open_strings_pitch(twinkle, instrument):
     """The default motion; notes 15 and 29 (0.17 s before a lifted crossing) missed until the dynamics
-    pass chose their force for the speed their stroke reaches."""
+    pass chose their force for the speed their stroke reaches and the moves lowering pressed to it at
+    the bow change (it had ramped the depth from the note before over the short stroke)."""
     _all_in_pitch(*twinkle, instrument)
 
 
