@@ -28,6 +28,7 @@ from compiler.errors import KinematicsError
 from compiler.ir.common import String
 from compiler.ir.motion import Mark, Trajectory
 from compiler.ir.performance import PerfNote, Transition, TransitionKind
+from compiler.legato.rocks import held_pairs, held_transforms
 from compiler.legato.rolls import roll_force, roll_phase
 from compiler.legato.time_law import End, StrokeLaw
 from compiler.motion_model import quintic_extrema
@@ -283,6 +284,17 @@ def _poses(pieces: list[_Piece], rolls: list[Transition], pl, t_s: np.ndarray) -
                                   sounding_point_m=None if sp is None else sp[m])
             out[sel] = roll_transforms(pl.bow_plan, r.from_string, r.to_string, bs, phase, force_n=taper,
                                        sounding_point_m=sp, to_sounding_point_m=sp_to)
+            rolled |= sel
+    # rocks: between an alternation's two rolls the bow is held near the double stop (compiler.legato.rocks)
+    for r_in, r_out in held_pairs(rolls):
+        sel = (t_s >= r_in.span.start_s + SOUNDING_LEAD_S) & (t_s < r_out.span.start_s)
+        if sel.any():
+            sp_x_in, sp_x_out = _roll_notes(pieces, r_in, pl)[1], _roll_notes(pieces, r_out, pl)[3]
+            f = np.full(int(sel.sum()), pl.bow_plan.force_n) if force is None else force[sel]
+            out[sel] = held_transforms(pl.bow_plan, r_in, r_out, b[sel], t_s[sel], r_in.span.start_s + SOUNDING_LEAD_S,
+                                       r_out.span.start_s + SOUNDING_LEAD_S, pl.rig.crossing.double_stop_tolerance_s,
+                                       f, pl.rig.crossing.crossing_force_n, None if point is None else sp_x_in,
+                                       None if point is None else point[sel], None if point is None else sp_x_out)
             rolled |= sel
     for k, p in enumerate(pieces):
         sel = (which == k) & ~rolled

@@ -17,7 +17,8 @@ from compiler.choices import TIMING_POLICIES
 from compiler.errors import CelloccError, Diagnostic, Level, TimingError
 from compiler.ir.common import ScoreSeconds
 from compiler.ir.performance import Performance, PerfNote, PerfRest, Span, Stage, Transition, TransitionKind
-from compiler.legato.rolls import RollGeometry, plan_roll, roll_room_s
+from compiler.legato.rocks import plan_rock, rock_ends_of
+from compiler.legato.rolls import RollGeometry, roll_room_s
 from compiler.motion_model import n_ticks
 from compiler.planning import STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S
 from compiler.rig import Rig
@@ -167,10 +168,11 @@ class ScheduleTiming:
         bands = self.roll_geometry.bands([(items[j].from_string, items[j].to_string, items[j].u_from,
                                            items[j].from_contact[1]) for j, _ in found])
         rolled_after = {k for _, k in found}  # notes a roll leaves (k) and reaches (k + 1)
+        ends = rock_ends_of(self.roll_geometry.plan, items, note_pos, found)  # rocks: alternations' ends
         for (j, k), band in zip(found, bands):
-            roll = plan_roll(band, rig.crossing.double_stop_tolerance_s,
+            roll = plan_rock(band, rig.crossing.double_stop_tolerance_s,
                              roll_room_s(items[note_pos[k]].sounding.duration_s, k - 1 in rolled_after),
-                             roll_room_s(items[note_pos[k + 1]].sounding.duration_s, k + 1 in rolled_after))
+                             roll_room_s(items[note_pos[k + 1]].sounding.duration_s, k + 1 in rolled_after), ends[j])
             items[j] = items[j].timed(items[j].span, None, roll)
 
 

@@ -1,0 +1,127 @@
+"""Rocks (compiler/legato/rocks.py): an alternation X, M, X on a synthetic cello of known geometry and on the shipped rig."""
+import numpy as np
+import pytest
+
+from compiler.ir.common import ScoreSeconds, String
+from compiler.ir.performance import Span, Transition, TransitionKind
+from compiler.legato.rocks import CLEARANCE_MARGIN_M, RockEnds, alternations, held_pairs, held_transforms, plan_rock
+from compiler.legato.rolls import plan_roll, roll_force, roll_phase, roll_room_s
+from compiler.roll import ROCK_CLEARANCE_M, crossing_place, double_stop_band, rock_phases, roll_transforms
+from tests.roll.test_roll import shipped_plan, synthetic_plan  # noqa: F401 (a fixture)
+
+TOLERANCE_S = 0.01
+CROSSING_FORCE_N = 0.3
+NOTE_S = 0.25  # Perpetual Motion's eighths at 120 bpm
+CONTACT_M = 0.0003  # the issue's: contact kept within 0.3 mm
+
+
+def _alternation(plan, x: String, m: String, b_x: float):
+    """The rolls X -> M at 0 and M -> X at NOTE_S, each its rock plan, the bow still at b_x on X and at the
+    landing on M; plus the landing back on X."""
+    b_m = float(crossing_place(plan, x, m, [b_x], force_n=CROSSING_FORCE_N)[0])
+    b_back = float(crossing_place(plan, m, x, [b_m], force_n=CROSSING_FORCE_N)[0])
+    out = []
+    for (a, b), u, onset, ends in (((x, m), b_x, 0.0, (False, True)), ((m, x), b_m, NOTE_S, (True, False))):
+        band = tuple(float(e[0]) for e in double_stop_band(plan, a, b, [u], force_n=CROSSING_FORCE_N))
+        lo, hi = (float(e[0]) for e in rock_phases(plan, a, b, [u], ROCK_CLEARANCE_M + CLEARANCE_MARGIN_M))
+        rock = plan_rock(band, TOLERANCE_S, roll_room_s(NOTE_S, not ends[1]), roll_room_s(NOTE_S, not ends[0]),
+                         RockEnds(*ends, -lo, hi))
+        out.append(Transition(TransitionKind.ROLL, a, b, u, u, 1, Span(ScoreSeconds(onset), ScoreSeconds(onset)),
+                              roll=rock))
+    return out[0], out[1], b_m, b_back
+
+
+def _timeline(plan, r_in, r_out, b_x, b_m, b_back, t):
+    """The alternation's poses at times t: the roll in on X, held on M, the roll out landed on X."""
+    f = plan.force_n
+    T = np.empty((len(t), 4, 4))
+    before, after = t <= 0.0, t >= NOTE_S
+    held = ~before & ~after
+    ph = roll_phase(r_in.roll, t[before])
+    T[before] = roll_transforms(plan, r_in.from_string, r_in.to_string, b_x, ph,
+                                force_n=roll_force(r_in.roll, ph, np.full(len(ph), f), CROSSING_FORCE_N))
+    T[held] = held_transforms(plan, r_in, r_out, np.full(held.sum(), b_m), t[held], 0.0, NOTE_S, TOLERANCE_S,
+                              np.full(held.sum(), f), CROSSING_FORCE_N, None, None, None)
+    ph = np.maximum(roll_phase(r_out.roll, t[after] - NOTE_S), 1e-12)
+    T[after] = roll_transforms(plan, r_out.from_string, r_out.to_string, b_back, ph,
+                               force_n=roll_force(r_out.roll, ph, np.full(len(ph), f), CROSSING_FORCE_N))
+    return T
+
+
+@pytest.mark.parametrize("which", ["synthetic", "shipped"])
+@pytest.mark.parametrize("pair", [(String.D, String.A), (String.A, String.D), (String.G, String.D), (String.C, String.G)])
+def test_an_alternation_rocks_in_contact_touching_the_other_string_only_inside_the_tolerance(which, pair, shipped_plan):
+    """X, M, X at 0.25 s a note: both rolls end short of M's planned inclination (a rock), the hair presses
+    the string each moment's note is on within 0.3 mm of what its force needs, both strings only within
+    the tolerance of each onset, never another string, and M's neighbour X stays the clearance clear
+    while both rolls rest at their ends."""
+    plan = shipped_plan if which == "shipped" else synthetic_plan()
+    x, m = pair
+    r_in, r_out, b_m, b_back = _alternation(plan, x, m, 0.5)
+    assert r_in.roll.phase_to < 1.0 and r_out.roll.phase_from > -1.0  # rocks, not rolls
+    assert held_pairs([r_in, r_out]) == [(r_in, r_out)]
+    t = np.arange(-r_in.roll.lead_s, NOTE_S + r_out.roll.trail_s, 0.0005)
+    T = _timeline(plan, r_in, r_out, 0.5, b_m, b_back, t)
+    st = plan.bow.state(T)
+    c = plan.contact.contact(st, plan.bow.hair_length_m)
+    pressed = c.force_n > 0.0
+    k, j = x.order, m.order
+    on = np.where((t > 0.0) & (t < NOTE_S), j, k)
+    rows = np.arange(len(t))
+    # what the notes' force needs where the hair meets the string (the rolls taper it toward the crossing
+    # force about each double stop; held, the pose goes from the roll in's to the roll out's, each at its own)
+    note = np.full(len(t), plan.force_n)
+    ph_in, ph_out = roll_phase(r_in.roll, t), roll_phase(r_out.roll, t - NOTE_S)
+    f_in = roll_force(r_in.roll, np.where(t > 0.0, np.maximum(ph_in, 1e-12), ph_in), note, CROSSING_FORCE_N)
+    f_out = roll_force(r_out.roll, np.where(t >= NOTE_S, np.maximum(ph_out, 1e-12), ph_out), note, CROSSING_FORCE_N)
+    lo_f = np.where(t <= 0.0, f_in, np.where(t >= NOTE_S, f_out, np.minimum(f_in, f_out)))
+    hi_f = np.where(t <= 0.0, f_in, np.where(t >= NOTE_S, f_out, np.maximum(f_in, f_out)))
+    for s in (k, j):
+        sel = on == s
+        need = [plan.penetration_at(s, st.hair_place_m[sel, s], st.sounding_point_m[sel, s], f[sel]) for f in (lo_f, hi_f)]
+        pen = st.penetration_m[sel, s]
+        assert np.all(pen >= np.minimum(*need) - CONTACT_M) and np.all(pen <= np.maximum(*need) + CONTACT_M)
+        assert st.on_hair[sel, s].all() and st.on_string[sel, s].all()
+    near = (np.abs(t) <= TOLERANCE_S) | (np.abs(t - NOTE_S) <= TOLERANCE_S)
+    assert pressed[rows, on].all()  # never off the string it is on
+    assert not (pressed[:, k] & pressed[:, j])[~near].any()  # both only within the tolerance of an onset
+    assert (pressed[:, k] & pressed[:, j])[near].any()  # it does pass the double stop
+    others = [s for s in range(4) if s not in (k, j)]
+    assert not pressed[:, others].any()
+    resting = (t >= r_in.roll.trail_s) & (t <= NOTE_S - r_out.roll.lead_s)
+    assert resting.sum() > 10 and c.deflected_gap_m[resting, k].min() >= ROCK_CLEARANCE_M - 1e-9
+
+
+def test_a_rock_stops_short_where_a_full_roll_would_need_a_faster_rate():
+    """A lone note between two rolls: the full roll must cover the whole phase in 0.45 of the note, the rock
+    only its reach at the rate the tolerance needs; a note with the room for a full roll keeps it."""
+    band, ends = (-0.07, 0.07), RockEnds(False, True, 1.0, 0.45)
+    lone, shared = roll_room_s(NOTE_S, False), roll_room_s(NOTE_S, True)  # the note left, the note reached
+    full, rock = plan_roll(band, TOLERANCE_S, lone, shared), plan_rock(band, TOLERANCE_S, lone, shared, ends)
+    assert rock.phase_to < 0.9 and rock.speed_per_s < 0.6 * full.speed_per_s
+    assert rock.phase_to >= 0.45 and rock.trail_s <= shared * 1.001 and rock.lead_s <= lone * 1.001
+    slow = plan_rock(band, TOLERANCE_S, 1.0, 1.0, ends)
+    assert slow.phase_to == 1.0 and slow == plan_roll(band, TOLERANCE_S, 1.0, 1.0)
+
+
+def test_alternations_are_rolls_back_to_the_string_left_with_no_lift_or_rest_between():
+    from compiler.ir.performance import PerfRest
+
+    def roll(a, b, n):
+        return Transition(TransitionKind.ROLL, a, b, 0.5, 0.5, n)
+
+    class _Note:  # only positions matter to alternations()
+        pass
+
+    d, a_, g = String.D, String.A, String.G
+    # notes 0 D, 1 A, 2 A, 3 D, 4 G, 5 D
+    items = [_Note(), roll(d, a_, 1), _Note(), _Note(), roll(a_, d, 3), _Note(), roll(d, g, 4), _Note(),
+             roll(g, d, 5), _Note()]
+    note_pos = [0, 2, 3, 5, 7, 9]
+    found = [(1, 0), (4, 2), (6, 3), (8, 4)]
+    assert alternations(items, note_pos, found) == {1: (False, True), 4: (True, False), 6: (False, True),
+                                                    8: (True, False)}
+    items.insert(3, PerfRest.__new__(PerfRest))  # a rest inside A's run ends the alternation
+    note_pos = [0, 2, 4, 6, 8, 10]
+    found = [(1, 0), (5, 2), (7, 3), (9, 4)]
+    assert alternations(items, note_pos, found)[1] == (False, False)
