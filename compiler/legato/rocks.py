@@ -47,17 +47,24 @@ class RockEnds:
     clear_after: float = 1.0
 
 
+def retraces(a: Transition, b: Transition) -> bool:
+    """Whether roll b (the next after a, plain joins between) rolls back the way a came, between notes at
+    the sounding points a's were at: b then lies on a's path (`Path`)."""
+    return (b.from_string is a.to_string and b.to_string is a.from_string
+            and b.to_contact[1] == a.from_contact[1] and b.from_contact[1] == a.to_contact[1])
+
+
 def alternations(items: list, note_pos: list[int], found: list[tuple[int, int]]) -> dict[int, tuple[bool, bool]]:
     """{item index of a roll: (rock before, rock after)} for the rolls `found` ((item index, position of
     the note before)): a roll X -> M rocks after when the transition ending M's run (notes joined by
-    nothing: no transition, no rest) is a roll M -> X, and the roll M -> X then rocks before."""
+    nothing: no transition, no rest) is a roll that `retraces` it, and that roll then rocks before."""
     rolls = {k: j for j, k in found}  # position of the note before -> the roll's item index
     ends_run = {k for k in range(len(note_pos) - 1)
                 if any(isinstance(items[i], (Transition, PerfRest)) for i in range(note_pos[k] + 1, note_pos[k + 1]))}
     out = {j: [False, False] for j, _ in found}
     for j, k in found:
         m = next((m for m in range(k + 1, len(note_pos) - 1) if m in ends_run), None)
-        if m in rolls and items[rolls[m]].to_string is items[j].from_string:
+        if m in rolls and retraces(items[j], items[rolls[m]]):
             out[j][1] = out[rolls[m]][0] = True
     return {j: (a, b) for j, (a, b) in out.items()}
 
@@ -80,13 +87,34 @@ def plan_rock(band: tuple[float, float], tolerance_s: float, before_s: float, af
 
 
 def held_pairs(rolls: list[Transition]) -> list[tuple[Transition, Transition]]:
-    """The consecutive rolls of a phrase (X -> M, then M -> X) between which the bow is held on M: the
-    first ends short of M's planned inclination or the second starts short of it."""
-    out = []
-    for a, b in zip(rolls, rolls[1:]):
-        if (a.to_string is b.from_string and a.from_string is b.to_string
-                and (a.roll.phase_to < 1.0 or b.roll.phase_from > -1.0)):
-            out.append((a, b))
+    """The consecutive rolls of a phrase between which the bow is held on one path: the second `retraces`
+    the first."""
+    return [(a, b) for a, b in zip(rolls, rolls[1:]) if retraces(a, b)]
+
+
+@dataclass(frozen=True, slots=True)
+class Path:
+    """The roll path (compiler.roll.roll_transforms from from_string to to_string, the anchor's notes'
+    sounding points) a roll is posed on, and the sign that maps its own phase to the path's. A rock's
+    rolls all lie on their chain's first roll's path, so that rocking back retraces it: the roll back's
+    own path would start from M's planned coordinates, which on the shipped rig lie 10-57 mm of TCP
+    (sounding point 2-24 mm, skew 2-5 deg, tilt 5-10 deg) from the double stop's, and the note held
+    between would have to move there and back."""
+
+    from_string: String
+    to_string: String
+    sign: float
+    anchor: Transition
+
+
+def paths(rolls: list[Transition]) -> dict[int, Path]:
+    """{note a roll leads to: its Path} for a phrase's rolls, in order: its own, or its chain's first."""
+    out: dict[int, Path] = {}
+    anchor = None
+    for prev, r in zip([None] + rolls[:-1], rolls):
+        anchor = anchor if prev is not None and retraces(prev, r) else r
+        out[r.before_note] = Path(anchor.from_string, anchor.to_string,
+                                  1.0 if r.from_string is anchor.from_string else -1.0, anchor)
     return out
 
 
@@ -96,92 +124,72 @@ def _smooth(x: np.ndarray) -> np.ndarray:
 
 
 def hold_weight(t_s: np.ndarray, zero_in_s: float, zero_out_s: float, tolerance_s: float) -> np.ndarray:
-    """How far (0..1, C2) the held pose has gone from the roll in's to the roll out's at times t_s: 0 until
+    """How far (0..1, C2) the held phase has gone from the roll in's to the roll out's at times t_s: 0 until
     the roll in has left the old string (tolerance_s after its double stop at zero_in_s), 1 from
     tolerance_s before the roll out's double stop (zero_out_s), so that both strings' touches are the rolls'."""
     a, b = zero_in_s + tolerance_s, zero_out_s - tolerance_s
     return _smooth((np.asarray(t_s, float) - a) / max(b - a, 1e-9))
 
 
-def held_transforms(plan, roll_in: Transition, roll_out: Transition, b: np.ndarray, t_s: np.ndarray,
+def held_transforms(plan, path: Path, roll_in: Transition, roll_out: Transition, b: np.ndarray, t_s: np.ndarray,
                     zero_in_s: float, zero_out_s: float, tolerance_s: float, note_force_n: np.ndarray,
-                    crossing_force_n: float, sp_x_in: float | None, sp_m: np.ndarray | None,
-                    sp_x_out: float | None) -> np.ndarray:
+                    crossing_force_n: float, sounding_point_m: float | None,
+                    to_sounding_point_m: float | None) -> np.ndarray:
     """T_base_tcp (n, 4, 4) on M (roll_in's string reached, roll_out's left) at score times t_s (n,), between
-    roll_in's double stop (zero_in_s) and roll_out's onset, at bow fractions b (n,) of M: roll_in's pose at
-    its phase then and roll_out's at its, blended in M's bow coordinates by `hold_weight`. Each pose
-    presses with the notes' forces (note_force_n, tapered as the rolls taper them) at M's sounding
-    points sp_m (None: the plan's); sp_x_in / sp_x_out: the string X's notes' (roll_in's and roll_out's
-    other side), as compiler.roll.roll_transforms takes them."""
+    roll_in's double stop (zero_in_s) and roll_out's onset, at bow fractions b (n,) of M: on the rolls' path,
+    at a phase that goes (`hold_weight`) from roll_in's (rising to its end) to roll_out's (leaving its
+    start), pressing with the notes' forces note_force_n as the rolls taper them; the path's sounding points
+    as compiler.roll.roll_transforms takes them (None: the plan's)."""
     from compiler.roll import roll_transforms
 
     t = np.asarray(t_s, float)
     ph_in = np.clip(roll_phase(roll_in.roll, t - zero_in_s), 1e-12, 1.0)
-    ph_out = np.clip(roll_phase(roll_out.roll, t - zero_out_s), -1.0, 0.0)
-    n = len(t)
-
-    def full(x: float | None) -> np.ndarray | None:
-        return None if x is None else np.full(n, x)
-
-    T_a = roll_transforms(plan, roll_in.from_string, roll_in.to_string, b, ph_in,
-                          force_n=roll_force(roll_in.roll, ph_in, note_force_n, crossing_force_n),
-                          sounding_point_m=full(sp_x_in), to_sounding_point_m=sp_m)
-    T_b = roll_transforms(plan, roll_out.from_string, roll_out.to_string, b, ph_out,
-                          force_n=roll_force(roll_out.roll, ph_out, note_force_n, crossing_force_n),
-                          sounding_point_m=sp_m, to_sounding_point_m=full(sp_x_out))
+    ph_out = np.clip(roll_phase(roll_out.roll, t - zero_out_s), -1.0, -1e-12)
     w = hold_weight(t, zero_in_s, zero_out_s, tolerance_s)
-    mid = (w > 0.0) & (w < 1.0)
-    out = np.where((w >= 1.0)[:, None, None], T_b, T_a)
-    if mid.any():
-        out[mid] = _blend_coordinates(plan, roll_in.to_string, T_a[mid], T_b[mid], w[mid])
-    return out
+    sign_in = 1.0 if roll_in.from_string is path.from_string else -1.0
+    phase = (1.0 - w) * sign_in * ph_in - w * sign_in * ph_out  # roll_out runs the other way
+    force = ((1.0 - w) * roll_force(roll_in.roll, ph_in, note_force_n, crossing_force_n)
+             + w * roll_force(roll_out.roll, ph_out, note_force_n, crossing_force_n))
+    n = len(t)
+    return roll_transforms(plan, path.from_string, path.to_string, b, phase, force_n=force,
+                           sounding_point_m=None if sounding_point_m is None else np.full(n, sounding_point_m),
+                           to_sounding_point_m=None if to_sounding_point_m is None else np.full(n, to_sounding_point_m))
 
 
-def _blend_coordinates(plan, s: String, T_a: np.ndarray, T_b: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Poses a fraction w (n,) of the way from T_a to T_b (n, 4, 4), both with the hair on s: the bow
-    coordinates on s blended linearly, and the small remainder of each pose off its coordinates' pose (the
-    roll's corner blend presses within 0.06 mm of them) blended as frames, so that w = 0 and 1 are exact."""
-    from compiler.roll import _blend_frames
+def plan_inputs(geometry, items: list, note_pos: list[int],
+                found: list[tuple[int, int]]) -> tuple[list[tuple[float, float]], dict[int, RockEnds]]:
+    """For the rolls found ((item index, position of the note before), in order): each one's double-stop band
+    in its own phase, on its Path (a chain's first roll's: the band there, at the bow place on the path's
+    first string, mirrored for a roll the other way), and its RockEnds, whose clearances
+    (compiler.roll.rock_phases at the plan's force) are the path's too; batched per path."""
+    from compiler.roll import departure_place, rock_phases
 
-    k = s.order
-    st_a, st_b = plan.bow.state(T_a), plan.bow.state(T_b)
-
-    def coords(st) -> list[np.ndarray]:
-        return [st.hair_place_m[:, k], -st.gap_m[:, k], st.sounding_point_m[:, k], st.inclination_deg[:, k],
-                st.skew_deg[:, k], st.tilt_deg[:, k]]
-
-    ca, cb = coords(st_a), coords(st_b)
-    P_a, P_b = plan.bow.pose(k, *ca), plan.bow.pose(k, *cb)
-    P = plan.bow.pose(k, *((1.0 - w) * x + w * y for x, y in zip(ca, cb)))
-    E_a, E_b = np.linalg.inv(P_a) @ T_a, np.linalg.inv(P_b) @ T_b
-    return P @ _blend_frames(E_a, E_b, w)
-
-
-def rock_ends_of(plan, items: list, note_pos: list[int],
-                 found: list[tuple[int, int]]) -> dict[int, RockEnds]:
-    """RockEnds of every roll found ((item index, position of the note before)), the clearance phases
-    (compiler.roll.rock_phases at the plan's force, the notes' sounding points) in one batch per pair of
-    strings and sounding point."""
+    plan = geometry.plan
     faces = alternations(items, note_pos, found)
+    anchor: dict[int, int] = {}
+    last = None
+    for j, _ in sorted(found, key=lambda f: f[1]):
+        anchor[j] = anchor[last] if faces[j][0] and last is not None and faces[last][1] else j
+        last = j
+    on: dict[int, tuple] = {}  # j -> (path from, path to, bow place on from, sounding point, sign)
+    for j, _ in found:
+        a, r = items[anchor[j]], items[j]
+        sign = 1.0 if r.from_string is a.from_string else -1.0
+        u = r.u_from if sign > 0 else float(departure_place(plan, a.from_string, a.to_string, [r.u_from],
+                                                            force_n=geometry.force_n,
+                                                            sounding_point_m=a.from_contact[1])[0])
+        on[j] = (a.from_string, a.to_string, u, a.from_contact[1], sign)
+    bands = []
+    for (j, _), (lo, hi) in zip(found, geometry.bands([on[j][:4] for j, _ in found])):
+        bands.append((lo, hi) if on[j][4] > 0 else (-hi, -lo))
     todo: dict[tuple, list[int]] = {}
     for j, _ in found:
         if any(faces[j]):
-            r = items[j]
-            todo.setdefault((r.from_string, r.to_string, r.from_contact[1]), []).append(j)
+            todo.setdefault((on[j][0], on[j][1], on[j][3]), []).append(j)
     clear: dict[int, tuple[float, float]] = {}
-    if todo:
-        from compiler.roll import rock_phases
-        for (a, b, sp), js in todo.items():
-            lo, hi = rock_phases(plan, a, b, np.array([items[j].u_from for j in js]), ROCK_CLEARANCE_M + CLEARANCE_MARGIN_M,
-                                 sounding_point_m=sp)
-            clear.update({j: (float(-x), float(y)) for j, x, y in zip(js, lo, hi)})
-    out = {}
-    for j, _ in found:
-        before, after = faces[j]
-        c = clear.get(j, (1.0, 1.0))
-        out[j] = RockEnds(before, after, c[0], c[1])
-    return out
-
-
-def is_rock(roll: RollPlan) -> bool:
-    return roll.phase_from > -1.0 or roll.phase_to < 1.0
+    for (a, b, sp), js in todo.items():
+        lo, hi = rock_phases(plan, a, b, np.array([on[j][2] for j in js]), ROCK_CLEARANCE_M + CLEARANCE_MARGIN_M,
+                             sounding_point_m=sp)
+        clear.update({j: (float(-x), float(y)) if on[j][4] > 0 else (float(y), float(-x)) for j, x, y in zip(js, lo, hi)})
+    ends = {j: RockEnds(*faces[j], *clear.get(j, (1.0, 1.0))) for j, _ in found}
+    return bands, ends

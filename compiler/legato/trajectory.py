@@ -28,7 +28,7 @@ from compiler.errors import KinematicsError
 from compiler.ir.common import String
 from compiler.ir.motion import Mark, Trajectory
 from compiler.ir.performance import PerfNote, Transition, TransitionKind
-from compiler.legato.rocks import held_pairs, held_transforms
+from compiler.legato.rocks import held_pairs, held_transforms, paths
 from compiler.legato.rolls import roll_force, roll_phase
 from compiler.legato.time_law import End, StrokeLaw
 from compiler.motion_model import quintic_extrema
@@ -256,45 +256,53 @@ def _poses(pieces: list[_Piece], rolls: list[Transition], pl, t_s: np.ndarray) -
                 point[sel] = pl.bow_plan.coordinates(p.string, b[sel]).sounding_point_m
     out = np.empty((len(t_s), 4, 4))
     rolled = np.zeros(len(t_s), dtype=bool)
+    on_path = paths(rolls)  # a rock's rolls retrace their chain's first roll's path (compiler.legato.rocks)
     for r in rolls:
         # the double stop where the arm is at the onset: the clock runs SOUNDING_LEAD_S ahead of it
         on, zero = r.span.start_s, r.span.start_s + SOUNDING_LEAD_S
         sel = (t_s > zero - r.roll.lead_s) & (t_s < zero + r.roll.trail_s)
         if sel.any():
             from compiler.roll import crossing_place, departure_place, roll_transforms
-            phase = roll_phase(r.roll, t_s[sel] - zero)
-            phase = np.where(t_s[sel] >= zero, np.maximum(phase, 1e-12), np.minimum(phase, 0.0))
+            path = on_path[r.before_note]
+            own = roll_phase(r.roll, t_s[sel] - zero)
+            own = np.where(t_s[sel] >= zero, np.maximum(own, 1e-12), np.minimum(own, 0.0))
+            phase = path.sign * own
             # each side of the double stop at its own note's force and sounding point (the samples
             # between the clock's onset and the double stop are the next note's on the clock, not
             # the roll's: a jump there, where notes differ, costs 100x the acceleration cap)
-            pn_from, sp_from, pn_to, sp_to = _roll_notes(pieces, r, pl)
+            pn_from, _, pn_to, _ = _roll_notes(pieces, r, pl)
+            _, sp_from, _, sp_to = _roll_notes(pieces, path.anchor, pl)
+            if path.sign < 0:  # the notes on the path's sides
+                pn_from, pn_to = pn_to, pn_from
             # the bow lightens to the crossing force at the double stop, from the notes' own forces
             note_force = np.where(phase <= 0.0, _hairpin_n(pn_from, t_s[sel], pl.bow_plan.force_n),
                                   _hairpin_n(pn_to, t_s[sel], pl.bow_plan.force_n))
-            taper = roll_force(r.roll, phase, note_force, pl.rig.crossing.crossing_force_n)
+            taper = roll_force(r.roll, own, note_force, pl.rig.crossing.crossing_force_n)
             sp = None if point is None else np.full(int(sel.sum()), sp_from)
             sp_to = None if point is None else np.full(int(sel.sum()), sp_to)
             # roll_transforms reads b on the string the phase is on; from the clock's onset on, the
-            # strokes' b is of to_s: between it and the double stop, mapped back (and the other way)
+            # strokes' b is of r's to_s: where that is not the phase's, mapped back (or the other way)
             bs, after = b[sel], t_s[sel] >= on
-            back, ahead = after & (phase <= 0.0), ~after & (phase > 0.0)
+            on_to = after if path.sign > 0 else ~after  # b is of the path's to_s
+            back, ahead = on_to & (phase <= 0.0), ~on_to & (phase > 0.0)
             for m, place in ((back, departure_place), (ahead, crossing_place)):
                 if m.any():
-                    bs[m] = place(pl.bow_plan, r.from_string, r.to_string, bs[m], force_n=taper[m],
+                    bs[m] = place(pl.bow_plan, path.from_string, path.to_string, bs[m], force_n=taper[m],
                                   sounding_point_m=None if sp is None else sp[m])
-            out[sel] = roll_transforms(pl.bow_plan, r.from_string, r.to_string, bs, phase, force_n=taper,
+            out[sel] = roll_transforms(pl.bow_plan, path.from_string, path.to_string, bs, phase, force_n=taper,
                                        sounding_point_m=sp, to_sounding_point_m=sp_to)
             rolled |= sel
-    # rocks: between an alternation's two rolls the bow is held near the double stop (compiler.legato.rocks)
+    # rocks: between an alternation's two rolls the bow is held near the double stop
     for r_in, r_out in held_pairs(rolls):
         sel = (t_s >= r_in.span.start_s + SOUNDING_LEAD_S) & (t_s < r_out.span.start_s)
         if sel.any():
-            sp_x_in, sp_x_out = _roll_notes(pieces, r_in, pl)[1], _roll_notes(pieces, r_out, pl)[3]
+            path = on_path[r_in.before_note]
+            _, sp_from, _, sp_to = _roll_notes(pieces, path.anchor, pl)
             f = np.full(int(sel.sum()), pl.bow_plan.force_n) if force is None else force[sel]
-            out[sel] = held_transforms(pl.bow_plan, r_in, r_out, b[sel], t_s[sel], r_in.span.start_s + SOUNDING_LEAD_S,
-                                       r_out.span.start_s + SOUNDING_LEAD_S, pl.rig.crossing.double_stop_tolerance_s,
-                                       f, pl.rig.crossing.crossing_force_n, None if point is None else sp_x_in,
-                                       None if point is None else point[sel], None if point is None else sp_x_out)
+            out[sel] = held_transforms(pl.bow_plan, path, r_in, r_out, b[sel], t_s[sel],
+                                       r_in.span.start_s + SOUNDING_LEAD_S, r_out.span.start_s + SOUNDING_LEAD_S,
+                                       pl.rig.crossing.double_stop_tolerance_s, f, pl.rig.crossing.crossing_force_n,
+                                       None if point is None else sp_from, None if point is None else sp_to)
             rolled |= sel
     for k, p in enumerate(pieces):
         sel = (which == k) & ~rolled

@@ -17,7 +17,7 @@ from compiler.choices import TIMING_POLICIES
 from compiler.errors import CelloccError, Diagnostic, Level, TimingError
 from compiler.ir.common import ScoreSeconds
 from compiler.ir.performance import Performance, PerfNote, PerfRest, Span, Stage, Transition, TransitionKind
-from compiler.legato.rocks import plan_rock, rock_ends_of
+from compiler.legato.rocks import plan_inputs, plan_rock
 from compiler.legato.rolls import RollGeometry, roll_room_s
 from compiler.motion_model import n_ticks
 from compiler.planning import STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S
@@ -165,10 +165,9 @@ class ScheduleTiming:
                     found.append((j, k))
         if not found or self.roll_geometry is None:  # the driver's estimated and trial rounds: times only
             return
-        bands = self.roll_geometry.bands([(items[j].from_string, items[j].to_string, items[j].u_from,
-                                           items[j].from_contact[1]) for j, _ in found])
+        # each roll's band, and where an alternation rocks (compiler.legato.rocks), its ends
+        bands, ends = plan_inputs(self.roll_geometry, items, note_pos, found)
         rolled_after = {k for _, k in found}  # notes a roll leaves (k) and reaches (k + 1)
-        ends = rock_ends_of(self.roll_geometry.plan, items, note_pos, found)  # rocks: alternations' ends
         for (j, k), band in zip(found, bands):
             roll = plan_rock(band, rig.crossing.double_stop_tolerance_s,
                              roll_room_s(items[note_pos[k]].sounding.duration_s, k - 1 in rolled_after),

@@ -4,9 +4,9 @@ import pytest
 
 from compiler.ir.common import ScoreSeconds, String
 from compiler.ir.performance import Span, Transition, TransitionKind
-from compiler.legato.rocks import CLEARANCE_MARGIN_M, RockEnds, alternations, held_pairs, held_transforms, plan_rock
-from compiler.legato.rolls import plan_roll, roll_force, roll_phase, roll_room_s
-from compiler.roll import ROCK_CLEARANCE_M, crossing_place, double_stop_band, rock_phases, roll_transforms
+from compiler.legato.rocks import RockEnds, alternations, held_pairs, held_transforms, paths, plan_inputs, plan_rock
+from compiler.legato.rolls import RollGeometry, plan_roll, roll_force, roll_phase, roll_room_s
+from compiler.roll import ROCK_CLEARANCE_M, crossing_place, roll_transforms
 from tests.roll.test_roll import shipped_plan, synthetic_plan  # noqa: F401 (a fixture)
 
 TOLERANCE_S = 0.01
@@ -16,23 +16,26 @@ CONTACT_M = 0.0003  # the issue's: contact kept within 0.3 mm
 
 
 def _alternation(plan, x: String, m: String, b_x: float):
-    """The rolls X -> M at 0 and M -> X at NOTE_S, each its rock plan, the bow still at b_x on X and at the
-    landing on M; plus the landing back on X."""
+    """The rolls X -> M at 0 and M -> X at NOTE_S as timing plans them (`plan_inputs`, `plan_rock`), the bow
+    still at b_x on X and at the landing on M."""
     b_m = float(crossing_place(plan, x, m, [b_x], force_n=CROSSING_FORCE_N)[0])
-    b_back = float(crossing_place(plan, m, x, [b_m], force_n=CROSSING_FORCE_N)[0])
+    rolls = [Transition(TransitionKind.ROLL, x, m, b_x, b_m, 1), Transition(TransitionKind.ROLL, m, x, b_m, b_x, 2)]
+    items = [None, rolls[0], None, rolls[1], None]  # notes only take their places here
+    found = [(1, 0), (3, 1)]
+    bands, ends = plan_inputs(RollGeometry(plan, CROSSING_FORCE_N), items, [0, 2, 4], found)
+    assert ends[1].after and ends[3].before and not (ends[1].before or ends[3].after)
     out = []
-    for (a, b), u, onset, ends in (((x, m), b_x, 0.0, (False, True)), ((m, x), b_m, NOTE_S, (True, False))):
-        band = tuple(float(e[0]) for e in double_stop_band(plan, a, b, [u], force_n=CROSSING_FORCE_N))
-        lo, hi = (float(e[0]) for e in rock_phases(plan, a, b, [u], ROCK_CLEARANCE_M + CLEARANCE_MARGIN_M))
-        rock = plan_rock(band, TOLERANCE_S, roll_room_s(NOTE_S, not ends[1]), roll_room_s(NOTE_S, not ends[0]),
-                         RockEnds(*ends, -lo, hi))
-        out.append(Transition(TransitionKind.ROLL, a, b, u, u, 1, Span(ScoreSeconds(onset), ScoreSeconds(onset)),
-                              roll=rock))
-    return out[0], out[1], b_m, b_back
+    for r, band, onset, e in zip(rolls, bands, (0.0, NOTE_S), (ends[1], ends[3])):
+        rock = plan_rock(band, TOLERANCE_S, roll_room_s(NOTE_S, not e.after), roll_room_s(NOTE_S, not e.before), e)
+        out.append(r.timed(Span(ScoreSeconds(onset), ScoreSeconds(onset)), None, rock))
+    return out[0], out[1], b_m
 
 
-def _timeline(plan, r_in, r_out, b_x, b_m, b_back, t):
-    """The alternation's poses at times t: the roll in on X, held on M, the roll out landed on X."""
+def _timeline(plan, r_in, r_out, b_x, b_m, t):
+    """The alternation's poses at times t, all on the roll in's path (`paths`): the roll in from X, held
+    on M, the roll out back onto X."""
+    path = paths([r_in, r_out])[r_out.before_note]
+    assert (path.from_string, path.to_string, path.sign) == (r_in.from_string, r_in.to_string, -1.0)
     f = plan.force_n
     T = np.empty((len(t), 4, 4))
     before, after = t <= 0.0, t >= NOTE_S
@@ -40,10 +43,10 @@ def _timeline(plan, r_in, r_out, b_x, b_m, b_back, t):
     ph = roll_phase(r_in.roll, t[before])
     T[before] = roll_transforms(plan, r_in.from_string, r_in.to_string, b_x, ph,
                                 force_n=roll_force(r_in.roll, ph, np.full(len(ph), f), CROSSING_FORCE_N))
-    T[held] = held_transforms(plan, r_in, r_out, np.full(held.sum(), b_m), t[held], 0.0, NOTE_S, TOLERANCE_S,
-                              np.full(held.sum(), f), CROSSING_FORCE_N, None, None, None)
+    T[held] = held_transforms(plan, path, r_in, r_out, np.full(held.sum(), b_m), t[held], 0.0, NOTE_S, TOLERANCE_S,
+                              np.full(held.sum(), f), CROSSING_FORCE_N, None, None)
     ph = np.maximum(roll_phase(r_out.roll, t[after] - NOTE_S), 1e-12)
-    T[after] = roll_transforms(plan, r_out.from_string, r_out.to_string, b_back, ph,
+    T[after] = roll_transforms(plan, r_in.from_string, r_in.to_string, b_x, -ph,
                                force_n=roll_force(r_out.roll, ph, np.full(len(ph), f), CROSSING_FORCE_N))
     return T
 
@@ -57,11 +60,11 @@ def test_an_alternation_rocks_in_contact_touching_the_other_string_only_inside_t
     while both rolls rest at their ends."""
     plan = shipped_plan if which == "shipped" else synthetic_plan()
     x, m = pair
-    r_in, r_out, b_m, b_back = _alternation(plan, x, m, 0.5)
+    r_in, r_out, b_m = _alternation(plan, x, m, 0.5)
     assert r_in.roll.phase_to < 1.0 and r_out.roll.phase_from > -1.0  # rocks, not rolls
     assert held_pairs([r_in, r_out]) == [(r_in, r_out)]
     t = np.arange(-r_in.roll.lead_s, NOTE_S + r_out.roll.trail_s, 0.0005)
-    T = _timeline(plan, r_in, r_out, 0.5, b_m, b_back, t)
+    T = _timeline(plan, r_in, r_out, 0.5, b_m, t)
     st = plan.bow.state(T)
     c = plan.contact.contact(st, plan.bow.hair_length_m)
     pressed = c.force_n > 0.0
