@@ -18,7 +18,7 @@ It must still hold the other string ROCK_CLEARANCE_M clear while the note sounds
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -27,8 +27,6 @@ from compiler.ir.performance import PerfRest, RollPlan, Transition
 from compiler.roll import ROCK_CLEARANCE_M
 from compiler.legato.rolls import _AREA, plan_roll, roll_force, roll_phase
 
-# A rock's end this close to a full roll's is a full roll (the hold would buy nothing).
-ROCK_MAX_PHASE = 0.9
 # The clearance a rock's ends are planned for beyond compiler.roll.ROCK_CLEARANCE_M [m]: the hold between
 # two ends at the clearance blends their coordinates, which brings the other string 0.02 um nearer.
 CLEARANCE_MARGIN_M = 1e-5
@@ -82,7 +80,6 @@ def plan_rock(band: tuple[float, float], tolerance_s: float, before_s: float, af
     for _ in range(SIZING_ROUNDS):
         w = plan_roll(band, tolerance_s, before_s, after_s, -reach[0], reach[1]).speed_per_s
         reach = [min(1.0, max(c, edge, _AREA * w * room)) if rock else 1.0 for rock, c, edge, room in sides]
-    reach = [1.0 if r >= ROCK_MAX_PHASE else r for r in reach]
     return plan_roll(band, tolerance_s, before_s, after_s, -reach[0], reach[1])
 
 
@@ -118,6 +115,73 @@ def paths(rolls: list[Transition]) -> dict[int, Path]:
     return out
 
 
+# A short held run turns about (see `turn_phase`): the phase's acceleration ramps (raised cosine) over this
+# share of the run at each end, so that it is 0 at both double stops, where the corner's own (centripetal)
+# acceleration peaks. Its rate goes from w to -w: the peak acceleration is 2.5 w / D, the jerk 19.6 w / D^2
+# (the roll's law, stopping at the rock's end in 0.45 of the note and starting again: 2.5 w / D and 140 w / D^2
+# at the same rate), and it reaches TURN_APEX w D.
+TURN_RAMP_SHARE = 0.2
+_TX = np.linspace(0.0, 1.0, 4097)
+_RHO = np.where(_TX < TURN_RAMP_SHARE, 0.5 * (1.0 - np.cos(np.pi * _TX / TURN_RAMP_SHARE)),
+                np.where(_TX > 1.0 - TURN_RAMP_SHARE, 0.5 * (1.0 - np.cos(np.pi * (1.0 - _TX) / TURN_RAMP_SHARE)), 1.0))
+
+
+def _integral(y: np.ndarray) -> np.ndarray:
+    return np.concatenate(([0.0], np.cumsum(0.5 * (y[1:] + y[:-1]) * np.diff(_TX))))
+
+
+_TURN_COVER = _integral(1.0 - 2.0 * _integral(_RHO) / _integral(_RHO)[-1])
+TURN_APEX = float(np.interp(0.5, _TX, _TURN_COVER))  # 0.298
+
+
+def turn_phase(w_per_s: float, span_s: float, s_s: np.ndarray) -> np.ndarray:
+    """|phase| s_s after a double stop crossed at w_per_s, on a run that turns about to cross the next one
+    span_s later at -w_per_s (0 at both ends)."""
+    return w_per_s * span_s * np.interp(np.clip(np.asarray(s_s, float) / span_s, 0.0, 1.0), _TX, _TURN_COVER)
+
+
+def turns(roll_in: Transition, roll_out: Transition) -> bool:
+    """Whether the run between two rolls that `retraces` each other turns about (`turn_phase`) instead of
+    resting at the rock's ends: both at one rate, and the turn's apex within the roll's phase. `turnarounds`
+    makes it so where it can."""
+    w = roll_in.roll.speed_per_s
+    return (retraces(roll_in, roll_out) and roll_out.roll.speed_per_s == w
+            and TURN_APEX * w * (roll_out.span.start_s - roll_in.span.start_s) <= 1.0)
+
+
+def turnarounds(items: list, found: list[tuple[int, int]], ends: dict[int, RockEnds]) -> None:
+    """Gives the rolls (items[j] for j of `found`) of each chain of short runs between rocks one rate: the
+    fastest of them, and at least what turns each run about past its clearances; the plans keep their ends
+    (their halves shorten; faster, each still crosses its band within the tolerance). A run whose turn would
+    pass the roll's phase (a long one) keeps its rests and ends a chain."""
+    order = [j for j, _ in sorted(found, key=lambda f: f[1])]
+    chains: list[list[int]] = []
+    for a, b in zip(order, order[1:]):
+        if not (ends[a].after and ends[b].before and retraces(items[a], items[b])):
+            continue
+        span = items[b].span.start_s - items[a].span.start_s
+        w = max(items[a].roll.speed_per_s, items[b].roll.speed_per_s,
+                max(ends[a].clear_after, ends[b].clear_before) / (TURN_APEX * span))
+        if TURN_APEX * w * span > 1.0:
+            continue
+        if chains and chains[-1][-1] == a:
+            chains[-1].append(b)
+        else:
+            chains.append([a, b])
+    for chain in chains:
+        w = max(items[j].roll.speed_per_s for j in chain)
+        for a, b in zip(chain, chain[1:]):
+            w = max(w, max(ends[a].clear_after, ends[b].clear_before)
+                    / (TURN_APEX * (items[b].span.start_s - items[a].span.start_s)))
+        spans = [items[b].span.start_s - items[a].span.start_s for a, b in zip(chain, chain[1:])]
+        if TURN_APEX * w * max(spans) > 1.0:
+            continue
+        for j in chain:
+            r = items[j].roll
+            items[j] = items[j].timed(items[j].span, None, replace(
+                r, lead_s=-r.phase_from / (_AREA * w), trail_s=r.phase_to / (_AREA * w), speed_per_s=w))
+
+
 def _smooth(x: np.ndarray) -> np.ndarray:
     x = np.clip(x, 0.0, 1.0)
     return x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
@@ -131,26 +195,42 @@ def hold_weight(t_s: np.ndarray, zero_in_s: float, zero_out_s: float, tolerance_
     return _smooth((np.asarray(t_s, float) - a) / max(b - a, 1e-9))
 
 
+def held_phase(roll_in: Transition, roll_out: Transition, t_s: np.ndarray, zero_in_s: float, zero_out_s: float,
+               tolerance_s: float, note_force_n: np.ndarray, crossing_force_n: float) -> tuple[np.ndarray, np.ndarray]:
+    """(|phase| (n,) > 0 on the held string, force [N] (n,)) at score times t_s between roll_in's double stop
+    (zero_in_s) and roll_out's (zero_out_s): the turn about (`turns`), its force back from the crossing force
+    by the apex; else from the roll in's phase (rising to its end) to the roll out's (leaving its start) by
+    `hold_weight`, each at its own taper (compiler.legato.rolls.roll_force) from note_force_n (n,)."""
+    t = np.asarray(t_s, float)
+    span = zero_out_s - zero_in_s
+    if turns(roll_in, roll_out):
+        turn = np.maximum(turn_phase(roll_in.roll.speed_per_s, span, t - zero_in_s), 1e-12)
+        apex = TURN_APEX * roll_in.roll.speed_per_s * span
+        force = np.where(t - zero_in_s < 0.5 * span,
+                         roll_force(replace(roll_in.roll, phase_to=apex), turn, note_force_n, crossing_force_n),
+                         roll_force(replace(roll_out.roll, phase_from=-apex), -turn, note_force_n, crossing_force_n))
+        return turn, force
+    ph_in = np.clip(roll_phase(roll_in.roll, t - zero_in_s), 1e-12, 1.0)
+    ph_out = np.clip(roll_phase(roll_out.roll, t - zero_out_s), -1.0, -1e-12)
+    w = hold_weight(t, zero_in_s, zero_out_s, tolerance_s)
+    force = ((1.0 - w) * roll_force(roll_in.roll, ph_in, note_force_n, crossing_force_n)
+             + w * roll_force(roll_out.roll, ph_out, note_force_n, crossing_force_n))
+    return (1.0 - w) * ph_in - w * ph_out, force
+
+
 def held_transforms(plan, path: Path, roll_in: Transition, roll_out: Transition, b: np.ndarray, t_s: np.ndarray,
                     zero_in_s: float, zero_out_s: float, tolerance_s: float, note_force_n: np.ndarray,
                     crossing_force_n: float, sounding_point_m: float | None,
                     to_sounding_point_m: float | None) -> np.ndarray:
     """T_base_tcp (n, 4, 4) on M (roll_in's string reached, roll_out's left) at score times t_s (n,), between
-    roll_in's double stop (zero_in_s) and roll_out's onset, at bow fractions b (n,) of M: on the rolls' path,
-    at a phase that goes (`hold_weight`) from roll_in's (rising to its end) to roll_out's (leaving its
-    start), pressing with the notes' forces note_force_n as the rolls taper them; the path's sounding points
-    as compiler.roll.roll_transforms takes them (None: the plan's)."""
+    roll_in's double stop (zero_in_s) and roll_out's onset, at bow fractions b (n,) of M: on the rolls' path
+    at `held_phase`; the path's sounding points as compiler.roll.roll_transforms takes them (None: the plan's)."""
     from compiler.roll import roll_transforms
 
-    t = np.asarray(t_s, float)
-    ph_in = np.clip(roll_phase(roll_in.roll, t - zero_in_s), 1e-12, 1.0)
-    ph_out = np.clip(roll_phase(roll_out.roll, t - zero_out_s), -1.0, -1e-12)
-    w = hold_weight(t, zero_in_s, zero_out_s, tolerance_s)
-    sign_in = 1.0 if roll_in.from_string is path.from_string else -1.0
-    phase = (1.0 - w) * sign_in * ph_in - w * sign_in * ph_out  # roll_out runs the other way
-    force = ((1.0 - w) * roll_force(roll_in.roll, ph_in, note_force_n, crossing_force_n)
-             + w * roll_force(roll_out.roll, ph_out, note_force_n, crossing_force_n))
-    n = len(t)
+    held, force = held_phase(roll_in, roll_out, t_s, zero_in_s, zero_out_s, tolerance_s, note_force_n,
+                             crossing_force_n)
+    phase = held if roll_in.to_string is path.to_string else -held
+    n = len(phase)
     return roll_transforms(plan, path.from_string, path.to_string, b, phase, force_n=force,
                            sounding_point_m=None if sounding_point_m is None else np.full(n, sounding_point_m),
                            to_sounding_point_m=None if to_sounding_point_m is None else np.full(n, to_sounding_point_m))

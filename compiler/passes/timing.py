@@ -17,7 +17,7 @@ from compiler.choices import TIMING_POLICIES
 from compiler.errors import CelloccError, Diagnostic, Level, TimingError
 from compiler.ir.common import ScoreSeconds
 from compiler.ir.performance import Performance, PerfNote, PerfRest, Span, Stage, Transition, TransitionKind
-from compiler.legato.rocks import plan_inputs, plan_rock
+from compiler.legato.rocks import plan_inputs, plan_rock, turnarounds
 from compiler.legato.rolls import RollGeometry, roll_room_s
 from compiler.motion_model import n_ticks
 from compiler.planning import STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S
@@ -173,6 +173,7 @@ class ScheduleTiming:
                              roll_room_s(items[note_pos[k]].sounding.duration_s, k - 1 in rolled_after),
                              roll_room_s(items[note_pos[k + 1]].sounding.duration_s, k + 1 in rolled_after), ends[j])
             items[j] = items[j].timed(items[j].span, None, roll)
+        turnarounds(items, found, ends)  # short runs between rocks turn about
 
 
 def sounding_floor_s(pn: PerfNote, fmin: float, min_speed_m_s: float, period_s: float) -> float:

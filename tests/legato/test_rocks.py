@@ -4,7 +4,7 @@ import pytest
 
 from compiler.ir.common import ScoreSeconds, String
 from compiler.ir.performance import Span, Transition, TransitionKind
-from compiler.legato.rocks import RockEnds, alternations, held_pairs, held_transforms, paths, plan_inputs, plan_rock
+from compiler.legato.rocks import RockEnds, alternations, held_pairs, held_phase, held_transforms, paths, plan_inputs, plan_rock, turnarounds, turns
 from compiler.legato.rolls import RollGeometry, plan_roll, roll_force, roll_phase, roll_room_s
 from compiler.roll import ROCK_CLEARANCE_M, crossing_place, roll_transforms
 from tests.roll.test_roll import shipped_plan, synthetic_plan  # noqa: F401 (a fixture)
@@ -28,7 +28,9 @@ def _alternation(plan, x: String, m: String, b_x: float):
     for r, band, onset, e in zip(rolls, bands, (0.0, NOTE_S), (ends[1], ends[3])):
         rock = plan_rock(band, TOLERANCE_S, roll_room_s(NOTE_S, not e.after), roll_room_s(NOTE_S, not e.before), e)
         out.append(r.timed(Span(ScoreSeconds(onset), ScoreSeconds(onset)), None, rock))
-    return out[0], out[1], b_m
+    items[1], items[3] = out
+    turnarounds(items, found, ends)
+    return items[1], items[3], b_m
 
 
 def _timeline(plan, r_in, r_out, b_x, b_m, t):
@@ -62,7 +64,7 @@ def test_an_alternation_rocks_in_contact_touching_the_other_string_only_inside_t
     x, m = pair
     r_in, r_out, b_m = _alternation(plan, x, m, 0.5)
     assert r_in.roll.phase_to < 1.0 and r_out.roll.phase_from > -1.0  # rocks, not rolls
-    assert held_pairs([r_in, r_out]) == [(r_in, r_out)]
+    assert held_pairs([r_in, r_out]) == [(r_in, r_out)] and turns(r_in, r_out)  # a lone note turns about
     t = np.arange(-r_in.roll.lead_s, NOTE_S + r_out.roll.trail_s, 0.0005)
     T = _timeline(plan, r_in, r_out, 0.5, b_m, t)
     st = plan.bow.state(T)
@@ -71,19 +73,18 @@ def test_an_alternation_rocks_in_contact_touching_the_other_string_only_inside_t
     k, j = x.order, m.order
     on = np.where((t > 0.0) & (t < NOTE_S), j, k)
     rows = np.arange(len(t))
-    # what the notes' force needs where the hair meets the string (the rolls taper it toward the crossing
-    # force about each double stop; held, the pose goes from the roll in's to the roll out's, each at its own)
+    # what the force needs where the hair meets the string it is on: the rolls taper it toward the crossing
+    # force about each double stop, the held note as `held_phase` does
     note = np.full(len(t), plan.force_n)
-    ph_in, ph_out = roll_phase(r_in.roll, t), roll_phase(r_out.roll, t - NOTE_S)
-    f_in = roll_force(r_in.roll, np.where(t > 0.0, np.maximum(ph_in, 1e-12), ph_in), note, CROSSING_FORCE_N)
-    f_out = roll_force(r_out.roll, np.where(t >= NOTE_S, np.maximum(ph_out, 1e-12), ph_out), note, CROSSING_FORCE_N)
-    lo_f = np.where(t <= 0.0, f_in, np.where(t >= NOTE_S, f_out, np.minimum(f_in, f_out)))
-    hi_f = np.where(t <= 0.0, f_in, np.where(t >= NOTE_S, f_out, np.maximum(f_in, f_out)))
+    force = np.where(t <= 0.0, roll_force(r_in.roll, roll_phase(r_in.roll, t), note, CROSSING_FORCE_N),
+                     roll_force(r_out.roll, np.maximum(roll_phase(r_out.roll, t - NOTE_S), 1e-12), note,
+                                CROSSING_FORCE_N))
+    held = (t > 0.0) & (t < NOTE_S)
+    force[held] = held_phase(r_in, r_out, t[held], 0.0, NOTE_S, TOLERANCE_S, note[held], CROSSING_FORCE_N)[1]
     for s in (k, j):
         sel = on == s
-        need = [plan.penetration_at(s, st.hair_place_m[sel, s], st.sounding_point_m[sel, s], f[sel]) for f in (lo_f, hi_f)]
-        pen = st.penetration_m[sel, s]
-        assert np.all(pen >= np.minimum(*need) - CONTACT_M) and np.all(pen <= np.maximum(*need) + CONTACT_M)
+        need = plan.penetration_at(s, st.hair_place_m[sel, s], st.sounding_point_m[sel, s], force[sel])
+        assert np.abs(st.penetration_m[sel, s] - need).max() <= CONTACT_M
         assert st.on_hair[sel, s].all() and st.on_string[sel, s].all()
     near = (np.abs(t) <= TOLERANCE_S) | (np.abs(t - NOTE_S) <= TOLERANCE_S)
     assert pressed[rows, on].all()  # never off the string it is on
