@@ -1,20 +1,28 @@
 """Rocks: for fast alternation between adjacent strings (X, M, X ...) the bow stays near the double stop.
 
 A rock is a roll (TransitionKind.ROLL) whose RollPlan ends short of the planned inclination on the
-side of an alternation's middle run: phase_to < 1 for the roll into the run on M, phase_from > -1
-for the roll out of it back to X (compiler.roll's phase: 0 the double stop, +-1 each string's own
-planned inclination). Between the two, `held_transforms` keeps the bow on M: the roll in's pose and
-the roll out's, each at its own phase, blended over the run in M's bow coordinates (hair place,
-penetration, sounding point, inclination, skew, tilt), so that the hair presses M as both do.
+side of an alternation's run: phase_to < 1 for the roll into a run on M that a roll back to X ends
+(`alternations`, `retraces`), phase_from > -1 for that roll back (compiler.roll's phase: 0 the double
+stop, +-1 each string's planned inclination). Timing plans them (`plan_inputs`, `plan_rock`,
+`turnarounds`); the phrase's trajectory poses them (`paths`, `held_transforms`).
 
-Why a rock is gentler: the roll's law (compiler.legato.rolls.plan_roll) crosses the double-stop band
-at the rate w the tolerance needs and decelerates over the half's time h, which covers a phase of
-about w h / 2. A full roll must cover 1 in the room it has (a note shared by two rolls: 0.45 of
-it), so w = 2 / room; its deceleration ~ w / h = 2 / room^2. A rock that stops where that room
-ends, at the tolerance's rate, covers p = w_tol room / 2 < 1 and decelerates by p times less; the
-rate at the double stop (the centripetal term of the corner there, ~ w^2) drops as (w_tol room / 2)^2.
-It must still hold the other string ROCK_CLEARANCE_M clear while the note sounds
-(compiler.roll.rock_phases), which on the shipped rig is 0.36-0.64 of the phase at the plan's force.
+- **One path.** A chain of rolls that retrace each other is posed on its first roll's path (`Path`):
+  rolling back along the roll back's own path would start from M's planned coordinates, which on the
+  shipped rig lie 10-57 mm of TCP (sounding point 2-24 mm, skew 2-5 deg, tilt 5-10 deg) from the
+  double stop's. So the bands and clearances are the path's too, and the notes of a chain play at the
+  sounding points its first roll's notes had (a chain needs its notes' sounding points to agree).
+- **How far.** The roll's law (compiler.legato.rolls.plan_roll) crosses the double-stop band at the
+  rate w the tolerance needs (at least MIN_RATE_PER_S) and decelerates over the half's room h
+  (0.45 of a note two rolls share), covering about w h / 2. A full roll must cover 1 there, so
+  w = 2 / h and its deceleration ~ 2 / h^2; a rock that stops where the room ends at the
+  tolerance's rate covers p = w h / 2 < 1 and decelerates p times less. It must still hold the other
+  string ROCK_CLEARANCE_M clear (compiler.roll.rock_phases; 0.36-0.65 of the phase on the shipped rig).
+- **The note between.** A long run is held: from the roll in's end to the roll out's start
+  (`hold_weight`). A short one (a lone note: s, n, s) turns about instead (`turn_phase`): both rolls
+  at one rate, the phase's acceleration ramped from 0 at each double stop (where the corner's own
+  acceleration peaks) to a plateau, so that it never rests; at the same rate that is the same peak
+  acceleration as stopping at the rock's end and starting again, but under a quarter of the jerk, and the
+  force comes back from the crossing force by the turn's apex instead of by the rock's end.
 """
 from __future__ import annotations
 
@@ -23,10 +31,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from compiler.ir.common import String
-from compiler.ir.performance import PerfRest, RollPlan, Transition
+from compiler.ir.performance import PerfNote, PerfRest, RollPlan, Transition
 from compiler.roll import ROCK_CLEARANCE_M
 from compiler.legato.rolls import _AREA, plan_roll, roll_force, roll_phase
 
+# Notes whose sounding spans meet within this [s] are one phrase (passes.lowering.phrases' rule).
+PHRASE_JOIN_S = 1e-9
 # The clearance a rock's ends are planned for beyond compiler.roll.ROCK_CLEARANCE_M [m]: the hold between
 # two ends at the clearance blends their coordinates, which brings the other string 0.02 um nearer.
 CLEARANCE_MARGIN_M = 1e-5
@@ -55,10 +65,17 @@ def retraces(a: Transition, b: Transition) -> bool:
 def alternations(items: list, note_pos: list[int], found: list[tuple[int, int]]) -> dict[int, tuple[bool, bool]]:
     """{item index of a roll: (rock before, rock after)} for the rolls `found` ((item index, position of
     the note before)): a roll X -> M rocks after when the transition ending M's run (notes joined by
-    nothing: no transition, no rest) is a roll that `retraces` it, and that roll then rocks before."""
+    nothing: no transition, no rest, no gap) is a roll that `retraces` it, and that roll then rocks before."""
     rolls = {k: j for j, k in found}  # position of the note before -> the roll's item index
-    ends_run = {k for k in range(len(note_pos) - 1)
-                if any(isinstance(items[i], (Transition, PerfRest)) for i in range(note_pos[k] + 1, note_pos[k + 1]))}
+    def apart(k: int) -> bool:
+        """Notes k and k + 1 not in one phrase (passes.lowering.phrases): a transition or rest between, or a
+        gap between their sounding spans (a late note's)."""
+        a, b = items[note_pos[k]], items[note_pos[k + 1]]
+        return (any(isinstance(items[i], (Transition, PerfRest)) for i in range(note_pos[k] + 1, note_pos[k + 1]))
+                or (isinstance(a, PerfNote) and isinstance(b, PerfNote)
+                    and abs(a.sounding.end_s - b.sounding.start_s) >= PHRASE_JOIN_S))
+
+    ends_run = {k for k in range(len(note_pos) - 1) if apart(k)}
     out = {j: [False, False] for j, _ in found}
     for j, k in found:
         m = next((m for m in range(k + 1, len(note_pos) - 1) if m in ends_run), None)
@@ -67,7 +84,8 @@ def alternations(items: list, note_pos: list[int], found: list[tuple[int, int]])
     return {j: (a, b) for j, (a, b) in out.items()}
 
 
-def plan_rock(band: tuple[float, float], tolerance_s: float, before_s: float, after_s: float, ends: RockEnds) -> RollPlan:
+def plan_rock(band: tuple[float, float], tolerance_s: float, before_s: float, after_s: float,
+              ends: RockEnds) -> RollPlan:
     """`plan_roll` with the ends that face an alternation's run stopped where that half's room ends at
     the rate the rest of the plan needs (at least the clearance, at most a full roll): see the module
     docstring. No rock end: plan_roll's full roll."""
@@ -118,7 +136,7 @@ def paths(rolls: list[Transition]) -> dict[int, Path]:
 # A short held run turns about (see `turn_phase`): the phase's acceleration ramps (raised cosine) over this
 # share of the run at each end, so that it is 0 at both double stops, where the corner's own (centripetal)
 # acceleration peaks. Its rate goes from w to -w: the peak acceleration is 2.5 w / D, the jerk 19.6 w / D^2
-# (the roll's law, stopping at the rock's end in 0.45 of the note and starting again: 2.5 w / D and 140 w / D^2
+# (the roll's law, stopping at the rock's end in 0.45 of the note and starting again: 2.5 w / D and 86 w / D^2
 # at the same rate), and it reaches TURN_APEX w D.
 TURN_RAMP_SHARE = 0.2
 _TX = np.linspace(0.0, 1.0, 4097)
@@ -270,6 +288,7 @@ def plan_inputs(geometry, items: list, note_pos: list[int],
     for (a, b, sp), js in todo.items():
         lo, hi = rock_phases(plan, a, b, np.array([on[j][2] for j in js]), ROCK_CLEARANCE_M + CLEARANCE_MARGIN_M,
                              sounding_point_m=sp)
-        clear.update({j: (float(-x), float(y)) if on[j][4] > 0 else (float(y), float(-x)) for j, x, y in zip(js, lo, hi)})
+        clear.update({j: (float(-x), float(y)) if on[j][4] > 0 else (float(y), float(-x))
+                      for j, x, y in zip(js, lo, hi)})
     ends = {j: RockEnds(*faces[j], *clear.get(j, (1.0, 1.0))) for j, _ in found}
     return bands, ends

@@ -1,10 +1,12 @@
-"""Rocks (compiler/legato/rocks.py): an alternation X, M, X on a synthetic cello of known geometry and on the shipped rig."""
+"""Rocks (compiler/legato/rocks.py): an alternation X, M, X on a synthetic cello of known geometry and on the
+shipped rig."""
 import numpy as np
 import pytest
 
 from compiler.ir.common import ScoreSeconds, String
 from compiler.ir.performance import Span, Transition, TransitionKind
-from compiler.legato.rocks import RockEnds, alternations, held_pairs, held_phase, held_transforms, paths, plan_inputs, plan_rock, turnarounds, turns
+from compiler.legato.rocks import (RockEnds, alternations, held_pairs, held_phase, held_transforms, paths, plan_inputs,
+                                   plan_rock, turnarounds, turns)
 from compiler.legato.rolls import RollGeometry, plan_roll, roll_force, roll_phase, roll_room_s
 from compiler.roll import ROCK_CLEARANCE_M, crossing_place, roll_transforms
 from tests.roll.test_roll import shipped_plan, synthetic_plan  # noqa: F401 (a fixture)
@@ -54,7 +56,8 @@ def _timeline(plan, r_in, r_out, b_x, b_m, t):
 
 
 @pytest.mark.parametrize("which", ["synthetic", "shipped"])
-@pytest.mark.parametrize("pair", [(String.D, String.A), (String.A, String.D), (String.G, String.D), (String.C, String.G)])
+@pytest.mark.parametrize("pair", [(String.D, String.A), (String.A, String.D), (String.G, String.D),
+                                  (String.C, String.G)])
 def test_an_alternation_rocks_in_contact_touching_the_other_string_only_inside_the_tolerance(which, pair, shipped_plan):
     """X, M, X at 0.25 s a note: both rolls end short of M's planned inclination (a rock), the hair presses
     the string each moment's note is on within 0.3 mm of what its force needs, both strings only within
