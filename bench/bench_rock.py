@@ -1,44 +1,107 @@
-"""Rocks on the shipped rig, estimated: `.venv/bin/python bench/bench_rock.py` prints, for three string pairs at
-three places of the bow, a sinusoidal rock in the roll phase through the double stop (period two notes) on
-the still bow's roll path: its amplitude (at least compiler.roll.rock_phases' 0.5 mm clearance, and enough
-rate to cross the double-stop band within the tolerance), and its peak joint acceleration and speed against
-the caps. Figures, not assertions (README, "Legato"). Nothing plans a rock yet."""
+"""Rocks on the shipped rig as planned: `.venv/bin/python bench/bench_rock.py [--note 0.25]` prints, for four
+string pairs at three places of the bow, an alternation X, M, X of notes --note long with the bow held still:
+the rolls' plans as timing makes them (compiler.legato.rocks: plan_inputs, plan_rock, turnarounds), posed as
+the phrase's trajectory poses them (on one path; the lone note turning about), the IK along it every 2 ms, and
+the peak joint acceleration and jerk (second and third differences) against the caps; beside it the same
+rolls as full rolls (to each string's planned inclination). The bow's own motion (a bow change at each
+onset) is not in it. Figures, not assertions (README, "Legato", Rocks)."""
+import argparse
+import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from compiler.ir.common import ScoreSeconds, String  # noqa: E402
+from compiler.ir.performance import Span, Transition, TransitionKind  # noqa: E402
+from compiler.legato.rocks import held_transforms, paths, plan_inputs, plan_rock, turnarounds  # noqa: E402
+from compiler.legato.rolls import RollGeometry, plan_roll, roll_force, roll_phase, roll_room_s  # noqa: E402
 from compiler.planning import Planner  # noqa: E402
-from compiler.rig import load_rig  # noqa: E402
 from compiler.resources import default_target  # noqa: E402
-from compiler.ir.common import String  # noqa: E402
-from compiler.roll import roll_transforms, crossing_place, double_stop_band, rock_phases  # noqa: E402
-rig = load_rig(default_target()); pl = Planner(rig, "default"); plan = pl.bow_plan
-f = rig.crossing.crossing_force_n
-cap_a = rig.limits.joint_accel_max_rad_s2; cap_v = rig.limits.joint_speed_max_rad_s
-tol = rig.crossing.double_stop_tolerance_s
-for a, b_ in ((String.D, String.A), (String.D, String.G), (String.G, String.C)):
-    for u in (0.1, 0.5, 0.9):
-        land = crossing_place(plan, a, b_, [u], force_n=f)[0]
-        if np.isnan(land): print(a.value, b_.value, u, "off the bow"); continue
-        p0, p1 = rock_phases(plan, a, b_, [u], force_n=f)
-        lo, hi = double_stop_band(plan, a, b_, [u], force_n=f)
-        from scipy.interpolate import make_interp_spline
-        ph = np.linspace(-0.95, 0.95, 381)
-        T = roll_transforms(plan, a, b_, np.where(ph <= 0, u, land), ph, force_n=f)
-        q = np.array(pl.model.ik_path(T, pl.model.ik_near(T[0], pl.q_ref(a))).q)
-        sq = make_interp_spline(ph, q, k=5)
-        for note_s in (0.25, 0.125):
-            period = 2 * note_s; w = 2 * np.pi / period
-            need = max(-lo[0], hi[0]) / (tol - 0.00025)  # phase/s through the band
-            A = max(-p0[0], p1[0], need / w)
-            if A > 0.95: print(f"{a.value}->{b_.value} u={u} note {note_s}: amplitude {A:.2f} > a roll"); continue
-            t = np.linspace(-period / 2, period / 2, 4001)
-            phase, rate, acc = A * np.sin(w * t), A * w * np.cos(w * t), -A * w * w * np.sin(w * t)
-            qp, qpp = sq(phase, 1), sq(phase, 2)
-            qd = qp * rate[:, None]; qdd = qpp * rate[:, None] ** 2 + qp * acc[:, None]
-            cross = max(-lo[0], hi[0]) / (A * w)
-            print(f"{a.value}->{b_.value} u={u}: rock phases {p0[0]:+.3f}..{p1[0]:+.3f} band {lo[0]:+.3f}..{hi[0]:+.3f}; "
-                  f"note {note_s}s: amplitude {A:.2f} (clearance alone {max(-p0[0], p1[0]):.2f}), band edge at {cross*1000:.1f} ms; peak accel {np.max(np.abs(qdd) / cap_a):.0%}, "
-                  f"speed {np.max(np.abs(qd) / cap_v):.0%}")
+from compiler.rig import load_rig  # noqa: E402
+from compiler.roll import crossing_place, roll_transforms  # noqa: E402
+
+DT_S = 0.002
+
+
+def alternation(plan, force_n, tol, x, m, b_x, note_s, rock):
+    """The rolls X -> M at 0 and M -> X at note_s (rocks, or full rolls in the same rooms), the landing on M."""
+    b_m = float(crossing_place(plan, x, m, [b_x], force_n=force_n)[0])
+    rolls = [Transition(TransitionKind.ROLL, x, m, b_x, b_m, 1), Transition(TransitionKind.ROLL, m, x, b_m, b_x, 2)]
+    items, found = [None, rolls[0], None, rolls[1], None], [(1, 0), (3, 1)]
+    bands, ends = plan_inputs(RollGeometry(plan, force_n), items, [0, 2, 4], found)
+    for (j, _), band, onset, e in zip(found, bands, (0.0, note_s), (ends[1], ends[3])):
+        rooms = roll_room_s(note_s, not e.after), roll_room_s(note_s, not e.before)
+        p = plan_rock(band, tol, *rooms, e) if rock else plan_roll(band, tol, *rooms)
+        items[j] = items[j].timed(Span(ScoreSeconds(onset), ScoreSeconds(onset)), None, p)
+    if rock:
+        turnarounds(items, found, ends)
+    return items[1], items[3], b_m
+
+
+def poses(plan, force_n, tol, r_in, r_out, b_x, b_m, note_s, t):
+    f = np.full(len(t), plan.force_n)
+    path = paths([r_in, r_out])[r_out.before_note]
+    T = np.empty((len(t), 4, 4))
+    before, after = t <= 0.0, t >= note_s
+    held = ~before & ~after
+    ph = roll_phase(r_in.roll, t[before])
+    T[before] = roll_transforms(plan, x_of(r_in), m_of(r_in), b_x, ph, force_n=roll_force(r_in.roll, ph, f[before], force_n))
+    ph = np.maximum(roll_phase(r_out.roll, t[after] - note_s), 1e-12)
+    T[after] = roll_transforms(plan, x_of(r_in), m_of(r_in), b_x, -ph, force_n=roll_force(r_out.roll, ph, f[after], force_n))
+    if path.anchor is r_in:  # a rock: held on the roll in's path
+        T[held] = held_transforms(plan, path, r_in, r_out, np.full(held.sum(), b_m), t[held], 0.0, note_s, tol, f[held],
+                                  force_n, None, None)
+    else:  # full rolls: each on its own path, the note between at its plan
+        first = t[held] < 0.5 * note_s
+        ph1 = np.maximum(roll_phase(r_in.roll, t[held]), 1e-12)
+        ph2 = np.minimum(roll_phase(r_out.roll, t[held] - note_s), 0.0)
+        T1 = roll_transforms(plan, x_of(r_in), m_of(r_in), b_m, ph1, force_n=roll_force(r_in.roll, ph1, f[held], force_n))
+        T2 = roll_transforms(plan, m_of(r_in), x_of(r_in), b_m, ph2, force_n=roll_force(r_out.roll, ph2, f[held], force_n))
+        T[held] = np.where(first[:, None, None], T1, T2)
+    return T
+
+
+def x_of(r):
+    return r.from_string
+
+
+def m_of(r):
+    return r.to_string
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--note", type=float, default=0.25, help="each note's length [s]")
+    args = ap.parse_args()
+    rig = load_rig(default_target())
+    pl = Planner(rig, "default")
+    plan, force_n, tol = pl.bow_plan, rig.crossing.crossing_force_n, rig.crossing.double_stop_tolerance_s
+    cap_a, cap_j = rig.limits.joint_accel_max_rad_s2, rig.limits.joint_jerk_max_rad_s3
+    print(f"load average {os.getloadavg()[0]:.1f}; notes {args.note} s, tolerance {tol * 1000:.0f} ms")
+    print("| pair | bow | rock: ends, rate | rock: peak accel, jerk | full rolls: rate | full rolls: peak accel, jerk |")
+    print("|---|---|---|---|---|---|")
+    for x, m in ((String.D, String.A), (String.A, String.D), (String.G, String.D), (String.C, String.G)):
+        for b in (0.2, 0.5, 0.8):
+            cells = [f"{x.value}->{m.value}", f"{b}"]
+            for rock in (True, False):
+                r_in, r_out, b_m = alternation(plan, force_n, tol, x, m, b, args.note, rock)
+                t = np.arange(-r_in.roll.lead_s, args.note + r_out.roll.trail_s, DT_S)
+                T = poses(plan, force_n, tol, r_in, r_out, b, b_m, args.note, t)
+                q = np.array(pl.model.ik_path(T, pl.model.ik_near(T[0], pl.q_ref(x))).q)
+                qdd = np.diff(q, 2, axis=0) / DT_S ** 2
+                qddd = np.diff(q, 3, axis=0) / DT_S ** 3
+                a = np.abs(qdd) / cap_a
+                j = np.abs(qddd) / cap_j
+                ja, jj = np.unravel_index(np.argmax(a), a.shape)[1], np.unravel_index(np.argmax(j), j.shape)[1]
+                if rock:
+                    cells.append(f"{r_in.roll.phase_to:.2f} / {r_out.roll.phase_from:.2f}, {r_in.roll.speed_per_s:.1f}/s")
+                else:
+                    cells.append(f"{r_in.roll.speed_per_s:.1f}/s")
+                cells.append(f"{a.max():.0%} (joint {ja + 1}), {j.max():.0%} (joint {jj + 1})")
+            print("| " + " | ".join(cells) + " |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
