@@ -1,6 +1,6 @@
 """Rocks on the shipped rig as planned: `.venv/bin/python bench/bench_rock.py [--note 0.25]` prints, for four
 string pairs at three places of the bow, an alternation X, M, X of notes --note long with the bow held still:
-the rolls' plans as timing makes them (compiler.legato.rocks: plan_inputs, plan_rock, turnarounds), posed as
+the rolls' plans as timing makes them (compiler.legato.rocks.plan_rolls), posed as
 the phrase's trajectory poses them (on one path; the lone note turning about), the IK along it every 2 ms, and
 the peak joint acceleration and jerk (second and third differences) against the caps; beside it the same
 rolls as full rolls (to each string's planned inclination). The bow's own motion (a bow change at each
@@ -15,7 +15,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from compiler.ir.common import ScoreSeconds, String  # noqa: E402
 from compiler.ir.performance import Span, Transition, TransitionKind  # noqa: E402
-from compiler.legato.rocks import held_transforms, paths, plan_inputs, plan_rock, turnarounds  # noqa: E402
+from compiler.legato.rocks import held_transforms, paths, plan_rolls  # noqa: E402
 from compiler.legato.rolls import RollGeometry, plan_roll, roll_force, roll_phase, roll_room_s  # noqa: E402
 from compiler.planning import Planner  # noqa: E402
 from compiler.resources import default_target  # noqa: E402
@@ -26,17 +26,21 @@ DT_S = 0.002
 
 
 def alternation(plan, force_n, tol, x, m, b_x, note_s, rock):
-    """The rolls X -> M at 0 and M -> X at note_s (rocks, or full rolls in the same rooms), the landing on M."""
+    """The rolls X -> M at 0 and M -> X at note_s (as timing plans them, or full rolls in the same rooms),
+    the landing on M."""
     b_m = float(crossing_place(plan, x, m, [b_x], force_n=force_n)[0])
-    rolls = [Transition(TransitionKind.ROLL, x, m, b_x, b_m, 1), Transition(TransitionKind.ROLL, m, x, b_m, b_x, 2)]
-    items, found = [None, rolls[0], None, rolls[1], None], [(1, 0), (3, 1)]
-    bands, ends = plan_inputs(RollGeometry(plan, force_n), items, [0, 2, 4], found)
-    for (j, _), band, onset, e in zip(found, bands, (0.0, note_s), (ends[1], ends[3])):
-        rooms = roll_room_s(note_s, not e.after), roll_room_s(note_s, not e.before)
-        p = plan_rock(band, tol, *rooms, e) if rock else plan_roll(band, tol, *rooms)
-        items[j] = items[j].timed(Span(ScoreSeconds(onset), ScoreSeconds(onset)), None, p)
+    items = [None, Transition(TransitionKind.ROLL, x, m, b_x, b_m, 1), None,
+             Transition(TransitionKind.ROLL, m, x, b_m, b_x, 2), None]
+    for j, onset in ((1, 0.0), (3, note_s)):
+        items[j] = items[j].timed(Span(ScoreSeconds(onset), ScoreSeconds(onset)), None)
+    rooms = {1: (roll_room_s(note_s, False), roll_room_s(note_s, True)),
+             3: (roll_room_s(note_s, True), roll_room_s(note_s, False))}
+    geometry = RollGeometry(plan, force_n)
     if rock:
-        turnarounds(items, found, ends)
+        plan_rolls(geometry, items, [0, 2, 4], [(1, 0), (3, 1)], tol, rooms)
+    else:
+        for j, band in zip((1, 3), geometry.bands([(x, m, b_x, None), (m, x, b_m, None)])):
+            items[j] = items[j].timed(items[j].span, None, plan_roll(band, tol, *rooms[j]))
     return items[1], items[3], b_m
 
 
@@ -50,7 +54,7 @@ def poses(plan, force_n, tol, r_in, r_out, b_x, b_m, note_s, t):
     T[before] = roll_transforms(plan, x_of(r_in), m_of(r_in), b_x, ph, force_n=roll_force(r_in.roll, ph, f[before], force_n))
     ph = np.maximum(roll_phase(r_out.roll, t[after] - note_s), 1e-12)
     T[after] = roll_transforms(plan, x_of(r_in), m_of(r_in), b_x, -ph, force_n=roll_force(r_out.roll, ph, f[after], force_n))
-    if path.anchor is r_in:  # a rock: held on the roll in's path
+    if path.anchor is r_in:  # a rock (a chain): held on the roll in's path
         T[held] = held_transforms(plan, path, r_in, r_out, np.full(held.sum(), b_m), t[held], 0.0, note_s, tol, f[held],
                                   force_n, None, None)
     else:  # full rolls: each on its own path, the note between at its plan

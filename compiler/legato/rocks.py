@@ -35,6 +35,8 @@ from compiler.ir.performance import PerfNote, PerfRest, RollPlan, Transition
 from compiler.roll import ROCK_CLEARANCE_M
 from compiler.legato.rolls import _AREA, plan_roll, roll_force, roll_phase
 
+# A rock's end this close to a full roll's is a full roll (the hold buys nothing there).
+ROCK_MAX_PHASE = 0.9
 # Notes whose sounding spans meet within this [s] are one phrase (passes.lowering.phrases' rule).
 PHRASE_JOIN_S = 1e-9
 # The clearance a rock's ends are planned for beyond compiler.roll.ROCK_CLEARANCE_M [m]: the hold between
@@ -85,10 +87,11 @@ def alternations(items: list, note_pos: list[int], found: list[tuple[int, int]])
 
 
 def plan_rock(band: tuple[float, float], tolerance_s: float, before_s: float, after_s: float,
-              ends: RockEnds) -> RollPlan:
+              ends: RockEnds, keep: tuple[bool, bool] = (False, False)) -> RollPlan:
     """`plan_roll` with the ends that face an alternation's run stopped where that half's room ends at
-    the rate the rest of the plan needs (at least the clearance, at most a full roll): see the module
-    docstring. No rock end: plan_roll's full roll."""
+    the rate the rest of the plan needs (at least the clearance, at most a full roll; one past
+    ROCK_MAX_PHASE a full roll, unless `keep` (before, after) says it is a chain's and stays short):
+    see the module docstring. No rock end: plan_roll's full roll."""
     if not (ends.before or ends.after):
         return plan_roll(band, tolerance_s, before_s, after_s)
     lo, hi = band
@@ -98,13 +101,16 @@ def plan_rock(band: tuple[float, float], tolerance_s: float, before_s: float, af
     for _ in range(SIZING_ROUNDS):
         w = plan_roll(band, tolerance_s, before_s, after_s, -reach[0], reach[1]).speed_per_s
         reach = [min(1.0, max(c, edge, _AREA * w * room)) if rock else 1.0 for rock, c, edge, room in sides]
+    reach = [min(r, ROCK_MAX_PHASE) if k else (1.0 if r >= ROCK_MAX_PHASE else r) for r, k in zip(reach, keep)]
     return plan_roll(band, tolerance_s, before_s, after_s, -reach[0], reach[1])
 
 
 def held_pairs(rolls: list[Transition]) -> list[tuple[Transition, Transition]]:
-    """The consecutive rolls of a phrase between which the bow is held on one path: the second `retraces`
-    the first."""
-    return [(a, b) for a, b in zip(rolls, rolls[1:]) if retraces(a, b)]
+    """The consecutive rolls of a phrase between which the bow is held on one path, a chain: the second
+    `retraces` the first and one of them stops short of the run's planned inclination (between full rolls
+    each keeps its own path: retracing the first's cost lightly_row's two rolls 149-209 % of the jerk cap)."""
+    return [(a, b) for a, b in zip(rolls, rolls[1:])
+            if retraces(a, b) and (a.roll.phase_to < 1.0 or b.roll.phase_from > -1.0)]
 
 
 @dataclass(frozen=True, slots=True)
@@ -123,11 +129,13 @@ class Path:
 
 
 def paths(rolls: list[Transition]) -> dict[int, Path]:
-    """{note a roll leads to: its Path} for a phrase's rolls, in order: its own, or its chain's first."""
+    """{note a roll leads to: its Path} for a phrase's rolls, in order: its own, or its chain's first (a chain:
+    `held_pairs`)."""
+    held = {id(b) for _, b in held_pairs(rolls)}
     out: dict[int, Path] = {}
     anchor = None
-    for prev, r in zip([None] + rolls[:-1], rolls):
-        anchor = anchor if prev is not None and retraces(prev, r) else r
+    for r in rolls:
+        anchor = anchor if id(r) in held else r
         out[r.before_note] = Path(anchor.from_string, anchor.to_string,
                                   1.0 if r.from_string is anchor.from_string else -1.0, anchor)
     return out
@@ -254,21 +262,47 @@ def held_transforms(plan, path: Path, roll_in: Transition, roll_out: Transition,
                            to_sounding_point_m=None if to_sounding_point_m is None else np.full(n, to_sounding_point_m))
 
 
-def plan_inputs(geometry, items: list, note_pos: list[int],
-                found: list[tuple[int, int]]) -> tuple[list[tuple[float, float]], dict[int, RockEnds]]:
-    """For the rolls found ((item index, position of the note before), in order): each one's double-stop band
-    in its own phase, on its Path (a chain's first roll's: the band there, at the bow place on the path's
-    first string, mirrored for a roll the other way), and its RockEnds, whose clearances
-    (compiler.roll.rock_phases at the plan's force) are the path's too; batched per path."""
+def plan_rolls(geometry, items: list, note_pos: list[int], found: list[tuple[int, int]], tolerance_s: float,
+               rooms: dict[int, tuple[float, float]]) -> None:
+    """Every roll found ((item index, position of the note before)) timed with its RollPlan: `plan_rock` in
+    the rooms given ({item index: (before [s], after [s])}), its band and clearances on its own path; then
+    the chains (`held_pairs`: an alternation with a short end) again on their first roll's path (an end
+    that was short stays short), and `turnarounds`."""
+    faces = alternations(items, note_pos, found)
+    anchor = {j: j for j, _ in found}
+    ends = _plan_all(geometry, items, found, faces, anchor, tolerance_s, rooms, {})
+    order = [j for j, _ in sorted(found, key=lambda f: f[1])]
+    keep: dict[int, list[bool]] = {}
+    for a, b in zip(order, order[1:]):
+        if faces[a][1] and faces[b][0] and (items[a].roll.phase_to < 1.0 or items[b].roll.phase_from > -1.0):
+            anchor[b] = anchor[a]
+            keep.setdefault(a, [False, False])[1] = items[a].roll.phase_to < 1.0
+            keep.setdefault(b, [False, False])[0] = items[b].roll.phase_from > -1.0
+    if keep:
+        ends = _plan_all(geometry, items, [f for f in found if f[0] in keep], faces, anchor, tolerance_s, rooms,
+                         keep) | {j: e for j, e in ends.items() if j not in keep}
+    turnarounds(items, found, ends)
+
+
+def _plan_all(geometry, items: list, found: list[tuple[int, int]], faces: dict, anchor: dict[int, int],
+              tolerance_s: float, rooms: dict, keep: dict) -> dict[int, RockEnds]:
+    """Plans the rolls found on their anchors' paths (`_inputs`), items[j] timed with each; their RockEnds."""
+    bands, ends = _inputs(geometry, items, found, faces, anchor)
+    for (j, _), band in zip(found, bands):
+        roll = plan_rock(band, tolerance_s, *rooms[j], ends[j], tuple(keep.get(j, (False, False))))
+        items[j] = items[j].timed(items[j].span, None, roll)
+    return ends
+
+
+def _inputs(geometry, items: list, found: list[tuple[int, int]], faces: dict,
+            anchor: dict[int, int]) -> tuple[list[tuple[float, float]], dict[int, RockEnds]]:
+    """For the rolls found: each one's double-stop band in its own phase, on its anchor's path (the band
+    there, at the bow place on the path's first string, mirrored for a roll the other way), and its
+    RockEnds, whose clearances (compiler.roll.rock_phases at the plan's force) are the path's too; batched
+    per path."""
     from compiler.roll import departure_place, rock_phases
 
     plan = geometry.plan
-    faces = alternations(items, note_pos, found)
-    anchor: dict[int, int] = {}
-    last = None
-    for j, _ in sorted(found, key=lambda f: f[1]):
-        anchor[j] = anchor[last] if faces[j][0] and last is not None and faces[last][1] else j
-        last = j
     on: dict[int, tuple] = {}  # j -> (path from, path to, bow place on from, sounding point, sign)
     for j, _ in found:
         a, r = items[anchor[j]], items[j]

@@ -17,7 +17,7 @@ from compiler.choices import TIMING_POLICIES
 from compiler.errors import CelloccError, Diagnostic, Level, TimingError
 from compiler.ir.common import ScoreSeconds
 from compiler.ir.performance import Performance, PerfNote, PerfRest, Span, Stage, Transition, TransitionKind
-from compiler.legato.rocks import plan_inputs, plan_rock, turnarounds
+from compiler.legato.rocks import plan_rolls
 from compiler.legato.rolls import RollGeometry, roll_room_s
 from compiler.motion_model import n_ticks
 from compiler.planning import STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S
@@ -165,15 +165,11 @@ class ScheduleTiming:
                     found.append((j, k))
         if not found or self.roll_geometry is None:  # the driver's estimated and trial rounds: times only
             return
-        # each roll's band, and where an alternation rocks (compiler.legato.rocks), its ends
-        bands, ends = plan_inputs(self.roll_geometry, items, note_pos, found)
         rolled_after = {k for _, k in found}  # notes a roll leaves (k) and reaches (k + 1)
-        for (j, k), band in zip(found, bands):
-            roll = plan_rock(band, rig.crossing.double_stop_tolerance_s,
-                             roll_room_s(items[note_pos[k]].sounding.duration_s, k - 1 in rolled_after),
-                             roll_room_s(items[note_pos[k + 1]].sounding.duration_s, k + 1 in rolled_after), ends[j])
-            items[j] = items[j].timed(items[j].span, None, roll)
-        turnarounds(items, found, ends)  # short runs between rocks turn about
+        rooms = {j: (roll_room_s(items[note_pos[k]].sounding.duration_s, k - 1 in rolled_after),
+                     roll_room_s(items[note_pos[k + 1]].sounding.duration_s, k + 1 in rolled_after)) for j, k in found}
+        # rolls, and rocks where strings alternate (compiler.legato.rocks)
+        plan_rolls(self.roll_geometry, items, note_pos, found, rig.crossing.double_stop_tolerance_s, rooms)
 
 
 def sounding_floor_s(pn: PerfNote, fmin: float, min_speed_m_s: float, period_s: float) -> float:

@@ -5,8 +5,8 @@ import pytest
 
 from compiler.ir.common import ScoreSeconds, String
 from compiler.ir.performance import Span, Transition, TransitionKind
-from compiler.legato.rocks import (RockEnds, alternations, held_pairs, held_phase, held_transforms, paths, plan_inputs,
-                                   plan_rock, turnarounds, turns)
+from compiler.legato.rocks import (RockEnds, alternations, held_pairs, held_phase, held_transforms, paths, plan_rock,
+                                   plan_rolls, turns)
 from compiler.legato.rolls import RollGeometry, plan_roll, roll_force, roll_phase, roll_room_s
 from compiler.roll import ROCK_CLEARANCE_M, crossing_place, roll_transforms
 from tests.roll.test_roll import shipped_plan, synthetic_plan  # noqa: F401 (a fixture)
@@ -18,20 +18,16 @@ CONTACT_M = 0.0003  # the issue's: contact kept within 0.3 mm
 
 
 def _alternation(plan, x: String, m: String, b_x: float):
-    """The rolls X -> M at 0 and M -> X at NOTE_S as timing plans them (`plan_inputs`, `plan_rock`), the bow
-    still at b_x on X and at the landing on M."""
+    """The rolls X -> M at 0 and M -> X at NOTE_S as timing plans them (`plan_rolls`), the bow still at b_x
+    on X and at the landing on M."""
     b_m = float(crossing_place(plan, x, m, [b_x], force_n=CROSSING_FORCE_N)[0])
-    rolls = [Transition(TransitionKind.ROLL, x, m, b_x, b_m, 1), Transition(TransitionKind.ROLL, m, x, b_m, b_x, 2)]
-    items = [None, rolls[0], None, rolls[1], None]  # notes only take their places here
-    found = [(1, 0), (3, 1)]
-    bands, ends = plan_inputs(RollGeometry(plan, CROSSING_FORCE_N), items, [0, 2, 4], found)
-    assert ends[1].after and ends[3].before and not (ends[1].before or ends[3].after)
-    out = []
-    for r, band, onset, e in zip(rolls, bands, (0.0, NOTE_S), (ends[1], ends[3])):
-        rock = plan_rock(band, TOLERANCE_S, roll_room_s(NOTE_S, not e.after), roll_room_s(NOTE_S, not e.before), e)
-        out.append(r.timed(Span(ScoreSeconds(onset), ScoreSeconds(onset)), None, rock))
-    items[1], items[3] = out
-    turnarounds(items, found, ends)
+    items = [None, Transition(TransitionKind.ROLL, x, m, b_x, b_m, 1), None,
+             Transition(TransitionKind.ROLL, m, x, b_m, b_x, 2), None]  # notes only take their places here
+    for j, onset in ((1, 0.0), (3, NOTE_S)):
+        items[j] = items[j].timed(Span(ScoreSeconds(onset), ScoreSeconds(onset)), None)
+    rooms = {1: (roll_room_s(NOTE_S, False), roll_room_s(NOTE_S, True)),
+             3: (roll_room_s(NOTE_S, True), roll_room_s(NOTE_S, False))}
+    plan_rolls(RollGeometry(plan, CROSSING_FORCE_N), items, [0, 2, 4], [(1, 0), (3, 1)], TOLERANCE_S, rooms)
     return items[1], items[3], b_m
 
 
