@@ -141,6 +141,29 @@ def paths(rolls: list[Transition]) -> dict[int, Path]:
     return out
 
 
+def landing_offsets(plan, rolls: list[Transition], on_path: dict[int, Path], t_s: np.ndarray, lead_s: float,
+                    crossing_force_n: float, sounding_point_of) -> np.ndarray:
+    """What to add to the strokes' bow fractions (n,) at times t_s so that a chain's rolls back land where
+    their path does: a roll the other way along its chain's path (sign -1) lands on the string it goes to
+    at the path's departure place of its own start, not where its own path lands (stroke sizing put the
+    next note there, `Transition.u_to`); the difference is taken from its onset and faded out
+    (smootherstep) by the end of its trail. lead_s: how far the clock runs ahead of the onset;
+    sounding_point_of(roll): the sounding point the path's double stop is at (None: the plan's)."""
+    from compiler.roll import departure_place
+
+    out = np.zeros(len(t_s))
+    for r in rolls:
+        path = on_path[r.before_note]
+        if path.sign > 0:
+            continue
+        u = departure_place(plan, path.from_string, path.to_string, [r.u_from], force_n=crossing_force_n,
+                            sounding_point_m=sounding_point_of(path.anchor))
+        start, end = r.span.start_s, r.span.start_s + lead_s + r.roll.trail_s
+        sel = (t_s >= start) & (t_s < end)
+        out[sel] += (float(u[0]) - r.u_to) * (1.0 - _smooth((t_s[sel] - start) / (end - start)))
+    return out
+
+
 # A short held run turns about (see `turn_phase`): the phase's acceleration ramps (raised cosine) over this
 # share of the run at each end, so that it is 0 at both double stops, where the corner's own (centripetal)
 # acceleration peaks. Its rate goes from w to -w: the peak acceleration is 2.5 w / D, the jerk 19.6 w / D^2

@@ -28,7 +28,7 @@ from compiler.errors import KinematicsError
 from compiler.ir.common import String
 from compiler.ir.motion import Mark, Trajectory
 from compiler.ir.performance import PerfNote, Transition, TransitionKind
-from compiler.legato.rocks import held_pairs, held_transforms, paths
+from compiler.legato.rocks import held_pairs, held_transforms, landing_offsets, paths
 from compiler.legato.rolls import roll_force, roll_phase
 from compiler.legato.time_law import End, StrokeLaw
 from compiler.motion_model import quintic_extrema
@@ -257,6 +257,8 @@ def _poses(pieces: list[_Piece], rolls: list[Transition], pl, t_s: np.ndarray) -
     out = np.empty((len(t_s), 4, 4))
     rolled = np.zeros(len(t_s), dtype=bool)
     on_path = paths(rolls)  # a rock's rolls retrace their chain's first roll's path (compiler.legato.rocks)
+    b = b + landing_offsets(pl.bow_plan, rolls, on_path, t_s, SOUNDING_LEAD_S, pl.rig.crossing.crossing_force_n,
+                            lambda r: None if point is None else _roll_notes(pieces, r, pl)[1])
     for r in rolls:
         # the double stop where the arm is at the onset: the clock runs SOUNDING_LEAD_S ahead of it
         on, zero = r.span.start_s, r.span.start_s + SOUNDING_LEAD_S

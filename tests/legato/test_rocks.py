@@ -5,8 +5,8 @@ import pytest
 
 from compiler.ir.common import ScoreSeconds, String
 from compiler.ir.performance import Span, Transition, TransitionKind
-from compiler.legato.rocks import (RockEnds, alternations, held_pairs, held_phase, held_transforms, paths, plan_rock,
-                                   plan_rolls, turns)
+from compiler.legato.rocks import (RockEnds, alternations, held_pairs, held_phase, held_transforms, landing_offsets,
+                                   paths, plan_rock, plan_rolls, turns)
 from compiler.legato.rolls import RollGeometry, plan_roll, roll_force, roll_phase, roll_room_s
 from compiler.roll import ROCK_CLEARANCE_M, crossing_place, roll_transforms
 from tests.roll.test_roll import shipped_plan, synthetic_plan  # noqa: F401 (a fixture)
@@ -21,8 +21,10 @@ def _alternation(plan, x: String, m: String, b_x: float):
     """The rolls X -> M at 0 and M -> X at NOTE_S as timing plans them (`plan_rolls`), the bow still at b_x
     on X and at the landing on M."""
     b_m = float(crossing_place(plan, x, m, [b_x], force_n=CROSSING_FORCE_N)[0])
+    # the note after the roll back starts where the roll back's own path lands (as stroke sizing puts it)
+    b_back = float(crossing_place(plan, m, x, [b_m], force_n=CROSSING_FORCE_N)[0])
     items = [None, Transition(TransitionKind.ROLL, x, m, b_x, b_m, 1), None,
-             Transition(TransitionKind.ROLL, m, x, b_m, b_x, 2), None]  # notes only take their places here
+             Transition(TransitionKind.ROLL, m, x, b_m, b_back, 2), None]  # notes only take their places here
     for j, onset in ((1, 0.0), (3, NOTE_S)):
         items[j] = items[j].timed(Span(ScoreSeconds(onset), ScoreSeconds(onset)), None)
     rooms = {1: (roll_room_s(NOTE_S, False), roll_room_s(NOTE_S, True)),
@@ -46,7 +48,10 @@ def _timeline(plan, r_in, r_out, b_x, b_m, t):
     T[held] = held_transforms(plan, path, r_in, r_out, np.full(held.sum(), b_m), t[held], 0.0, NOTE_S, TOLERANCE_S,
                               np.full(held.sum(), f), CROSSING_FORCE_N, None, None)
     ph = np.maximum(roll_phase(r_out.roll, t[after] - NOTE_S), 1e-12)
-    T[after] = roll_transforms(plan, r_in.from_string, r_in.to_string, b_x, -ph,
+    # the strokes' place after the roll back (its own landing), moved to where the path lands and back
+    b_after = r_out.u_to + landing_offsets(plan, [r_in, r_out], {1: paths([r_in, r_out])[1], 2: path}, t[after], 0.0,
+                                           CROSSING_FORCE_N, lambda r: None)
+    T[after] = roll_transforms(plan, r_in.from_string, r_in.to_string, b_after, -ph,
                                force_n=roll_force(r_out.roll, ph, np.full(len(ph), f), CROSSING_FORCE_N))
     return T
 
@@ -66,6 +71,9 @@ def test_an_alternation_rocks_in_contact_touching_the_other_string_only_inside_t
     assert held_pairs([r_in, r_out]) == [(r_in, r_out)] and turns(r_in, r_out)  # a lone note turns about
     t = np.arange(-r_in.roll.lead_s, NOTE_S + r_out.roll.trail_s, 0.0005)
     T = _timeline(plan, r_in, r_out, 0.5, b_m, t)
+    # no step: the roll back's own landing differs from the path's and the bow moves from one to the other
+    # (a 0.1 mm step between two samples would be 400 m/s^2 here; the rock itself reaches about 10)
+    assert np.linalg.norm(np.diff(T[:, :3, 3], 2, axis=0), axis=1).max() / 0.0005 ** 2 < 50.0
     st = plan.bow.state(T)
     c = plan.contact.contact(st, plan.bow.hair_length_m)
     pressed = c.force_n > 0.0
