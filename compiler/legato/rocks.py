@@ -39,8 +39,8 @@ from compiler.legato.rolls import _AREA, plan_roll, roll_force, roll_phase
 ROCK_MAX_PHASE = 0.9
 # Notes whose sounding spans meet within this [s] are one phrase (passes.lowering.phrases' rule).
 PHRASE_JOIN_S = 1e-9
-# The clearance a rock's ends are planned for beyond compiler.roll.ROCK_CLEARANCE_M [m]: the hold between
-# two ends at the clearance blends their coordinates, which brings the other string 0.02 um nearer.
+# The clearance a rock's ends are planned for beyond compiler.roll.ROCK_CLEARANCE_M [m]: the ends are bisected
+# on the still bow, and the held note between two of them came 0.02 um nearer the other string (G-D, the test).
 CLEARANCE_MARGIN_M = 1e-5
 # Rounds of sizing a rock's ends to the rate its plan then needs (each shortens the rate's change).
 SIZING_ROUNDS = 4
@@ -69,6 +69,7 @@ def alternations(items: list, note_pos: list[int], found: list[tuple[int, int]])
     the note before)): a roll X -> M rocks after when the transition ending M's run (notes joined by
     nothing: no transition, no rest, no gap) is a roll that `retraces` it, and that roll then rocks before."""
     rolls = {k: j for j, k in found}  # position of the note before -> the roll's item index
+
     def apart(k: int) -> bool:
         """Notes k and k + 1 not in one phrase (passes.lowering.phrases): a transition or rest between, or a
         gap between their sounding spans (a late note's)."""
