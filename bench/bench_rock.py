@@ -53,7 +53,12 @@ def poses(plan, force_n, tol, r_in, r_out, b_x, b_m, note_s, t):
     ph = roll_phase(r_in.roll, t[before])
     T[before] = roll_transforms(plan, x_of(r_in), m_of(r_in), b_x, ph, force_n=roll_force(r_in.roll, ph, f[before], force_n))
     ph = np.maximum(roll_phase(r_out.roll, t[after] - note_s), 1e-12)
-    T[after] = roll_transforms(plan, x_of(r_in), m_of(r_in), b_x, -ph, force_n=roll_force(r_out.roll, ph, f[after], force_n))
+    fa = roll_force(r_out.roll, ph, f[after], force_n)
+    if path.anchor is r_in:  # a rock (a chain): back along the roll in's path, onto b_x
+        T[after] = roll_transforms(plan, x_of(r_in), m_of(r_in), b_x, -ph, force_n=fa)
+    else:  # a full roll back on its own path, onto its own landing
+        T[after] = roll_transforms(plan, m_of(r_in), x_of(r_in), crossing_place(plan, m_of(r_in), x_of(r_in), [b_m],
+                                                                                  force_n=force_n)[0], ph, force_n=fa)
     if path.anchor is r_in:  # a rock (a chain): held on the roll in's path
         T[held] = held_transforms(plan, path, r_in, r_out, np.full(held.sum(), b_m), t[held], 0.0, note_s, tol, f[held],
                                   force_n, None, None)
