@@ -15,6 +15,7 @@ batches gives the plans of planning one by one (tests/core/test_batch_planning.p
 from __future__ import annotations
 
 from collections.abc import Iterable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -23,10 +24,14 @@ from compiler.ir.motion import MoveKind
 from compiler.ir.performance import Transition
 from compiler.kinematics.pose import interpolate_frames, pose_to_matrix
 from compiler.motion_model import move_profiles, n_ticks
-from compiler.planning import (CLEARANCE_SAMPLES, CLEARANCE_SAMPLING_MARGIN_M, JOINT_RAMP_FRACTION, LIFT_STEP_M,
-                               MAX_LIFT_M, MIN_CLEARANCE_M, MIN_DISTANCE, PLAN_MARGIN, TCP_GAIN_SAMPLES,
-                               TOOL_PATH_SAMPLES, TORQUE_SAMPLES, Planner, Segment, path_clearance)
+from compiler.plans import (CLEARANCE_SAMPLES, CLEARANCE_SAMPLING_MARGIN_M, JOINT_RAMP_FRACTION, LIFT_STEP_M,
+                            MAX_LIFT_M, MIN_CLEARANCE_M, MIN_DISTANCE, PLAN_MARGIN, TCP_GAIN_SAMPLES,
+                            TOOL_PATH_SAMPLES, TORQUE_SAMPLES, Candidate, CellKey, Segment, TransitionKey,
+                            path_clearance)
 from compiler.timing.bounds import capped_line_time, trapezoid_time
+
+if TYPE_CHECKING:  # the Planner calls in here; this module calls back only the Planner it is handed
+    from compiler.planning import Planner
 
 
 # Families whose moves are all joint moves, timed here; "cartesian" (a straight tool move
@@ -44,28 +49,29 @@ def plan_batch(pl: Planner, transitions: Iterable[Transition]) -> None:
     caller to meet again (and raise, with its musical place)."""
     if pl.profile != "default":
         return  # the paper's path is one movel-movej-movel: planned one by one
-    todo: dict[tuple, Transition] = {}
+    todo: dict[TransitionKey, Transition] = {}
     for tr in transitions:
         if tr.from_double_stop is not None or tr.to_double_stop is not None:
             _one_by_one(pl, lambda tr=tr: pl.transition(tr))  # the batches place the bow on one string
             continue
-        key = pl._key(tr)
-        if key not in pl._cache and key not in todo:
+        key = TransitionKey.of(tr)
+        if key not in pl._plans and key not in todo:
             todo[key] = pl.canonical(tr)
     if not todo:
         return
-    anchors: dict[tuple, Transition] = {}
+    anchors: dict[CellKey, Transition] = {}
     for tr in todo.values():
-        if pl.bucket(tr) not in pl._cache:
-            anchors.setdefault(pl.bucket(tr), pl.anchor(tr))
+        cell = CellKey.of(tr)
+        if cell not in pl._choices:
+            anchors.setdefault(cell, pl.anchor(tr))
     _search_anchors(pl, list(anchors.values()))
-    items = [tr for key, tr in todo.items() if key not in pl._cache]  # the anchors are planned
+    items = [tr for key, tr in todo.items() if key not in pl._plans]  # the anchors are planned
     q_from, reached = _seated(pl, [(tr.from_string, tr.u_from, *tr.from_contact) for tr in items],
                               np.array([pl.q_ref(tr.from_string) for tr in items]).reshape(-1, 6))
-    choices = [pl._cache[pl.bucket(tr)] if reached[i] else None for i, tr in enumerate(items)]
+    choices = [pl._choices[CellKey.of(tr)] if reached[i] else None for i, tr in enumerate(items)]
     _from_choices(pl, items, q_from, choices)
     for tr in items:  # what is left (the cartesian family, failures), one by one, in order
-        if pl._key(tr) not in pl._cache:
+        if TransitionKey.of(tr) not in pl._plans:
             _one_by_one(pl, lambda tr=tr: pl.transition(tr))
 
 
@@ -78,20 +84,20 @@ def _search_anchors(pl: Planner, anchors: list[Transition]) -> None:
                               np.array([pl.q_ref(a.from_string) for a in anchors]))
     idx = [i for i in range(len(anchors)) if reached[i]]
     base = pl.rig.crossing.clearance_m
-    best: dict[int, tuple | None] = dict.fromkeys(idx)
+    best: dict[int, Candidate | str | None] = dict.fromkeys(idx)  # "failed": timing failed
     searching = idx
     for family in FAMILIES:  # each family where the ones before have not cleared at the rig's lift
         found = _lift_search(pl, anchors, q_from, searching, family)
         screened = {i: cand for i, cand in found.items()
-                    if best[i] is None or pl._analytic_time([q_from[i]] + [m[1] for m in cand[1]]) < best[i][0]}
+                    if best[i] is None or pl._analytic_time([q_from[i]] + [m[1] for m in cand[1]]) < best[i].total_s}
         timed = _timed(pl, q_from, screened, family)
         for i in searching:
             t = timed.get(i)
-            if t is not None and (best[i] is None or t[0] < best[i][0]):
+            if t is not None and (best[i] is None or t.total_s < best[i].total_s):
                 best[i] = t
             elif i in screened and t is None:  # timing failed: as one by one, no choice here
                 best[i] = "failed"
-        searching = [i for i in searching if best[i] != "failed" and (best[i] is None or best[i][4] > base + 1e-9)]
+        searching = [i for i in searching if best[i] != "failed" and (best[i] is None or best[i].lift_m > base + 1e-9)]
     for i, a in enumerate(anchors):
         if not reached[i]:
             pl.anchor_choice(a)  # its own error, memoised as no choice
@@ -105,8 +111,8 @@ def _from_choices(pl: Planner, items: list[Transition], q_from: np.ndarray, choi
     left to the Planner)."""
     base = pl.rig.crossing.clearance_m
     for family in FAMILIES:
-        idx = [i for i, c in enumerate(choices) if c is not None and c[0] == family]
-        lift_m = {i: choices[i][1] for i in idx}
+        idx = [i for i, c in enumerate(choices) if c is not None and c.family == family]
+        lift_m = {i: choices[i].lift_m for i in idx}
         at = _attempt(pl, items, q_from, idx, np.array([lift_m[i] for i in idx], dtype=float), family)
         step = [i for i in idx if i in at and lift_m[i] > base + 1e-9]
         at.update(_attempt(pl, items, q_from, step, np.array([max(base, lift_m[i] - LIFT_STEP_M) for i in step]),
@@ -277,7 +283,7 @@ def _clearance_rows(pl: Planner, trs: list[Transition], ways: list[np.ndarray], 
 
 
 def _timed(pl: Planner, q_from: np.ndarray, found: dict, family: str) -> dict:
-    """{i: (total, segments, bound, clearance, lift, family)} of found joint-move paths, as
+    """{i: Candidate} of found joint-move paths, as
     `Planner._time`: vectorised where the torque screen passes, else one by one (where that
     fails, the item is left out)."""
     if not found:
@@ -310,7 +316,7 @@ def _timed(pl: Planner, q_from: np.ndarray, found: dict, family: str) -> dict:
         bound = 0.0
         for sg in row:
             bound += sg.min_time_s
-        out[i] = (sum(sg.duration_s for sg in row), row, bound, clearance, lift, family)
+        out[i] = Candidate(sum(sg.duration_s for sg in row), row, bound, clearance, lift, family)
     return out
 
 

@@ -97,15 +97,15 @@ def _line_derivs(pl: Planner, s: String, contact=(None, None)) -> _LineDerivs:
     """The derivatives along string s's bow curve at a note's (force, sounding point) (None: the
     defaults; memoised in the planner: the curve never changes)."""
     key = ("line-derivs", s, *contact)
-    if key not in pl._cache:
+    if key not in pl.curves:
         u = np.linspace(0.0, 1.0, LINE_SAMPLES)
         res = pl.model.ik_path(pl.bow_plan.poses(s, u, *contact), pl.q_ref(s))
         length = pl.bow_length_m(s)
         ds = length / (LINE_SAMPLES - 1)
         d1 = np.gradient(res.q, ds, axis=0)
         d2 = np.gradient(d1, ds, axis=0)
-        pl._cache[key] = _LineDerivs(d1, d2, length)
-    return pl._cache[key]
+        pl.curves[key] = _LineDerivs(d1, d2, length)
+    return pl.curves[key]
 
 
 def stroke_profiles(distance_m: np.ndarray, duration_s: np.ndarray) -> MoveProfile:
@@ -128,10 +128,10 @@ def stroke_line_bound(pl: Planner, s: String, distance_m: float, duration_s: flo
     |qdd| <= max|dq/ds| a + max|d2q/ds2| v^2 with the profile's cruise speed v and ramp
     acceleration a. Cheap: the sizing pass screens strokes with it before the exact check."""
     key = ("line-bound", s, *contact)
-    if key not in pl._cache:
+    if key not in pl.curves:
         d = _line_derivs(pl, s, contact)
-        pl._cache[key] = (np.abs(d.dq_ds).max(axis=0).tolist(), np.abs(d.d2q_ds2).max(axis=0).tolist())
-    g1, g2 = pl._cache[key]
+        pl.curves[key] = (np.abs(d.dq_ds).max(axis=0).tolist(), np.abs(d.d2q_ds2).max(axis=0).tolist())
+    g1, g2 = pl.curves[key]
     lim = pl.rig.limits
     distance_m, duration_s = distance_m / pieces, duration_s / pieces
     ramp = min(STROKE_RAMP_FRACTION * duration_s, STROKE_RAMP_MAX_S)

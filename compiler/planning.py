@@ -7,10 +7,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from functools import cached_property
 
 import numpy as np
 
+from compiler.batch_planning import plan_batch
 from compiler.bow_plan import BowPlan
 from compiler.errors import CelloccError, Diagnostic, KinematicsError, Level, RigError, Where
 from compiler.ir.common import String
@@ -18,102 +18,20 @@ from compiler.ir.motion import MoveKind
 from compiler.ir.performance import Transition
 from compiler.kinematics.pose import interpolate_frames, interpolate_pose, pose_to_matrix
 from compiler.kinematics.ur5e import MANIPULABILITY_MIN_M3, UR5eModel
+from compiler.motion_model import move_profile, movel_distance, n_ticks
+# the rules and data the batches share (importers of these names from here keep working)
+from compiler.plans import (ANCHOR_CELL, CLEARANCE_SAMPLES, AnchorChoice, Candidate, CellKey, TransitionKey, CLEARANCE_SAMPLING_MARGIN_M,  # noqa: F401
+                            JOINT_RAMP_FRACTION, LIFT_STEP_M, MAX_LIFT_M, MIN_BODY_CLEARANCE_M, MIN_CLEARANCE_M,
+                            MIN_DISTANCE, PATH_SAMPLES_PER_M, PLAN_MARGIN, SEATED_TOLERANCE_M, STROKE_RAMP_FRACTION,
+                            STROKE_RAMP_MAX_S, TCP_GAIN_SAMPLES, TOOL_PATH_SAMPLES, TOOL_RAMP_FRACTIONS,
+                            TORQUE_SAMPLES, Segment, TransitionPlan, double_stop_orders, path_clearance,
+                            trapezoid_av)
 from compiler.rig import Rig
 from compiler.sim.cello_geometry import CelloGeometry
 from compiler.solids import BodyModel, PathClearance, joint_line, paths_clearance
-from compiler.timing.limits import JointLimits
-from compiler.motion_model import move_profile, movel_distance, n_ticks
 from compiler.timing.bounds import bang_bang_time, capped_line_time, straight_line_time, trapezoid_time
-from compiler.timing.topp import min_duration_s, min_time
-
-# Samples per metre when a straight tool path is checked for reach and IK branch.
-PATH_SAMPLES_PER_M = 400
-# Fraction of a stroke's time spent speeding up (and again slowing down), at
-# most STROKE_RAMP_MAX_S: the bow speed is constant over half the note or more.
-STROKE_RAMP_FRACTION = 0.25
-STROKE_RAMP_MAX_S = 0.25
-# Ramp fractions tried for a straight tool move across the strings (the fastest is kept).
-TOOL_RAMP_FRACTIONS = (0.5, 0.4, 1.0 / 3.0, 0.25, 0.2)
-# A movej with `t=` given: ramp time as a fraction of the move (trapezoid 1/3-1/3-1/3).
-JOINT_RAMP_FRACTION = 1.0 / 3.0
-# Every string keeps at least this distance from the bow hair while a transition
-# moves across; lifts grow by LIFT_STEP_M until it holds.
-MIN_CLEARANCE_M = 0.005
-# Paths are sampled, not solved: plan for this much more so the clearance also
-# holds between the samples (the replay checks every 2 ms tick).
-CLEARANCE_SAMPLING_MARGIN_M = 0.0003
-# Leaving or landing, a neighbour string may come this much closer than it is to a seated bow
-# (both measured on the deflected hair, ContactModel.contact).
-SEATED_TOLERANCE_M = 0.0005
-LIFT_STEP_M = 0.004
-MAX_LIFT_M = 0.12
-CLEARANCE_SAMPLES = 97
-# Width of the bow's cells (a fraction of the bow, at both ends of a transition): every transition
-# in a cell takes the path family and lift of a full search at the cell's centre (its anchor),
-# and the sizing rounds time it as the anchor's plan.
-ANCHOR_CELL = 0.05
-TOOL_PATH_SAMPLES = 61
-# Planned motions use this fraction of the rig's speed and acceleration limits.
-PLAN_MARGIN = 0.95
-# Samples of a straight joint move at which its TCP speed per joint speed is evaluated.
-TCP_GAIN_SAMPLES = 11
-# Samples of a planned joint move at which the torques are screened (RNEA).
-TORQUE_SAMPLES = 15
-MIN_DISTANCE = 1e-7  # [m] or [rad]: below this a move is a wait
-# A transition's path keeps the arm and the bow at least this far from the cello's solids, the
-# stand and the floor (compiler.solids; verify's scene); else it is re-planned.
-MIN_BODY_CLEARANCE_M = 0.001
-
-
-def trapezoid_av(distance: float, duration_s: float, ramp_s: float) -> tuple[float, float]:
-    """(a, v) of a trapezoid covering `distance` in exactly `duration_s` with ramps of `ramp_s`."""
-    ramp_s = min(ramp_s, duration_s / 2.0)
-    v = distance / (duration_s - ramp_s)
-    return v / ramp_s, v
-
-
-@dataclass(frozen=True, slots=True)
-class Segment:
-    """One move of a planned motion."""
-
-    kind: MoveKind
-    q_target_rad: np.ndarray
-    pose_target: np.ndarray | None
-    duration_s: float  # on the controller's tick grid
-    label: str
-    ramp_fraction: float  # of duration_s spent accelerating (and again decelerating)
-    # minimum time of the segment's path at the full limits: the closed form of the straight joint
-    # line (TCP speed limit included) for a movej; for a movel TOPP-RA's, found from its IK path
-    # path_rad (n, 6) only when a plan's bound is asked for (the sizing rounds never ask)
-    min_time_s: float | None = None
-    path_rad: np.ndarray | None = None
-
-
-@dataclass(frozen=True)
-class TransitionPlan:
-    """A transition's segments; its lower bound is completed (TOPP-RA on its straight tool moves)
-    the first time it is read."""
-
-    segments: tuple[Segment, ...]
-    duration_s: float
-    known_bound_s: float  # the segments' minimum times known when planned
-    lift_m: float
-    min_clearance_m: float | None  # hair to strings while moving across (None: no cello geometry)
-    limits: JointLimits | None = None
-    solves: list | None = None  # the planner's TOPP-RA count, [int]
-
-    @cached_property
-    def lower_bound_s(self) -> float:
-        """Minimum time [s] of the transition's path at the full limits."""
-        bound = self.known_bound_s
-        for sg in self.segments:
-            if sg.min_time_s is None and sg.path_rad is not None:
-                bound += min_duration_s(sg.path_rad, self.limits)
-                self.solves[0] += 1
-        if self.duration_s < bound - 1e-9:
-            raise KinematicsError(f"internal: a transition planned in {self.duration_s:.3f} s, below its bound "
-                                  f"{bound:.3f} s")
-        return bound
+from compiler.timing.limits import JointLimits
+from compiler.timing.topp import min_time
 
 
 @dataclass
@@ -126,15 +44,23 @@ class Planner:
     model: UR5eModel = field(init=False)
     geometry: CelloGeometry | None = field(init=False)
     bow_plan: BowPlan = field(init=False)
+    _limits: JointLimits = field(init=False)  # the rig's, for TOPP-RA
     _q_frog: dict[String, np.ndarray] = field(default_factory=dict)
     _checked_lines: set = field(default_factory=set)
-    _cache: dict = field(default_factory=dict)
+    # memos, each with one key shape
+    _poses: dict = field(default_factory=dict)  # (string, u, *contact, partner?) -> TCP pose (6,)
+    _pieces: dict = field(default_factory=dict)  # (string, u_lo, u_hi, force, sounding point, partner) -> moves
+    _lifts: dict = field(default_factory=dict)  # (string, u rounded to 1e-6, partner?) -> lift (3,) [m] (paper)
+    _clipped: dict = field(default_factory=dict)  # (string, u rounded to 1e-6) -> Diagnostic of a clipped lift
+    _plans: dict = field(default_factory=dict)  # TransitionKey -> TransitionPlan (the first plan)
+    _choices: dict = field(default_factory=dict)  # CellKey -> AnchorChoice, or None: nothing clear at the anchor
+    curves: dict = field(default_factory=dict)  # the checks' memo of the strings' bow curves (compiler.checks)
     _solves: list = field(default_factory=lambda: [0])
     line_manipulability: dict = field(default_factory=dict)  # String -> smallest |det J| on its line [m^3]
     body: BodyModel = field(init=False)
-    _body: dict = field(default_factory=dict)  # transition key -> PathClearance of its plan, or the refusal
-    _body_notes: dict = field(default_factory=dict)  # transition key -> Diagnostic of its re-plan
-    _clear: dict = field(default_factory=dict)  # transition key -> its plan re-planned clear of the solids
+    _body: dict = field(default_factory=dict)  # TransitionKey -> PathClearance of its plan, or the refusal
+    _body_notes: dict = field(default_factory=dict)  # TransitionKey -> Diagnostic of its re-plan
+    _clear: dict = field(default_factory=dict)  # TransitionKey -> its plan re-planned clear of the solids
     roll_geometry: object = None  # compiler.legato.rolls.geometry_of: the rolls' geometry on this bow plan
 
     def __post_init__(self) -> None:
@@ -145,6 +71,9 @@ class Planner:
             raise RigError(f"{exc.message} (crossing clearance cannot be checked without it; fit it with "
                            f"'cellocc rig check --target {self.rig.path} --write')", path=self.rig.path) from None
         self.bow_plan = BowPlan.from_rig(self.rig)
+        lim = self.rig.limits
+        self._limits = JointLimits(lim.joint_position_min_rad, lim.joint_position_max_rad, lim.joint_speed_max_rad_s,
+                                   lim.joint_accel_max_rad_s2, lim.joint_torque_max_n_m)
         self.model = UR5eModel(self.rig.tool.tcp_pose, self.rig.tool.payload_kg, self.rig.tool.payload_cog_m,
                                self.rig.limits.joint_position_min_rad, self.rig.limits.joint_position_max_rad)
         try:
@@ -167,15 +96,15 @@ class Planner:
         u = [float(x) for x in u]
         at = (() if force_n is None and sounding_point_m is None else (force_n, sounding_point_m)) + \
             (() if partner is None else (partner,))
-        todo = sorted({x for x in u if ("pose", s, x, *at) not in self._cache})
+        todo = sorted({x for x in u if (s, x, *at) not in self._poses})
         if todo:
             b = np.array(todo)
             poses = (self.bow_plan.poses(s, b, force_n, sounding_point_m) if partner is None else
                      self.bow_plan.double_stop_poses(s, partner, b, force_n, sounding_point_m))
             for x, pose in zip(todo, poses):
                 pose.flags.writeable = False
-                self._cache[("pose", s, x, *at)] = pose
-        return np.array([self._cache[("pose", s, x, *at)] for x in u]).reshape(-1, 6)
+                self._poses[(s, x, *at)] = pose
+        return np.array([self._poses[(s, x, *at)] for x in u]).reshape(-1, 6)
 
     def stroke_pieces(self, s: String, u0, u1, force_n: float | None = None,
                       sounding_point_m: float | None = None, partner: String | None = None) -> np.ndarray:
@@ -184,14 +113,14 @@ class Planner:
         the ones not known yet in one batch)."""
         # a stroke and its reverse run the same chords
         at = (force_n, sounding_point_m, partner)
-        keys = [("pieces", s, float(min(a, b)), float(max(a, b)), *at)
+        keys = [(s, float(min(a, b)), float(max(a, b)), *at)
                 for a, b in zip(np.atleast_1d(u0), np.atleast_1d(u1))]
-        todo = sorted({k for k in keys if k not in self._cache}, key=lambda k: k[2:4])
+        todo = sorted({k for k in keys if k not in self._pieces}, key=lambda k: k[1:3])
         if todo:
-            found = self.bow_plan.pieces(s, np.array([k[2] for k in todo]), np.array([k[3] for k in todo]),
+            found = self.bow_plan.pieces(s, np.array([k[1] for k in todo]), np.array([k[2] for k in todo]),
                                          force_n, sounding_point_m, partner)
-            self._cache.update(zip(todo, found.tolist()))
-        return np.array([self._cache[k] for k in keys], dtype=np.int64)
+            self._pieces.update(zip(todo, found.tolist()))
+        return np.array([self._pieces[k] for k in keys], dtype=np.int64)
 
     def bow_length_m(self, s: String) -> float:
         """The length of the bow on s [m of hair]: what a bow fraction of 1 draws."""
@@ -241,9 +170,9 @@ class Planner:
         c = self.rig.crossing
         if self.profile == "default":
             return c.lift_direction * (c.clearance_m if clearance_m is None else clearance_m)
-        key = ("lift", s, round(u, 6)) + (() if partner is None else (partner,))
-        if key in self._cache:
-            return self._cache[key]
+        key = (s, round(u, 6)) + (() if partner is None else (partner,))
+        if key in self._lifts:
+            return self._lifts[key]
         full = np.asarray(c.paper_lift_m, dtype=float)
         length = float(np.linalg.norm(full))
         direction = full / length
@@ -263,11 +192,11 @@ class Planner:
                 mid = 0.5 * (lo + hi)
                 lo, hi = (mid, hi) if ok(mid) else (lo, mid)
             vec = direction * lo
-            self._cache[("lift-clipped", s, round(u, 6))] = Diagnostic(
+            self._clipped[(s, round(u, 6))] = Diagnostic(
                 Level.WARNING, "paper-lift-clipped",
                 f"the paper's {length:.2f} m lift is out of reach from {s.value} at u={u:.2f}: lifted "
                 f"{lo:.3f} m along it ({margin * 1000:.0f} mm reach margin)")
-        self._cache[key] = vec
+        self._lifts[key] = vec
         return vec
 
     def lift_diagnostics(self, transitions) -> list[Diagnostic]:
@@ -275,12 +204,13 @@ class Planner:
         each: the sizing rounds and trial plans lift at places the program never visits."""
         out, seen = [], set()
         for tr in transitions:
-            note = self._body_notes.get(self._key(tr))
-            if note is not None and self._key(tr) not in seen:
-                seen.add(self._key(tr))
+            key = TransitionKey.of(tr)
+            note = self._body_notes.get(key)
+            if note is not None and key not in seen:
+                seen.add(key)
                 out.append(note)
             for place in ((tr.from_string, round(tr.u_from, 6)), (tr.to_string, round(tr.u_to, 6))):
-                d = self._cache.get(("lift-clipped",) + place)
+                d = self._clipped.get(place)
                 if d is not None and place not in seen:
                     seen.add(place)
                     out.append(d)
@@ -308,16 +238,16 @@ class Planner:
         search's trial plans are those a fresh compile at that tempo makes. `prepare` plans a
         round's transitions at once by the same rules.
         """
-        key = self._key(tr)
-        if key in self._cache:
-            return self._cache[key]
+        key = TransitionKey.of(tr)
+        if key in self._plans:
+            return self._plans[key]
         tr = self.canonical(tr)
         if self.profile != "default":  # one path family, whatever the lift: nothing to choose
             return self._finish(tr, self._search(tr, self.q_from(tr)))
         choice = self.anchor_choice(tr)
-        if key in self._cache:  # the anchor itself: planned by its search
-            return self._cache[key]
-        if self._key(self.anchor(tr)) == key:  # the anchor, whose full search found nothing
+        if key in self._plans:  # the anchor itself: planned by its search
+            return self._plans[key]
+        if TransitionKey.of(self.anchor(tr)) == key:  # the anchor, whose full search found nothing
             return self._finish(tr, None)
         q_from = self.q_from(tr)
         best = None if choice is None else self._from_choice(tr, q_from, choice)
@@ -335,7 +265,6 @@ class Planner:
     def prepare(self, transitions, body: bool = True) -> None:
         """Plan every transition of a round not planned yet, the common cases as numpy batches;
         body: and check their paths against the cello's solids (`check_bodies`)."""
-        from compiler.batch_planning import plan_batch  # it builds on this module
         transitions = list(transitions)
         plan_batch(self, transitions)
         if body:
@@ -377,14 +306,14 @@ class Planner:
             return
         todo: dict[tuple, Transition] = {}
         for tr in transitions:
-            key = self._key(tr)
-            if key not in self._body and key not in todo and key in self._cache:
+            key = TransitionKey.of(tr)
+            if key not in self._body and key not in todo and key in self._plans:
                 todo[key] = self.canonical(tr)
         if not todo:
             return
         trs = list(todo.values())
         q_from = [self.q_from(tr) for tr in trs]
-        found = self._plans_clearance([(q, self._cache[k].segments) for q, k in zip(q_from, todo)])
+        found = self._plans_clearance([(q, self._plans[k].segments) for q, k in zip(q_from, todo)])
         for (key, tr), q, c in zip(todo.items(), q_from, found):
             self._body[key] = c
             if c.lower_m < MIN_BODY_CLEARANCE_M:
@@ -394,7 +323,7 @@ class Planner:
         """tr's plan as the program runs it: checked against the cello's solids and re-planned where
         too near (`transition` stays the first plan, which the estimating rounds read)."""
         self.body_clearance(tr)
-        return self._clear.get(self._key(tr)) or self.transition(tr)
+        return self._clear.get(TransitionKey.of(tr)) or self.transition(tr)
 
     def joint_move_clear(self, q_from: np.ndarray, q_to: np.ndarray) -> bool:
         """Whether the straight joint move keeps the arm and bow MIN_BODY_CLEARANCE_M from the cello's
@@ -407,7 +336,7 @@ class Planner:
     def body_clearance(self, tr: Transition) -> PathClearance:
         """The PathClearance of tr's plan (checked, and re-planned, first if need be); KinematicsError
         where no path keeps clear."""
-        key = self._key(tr)
+        key = TransitionKey.of(tr)
         if not self.checks:
             return PathClearance(np.inf, np.inf, -1)
         if key not in self._body:
@@ -430,7 +359,7 @@ class Planner:
         each family's lifts from the rig's up to MAX_LIFT_M, the first clear of strings and solids
         kept, the fastest family's plan taken. Where none is clear the refusal is kept, for
         body_clearance to raise (with the note, by the timing pass)."""
-        key = self._key(tr)
+        key = TransitionKey.of(tr)
         families = ("direct", "lift_first", "cartesian") if self.profile == "default" else ("paper",)
         best = None
         for family in families:
@@ -442,9 +371,9 @@ class Planner:
                 except CelloccError:
                     timed = None
                 if timed is not None:
-                    c = self._plans_clearance([(q_from, timed[1])])[0]
+                    c = self._plans_clearance([(q_from, timed.segments)])[0]
                     if c.lower_m >= MIN_BODY_CLEARANCE_M:
-                        if best is None or timed[0] < best[0][0]:
+                        if best is None or timed.total_s < best[0].total_s:
                             best = (timed, c)
                         break
                 if lift >= MAX_LIFT_M - 1e-9 or self.profile != "default":
@@ -456,47 +385,42 @@ class Planner:
                                f"{MAX_LIFT_M * 1000:.0f} mm keeps the arm and bow clear of the cello")
             return
         timed, c = best
-        first = self._cache[key]
+        first = self._plans[key]
         self._clear[key] = self._finish(tr, timed)
-        self._cache[key] = first  # the estimates keep the first plan: what they return never depends on the checks' order
+        self._plans[key] = first  # the estimates keep the first plan: what they return never depends on the checks' order
         self._body[key] = c
         self._body_notes[key] = Diagnostic(
             Level.INFO, "replanned-clear",
-            f"{where}: the planned path took {self.contact_text(was)}: re-planned as {timed[5]} with a "
-            f"{timed[4] * 1000:.0f} mm lift, {c.lower_m * 1000:.1f} mm clear")
+            f"{where}: the planned path took {self.contact_text(was)}: re-planned as {timed.family} with a "
+            f"{timed.lift_m * 1000:.0f} mm lift, {c.lower_m * 1000:.1f} mm clear")
 
-    def _key(self, tr: Transition) -> tuple:
-        return ("tr", self.profile, tr.from_string, tr.to_string, round(tr.u_from, 9), round(tr.u_to, 9),
-                tr.from_double_stop, tr.to_double_stop, tr.from_contact, tr.to_contact)
-
-    def bucket(self, tr: Transition) -> tuple:
+    @staticmethod
+    def bucket(tr: Transition) -> CellKey:
         """The ANCHOR_CELL-wide cells of the bow both ends of tr fall in, with its strings."""
-        return ("choice", self.profile, tr.from_string, tr.to_string,
-                round(round(tr.u_from, 9) / ANCHOR_CELL), round(round(tr.u_to, 9) / ANCHOR_CELL),
-                tr.from_double_stop, tr.to_double_stop, tr.from_contact, tr.to_contact)
+        return CellKey.of(tr)
 
     def anchor(self, tr: Transition) -> Transition:
         """The transition between the same strings at the centres of tr's bucket."""
-        i_from, i_to = self.bucket(tr)[4:6]
-        return tr.at(min(1.0, i_from * ANCHOR_CELL), min(1.0, i_to * ANCHOR_CELL))
+        cell = CellKey.of(tr)
+        return tr.at(min(1.0, cell.i_from * ANCHOR_CELL), min(1.0, cell.i_to * ANCHOR_CELL))
 
-    def anchor_choice(self, tr: Transition) -> tuple[str, float] | None:
+    def anchor_choice(self, tr: Transition) -> AnchorChoice | None:
         """(family, lift) of the full search at tr's anchor (memoised per bucket, the anchor's plan
         with it), or None where nothing clears the strings there."""
-        key = self.bucket(tr)
-        if key not in self._cache:
+        key = CellKey.of(tr)
+        if key not in self._choices:
             a = self.anchor(tr)
             try:
                 best = self._search(a, self.q_from(a))
             except CelloccError:
                 best = None
             self.set_anchor_choice(a, best)
-        return self._cache[key]
+        return self._choices[key]
 
     def set_anchor_choice(self, anchor: Transition, best) -> None:
-        """Memoise an anchor's search result (total, segments, bound, clearance, lift, family) or None."""
-        self._cache[self.bucket(anchor)] = None if best is None else (best[5], best[4])
-        if best is not None and self._key(anchor) not in self._cache:
+        """Memoise an anchor's search result (a Candidate) or None."""
+        self._choices[CellKey.of(anchor)] = None if best is None else AnchorChoice(best.family, best.lift_m)
+        if best is not None and TransitionKey.of(anchor) not in self._plans:
             try:
                 self._finish(anchor, best)
             except CelloccError:
@@ -510,7 +434,7 @@ class Planner:
 
     def _search(self, tr: Transition, q_from: np.ndarray):
         """Every path family at its smallest clear lift, the fastest kept:
-        (total, segments, bound, clearance, lift, family), or None."""
+        a Candidate, or None."""
         best = None
         families = ("direct", "lift_first", "cartesian") if self.profile == "default" else ("paper",)
         for family in families:
@@ -518,16 +442,16 @@ class Planner:
             if found is None:
                 continue
             # the closed-form bound screens out candidates that cannot beat the best one
-            if best is None or self._analytic_time([q_from] + [m[1] for m in found[1]]) < best[0]:
+            if best is None or self._analytic_time([q_from] + [m[1] for m in found[1]]) < best.total_s:
                 timed = self.timed(q_from, found, family)
-                if best is None or timed[0] < best[0]:
+                if best is None or timed.total_s < best.total_s:
                     best = timed
-            if best is not None and best[4] <= self.rig.crossing.clearance_m + 1e-9:
+            if best is not None and best.lift_m <= self.rig.crossing.clearance_m + 1e-9:
                 break  # cleared at the rig's own lift: a path with more stops is not faster
         return best
 
     def _finish(self, tr: Transition, best) -> TransitionPlan:
-        """The memoised plan of a found (total, segments, bound, clearance, lift, family)."""
+        """The memoised plan of a found Candidate."""
         if best is None:
             raise KinematicsError(
                 f"{tr.kind.value} {tr.from_string.value}->{tr.to_string.value} at u={tr.u_from:.2f}: no path "
@@ -537,10 +461,10 @@ class Planner:
         if total < bound - 1e-9:
             raise KinematicsError(f"internal: {tr.kind.value} planned in {total:.3f} s, below its bound {bound:.3f} s")
         plan = TransitionPlan(tuple(segs), total, bound, lift, clearance, self._limits, self._solves)
-        self._cache[self._key(tr)] = plan
+        self._plans[TransitionKey.of(tr)] = plan
         return plan
 
-    def _from_choice(self, tr: Transition, q_from: np.ndarray, choice: tuple[str, float]):
+    def _from_choice(self, tr: Transition, q_from: np.ndarray, choice: AnchorChoice):
         """The anchor's path family and lift, planned for tr exactly (one LIFT_STEP_M lower where that
         is clear too); if that lift is not clear here, the smallest clear lift of that family.
         None: nothing of that family is clear here.
@@ -556,10 +480,10 @@ class Planner:
         return None if found is None else self.timed(q_from, found, family)
 
     def timed(self, q_from: np.ndarray, found, family: str):
-        """A found (lift, moves, clearance) timed: (total, segments, bound, clearance, lift, family)."""
+        """A found (lift, moves, clearance) timed: a Candidate."""
         lift, moves, clearance = found
         segs, bound = self._time(moves, [q_from] + [m[1] for m in moves])
-        return (sum(sg.duration_s for sg in segs), segs, bound, clearance, lift, family)
+        return Candidate(sum(sg.duration_s for sg in segs), segs, bound, clearance, lift, family)
 
     def _attempt(self, tr: Transition, q_from: np.ndarray, lift: float, family: str):
         """(lift, moves, clearance) if `family` at `lift` keeps the hair clear, else None."""
@@ -826,94 +750,10 @@ class Planner:
     def toppra_solves(self) -> int:
         return self._solves[0]
 
-    @property
-    def _limits(self) -> JointLimits:
-        if "limits" not in self._cache:
-            lim = self.rig.limits
-            self._cache["limits"] = JointLimits(lim.joint_position_min_rad, lim.joint_position_max_rad,
-                                                lim.joint_speed_max_rad_s, lim.joint_accel_max_rad_s2,
-                                                lim.joint_torque_max_n_m)
-        return self._cache["limits"]
-
     def duration_s(self, tr: Transition) -> tuple[float, float | None]:
         """TransitionTimer protocol for the timing pass: the plan, checked against the cello's solids."""
         plan = self.checked(tr)
         return plan.duration_s, plan.lower_bound_s
-
-
-def double_stop_orders(transitions) -> tuple[np.ndarray, np.ndarray]:
-    """The second strings (0 A .. 3 C; -1: none) of the double stops transitions leave and land on (n,) each."""
-    return (np.array([-1 if t.from_double_stop is None else t.from_double_stop.order for t in transitions]),
-            np.array([-1 if t.to_double_stop is None else t.to_double_stop.order for t in transitions]))
-
-
-def path_clearance(plan: BowPlan, dist: np.ndarray, frames, i_from: np.ndarray, i_to: np.ndarray,
-                   reseat_start: int, p_from: np.ndarray | None = None, p_to: np.ndarray | None = None) -> np.ndarray:
-    """Smallest hair-string distance [m] (n,) of n transition paths sampled at S poses each, while
-    the bow is off the strings, with a penalty where the strings it leaves and lands next to come
-    nearer than they are to the seated bow.
-
-    dist (n, S, 4): the rigid hair's capsule distances to the strings; frames(rows, idx): the
-    T_base_tcp (m, 4, 4) of samples (rows[j], idx[j]); i_from, i_to (n,): the strings left and
-    landed on; the samples from reseat_start on are the final reseat.
-
-    Free part: from the first sample at which the hair is MIN_CLEARANCE_M (plus the sampling
-    margin) off the string it leaves to the start of the reseat, every string, rigid distances.
-    Before that (leaving) and during the reseat (landing) the hair presses a string, and a
-    pressed hair's rigid line passes through its neighbours on the refitted cello (the arc drops
-    about 3 mm over one spacing; a hair 4 mm into D passes 1-2 mm through A and G) while the
-    deflected hair clears them: there the other strings are judged on ContactModel.contact's
-    deflected gaps (their rigid gaps where the hair touches them), and none may come more than
-    SEATED_TOLERANCE_M closer than it is to the seated bow (or to MIN_CLEARANCE_M). A path that
-    breaks this scores MIN_CLEARANCE_M plus the (negative) excess, so it is never clear.
-    Rows whose hair never leaves its string score their largest distance to it.
-
-    p_from, p_to (n,): the second strings of double stops left and landed on (-1: none), which the
-    hair is meant to touch there as it touches i_from and i_to: it has left once clear of both."""
-    n, S, _ = dist.shape
-    rows = np.arange(n)
-    p_from = np.full(n, -1) if p_from is None else np.asarray(p_from)
-    p_to = np.full(n, -1) if p_to is None else np.asarray(p_to)
-    d = dist[:, :reseat_start]
-    d_from = d[rows, :, i_from]  # (n, reseat_start): to the strings it leaves (a double stop's nearer one)
-    d_from = np.where((p_from < 0)[:, None], d_from, np.minimum(d_from, d[rows, :, np.maximum(p_from, 0)]))
-    # the capsule distance is unsigned beyond the radii: a hair pressed deeper (a double stop's 7-8 mm) reads
-    # as clear until it rises through the strings; it has left only once it was near them first
-    was_near = np.maximum.accumulate(d_from < MIN_CLEARANCE_M + CLEARANCE_SAMPLING_MARGIN_M, axis=1)
-    clear_of_from = (d_from >= MIN_CLEARANCE_M + CLEARANCE_SAMPLING_MARGIN_M) & was_near
-    left = np.argmax(clear_of_from, axis=1)
-    has_left = clear_of_from.any(axis=1)
-    after = np.arange(reseat_start)[None, :] >= left[:, None]
-    free = np.where(after, d.min(axis=2), np.inf).min(axis=1)
-    strings = np.arange(4)
-    others_start = ((strings[None, :] != i_from[:, None]) & (strings[None, :] != p_from[:, None]))[:, None, :]
-    others_end = ((strings[None, :] != i_to[:, None]) & (strings[None, :] != p_to[:, None]))[:, None, :]
-    # leaving and landing samples where another string is within MIN_CLEARANCE_M (rigid): the
-    # rest need no deflection, their rigid distance already clears every floor (a deflected gap
-    # is never below the rigid one of a string the hair does not press)
-    near = np.zeros((n, S), dtype=bool)
-    near[:, :reseat_start] = ~after & (np.where(others_start, d, np.inf).min(axis=2) < MIN_CLEARANCE_M)
-    near[:, reseat_start:] = np.where(others_end, dist[:, reseat_start:], np.inf).min(axis=2) < MIN_CLEARANCE_M
-    near[:, 0] = near[:, -1] = True  # the seated bows give the floors
-    near &= has_left[:, None]
-    gaps = np.where(near[..., None], np.inf, dist)
-    r_idx, s_idx = np.nonzero(near)
-    if r_idx.size:
-        st = plan.bow.state(frames(r_idx, s_idx))
-        c = plan.contact.contact(st, plan.bow.hair_length_m)
-        eff = np.where(c.force_n > 0.0, st.gap_m, c.deflected_gap_m)
-        gaps[r_idx, s_idx] = np.where(st.on_hair & st.on_string, eff, dist[r_idx, s_idx])
-    start_floor = np.minimum(gaps[:, :1], MIN_CLEARANCE_M)
-    end_floor = np.minimum(gaps[:, -1:], MIN_CLEARANCE_M)
-    leaving = np.zeros((n, S, 1), dtype=bool)
-    leaving[:, :reseat_start, 0] = ~after
-    landing = np.zeros((n, S, 1), dtype=bool)
-    landing[:, reseat_start:] = True
-    early = np.where(leaving & others_start, gaps - start_floor, np.inf).min(axis=(1, 2))
-    late = np.where(landing & others_end, gaps - end_floor, np.inf).min(axis=(1, 2))
-    dip = np.minimum(early, late)
-    out = np.where(dip < -SEATED_TOLERANCE_M, np.minimum(free, MIN_CLEARANCE_M + dip), free)
-    return np.where(has_left, out, np.where(was_near, d_from, -np.inf).max(axis=1))
 
 
 @dataclass(frozen=True)
