@@ -5,7 +5,7 @@ without loading the compiler (README, Start-up); the modules that use each
 value import it from here.
 """
 PROFILES = ("default", "paper")
-PASS_NAMES = ("frontend", "strings", "bowing", "dynamics", "strokes", "crossings", "timing", "lowering")
+from compiler.passes.registry import PASS_NAMES  # noqa: E402,F401 (the registry's order; it imports nothing)
 TIMING_POLICIES = ("recover", "strict")
 CHORD_CHOICES = ("error", "double", "top", "bottom")
 # --motion: legato = one continuous trajectory per phrase (compiler/legato); moves = rest-to-rest

@@ -9,6 +9,7 @@ from compiler.errors import Diagnostic, Level
 from compiler.frontend.bowings import Bowings
 from compiler.ir.common import Bow, BowMark, String
 from compiler.ir.performance import BowReason, Performance, PerfNote, Stage
+from compiler.passes.base import PassContext, PassResult
 from compiler.rig import Rig
 
 _WRITTEN = {Bow.DOWN: BowMark.DOWN, Bow.UP: BowMark.UP}
@@ -31,16 +32,18 @@ class AssignBowing:
     stroke_length: bowing_search.StrokeLength | None = None
     bow_time_s: tuple[float, ...] | None = None  # per note, the sizing rounds' bow time (None: as written)
     name = "bowing"
+    requires = Stage.STRINGS
     stage = Stage.BOWING
 
-    def run(self, perf: Performance, rig: Rig, diags: list[Diagnostic]) -> Performance:
+    def run(self, perf: Performance, ctx: PassContext) -> PassResult:
+        rig, diags = ctx.rig, []
         marks, why = self._written(perf, diags)
         if searches(perf, rig):
             marks, why = self._searched(perf, rig, marks, why, diags)
         it = iter(marks)
         items = tuple(replace(i, bow_mark=(m := next(it))[0], bow_explicit=m[1]) if isinstance(i, PerfNote) else i
                       for i in perf.items)
-        return replace(perf, items=items, bow_reasons=tuple(why))
+        return PassResult(replace(perf, items=items, bow_reasons=tuple(why)), tuple(diags))
 
     def _written(self, perf: Performance, diags: list[Diagnostic]
                  ) -> tuple[list[tuple[BowMark, bool]], list[BowReason]]:

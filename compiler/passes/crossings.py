@@ -6,6 +6,7 @@ from dataclasses import dataclass, field, replace
 from compiler.errors import Diagnostic, Level
 from compiler.ir.performance import Performance, PerfNote, PerfRest, Stage, Transition, TransitionKind
 from compiler.legato.rolls import RollGeometry, RollPolicy
+from compiler.passes.base import PassContext, PassResult
 from compiler.rig import Rig
 
 # Bow fractions closer than this are the same place on the bow.
@@ -30,9 +31,11 @@ class InsertTransitions:
     rolls: RollPolicy = field(default_factory=RollPolicy)
     geometry: RollGeometry | None = None
     name = "crossings"
+    requires = Stage.STROKES
     stage = Stage.TRANSITIONS
 
-    def run(self, perf: Performance, rig: Rig, diags: list[Diagnostic]) -> Performance:
+    def run(self, perf: Performance, ctx: PassContext) -> PassResult:
+        rig, diags = ctx.rig, []
         out: list = []
         prev: PerfNote | None = None
         after_rest = False
@@ -57,7 +60,7 @@ class InsertTransitions:
             if isinstance(item, PerfNote):
                 prev, after_rest = item, False
             out.append(item)
-        return replace(perf, items=tuple(out))
+        return PassResult(replace(perf, items=tuple(out)), tuple(diags))
 
     def _rolls(self, prev: PerfNote, item: PerfNote, after_rest: bool, rig: Rig, diags: list[Diagnostic]) -> bool:
         if self.geometry is None or not self.rolls.allows(prev.string, item.string, item.note.index, after_rest):

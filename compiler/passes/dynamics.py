@@ -9,7 +9,7 @@ from compiler.errors import Diagnostic, Level
 from compiler.ir.performance import Performance, PerfNote, Playing, Stage, bow_groups
 from compiler.ir.score import Articulation, Dynamic, ScoreNote
 from compiler.passes.stroke_sizing import DURATION_CAP_S
-from compiler.rig import Rig
+from compiler.passes.base import PassContext, PassResult
 from compiler.schelleng import StringConstants
 
 MF_LEVEL = Dynamic.MF.level  # a note with no written dynamic
@@ -44,11 +44,13 @@ class AssignDynamics:
     keeps the rig's one force and sounding point (playing None), as the paper did."""
 
     name = "dynamics"
+    requires = Stage.BOWING
     stage = Stage.DYNAMICS
 
-    def run(self, perf: Performance, rig: Rig, diags: list[Diagnostic]) -> Performance:
+    def run(self, perf: Performance, ctx: PassContext) -> PassResult:
+        rig, diags = ctx.rig, []
         if perf.profile == "paper":
-            return perf
+            return PassResult(perf)
         from compiler.bow_plan import BowPlan
         table, contact = rig.dynamics, rig.contact
         strings = StringConstants.from_contact(contact)
@@ -74,7 +76,7 @@ class AssignDynamics:
                 playing[i] = self._playing(notes[i], table, strings, contact, v * scale)
         items = tuple(it.with_playing(playing[it.note.index]) if isinstance(it, PerfNote) else it
                       for it in perf.items)
-        return replace(perf, items=items)
+        return PassResult(replace(perf, items=items), tuple(diags))
 
     @staticmethod
     def _playing(pn: PerfNote, table: DynamicsTable, strings: StringConstants, contact, max_speed_m_s: float

@@ -19,9 +19,10 @@ from compiler.choices import DEFAULT_MOTION
 from compiler.errors import CelloccError, Diagnostic, IRVerificationError, KinematicsError, Level
 from compiler.ir.common import String, note_name
 from compiler.ir.motion import Comment, Mark, MotionProgram, Move, MoveKind, Wait
-from compiler.ir.performance import Performance, PerfNote, PerfRest, Transition, TransitionKind
+from compiler.ir.performance import Performance, PerfNote, PerfRest, Stage, Transition, TransitionKind
 from compiler.planning import (JOINT_RAMP_FRACTION, MIN_DISTANCE, STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S,
                                Planner, trapezoid_av)
+from compiler.passes.base import PassContext, PassResult
 from compiler.rig import Rig
 from compiler.timing.bounds import trapezoid_time
 
@@ -271,8 +272,11 @@ class Lower:
     # lifts a roll changes only some phrases); None: none kept
     builds: dict | None = field(default=None, compare=False)
     name = "lowering"
+    requires = Stage.TIMING
+    stage = None  # MotionProgram.verify
 
-    def run(self, perf: Performance, rig: Rig, diags: list[Diagnostic]) -> MotionProgram:
+    def run(self, perf: Performance, ctx: PassContext) -> PassResult:
+        rig, diags = ctx.rig, []
         pl = self.planner
         period = rig.limits.control_period_s
         lim = rig.limits
@@ -344,10 +348,10 @@ class Lower:
         b.move(MoveKind.MOVEJ, rig.safe_joints_rad.copy(), None, b.tick + max(1, math.ceil(t_ret / period)),
                "retreat", JOINT_RAMP_FRACTION)
         b.mark(ev.NO_NOTE, ev.PROGRAM_END, "end")
-        return MotionProgram(name="", period_s=period, q_start_rad=rig.safe_joints_rad.copy(),
-                             tcp_pose=rig.tool.tcp_pose.copy(), payload_kg=rig.tool.payload_kg,
-                             payload_cog_m=rig.tool.payload_cog_m.copy(), program_start_tick=start_tick,
-                             instrs=tuple(b.instrs))
+        return PassResult(MotionProgram(name="", period_s=period, q_start_rad=rig.safe_joints_rad.copy(),
+                                        tcp_pose=rig.tool.tcp_pose.copy(), payload_kg=rig.tool.payload_kg,
+                                        payload_cog_m=rig.tool.payload_cog_m.copy(), program_start_tick=start_tick,
+                                        instrs=tuple(b.instrs)), tuple(diags))
 
     @staticmethod
     def _phrase(b: _Builder, group: list, at, pl: Planner, rig: Rig, diags: list[Diagnostic],

@@ -7,7 +7,7 @@ from compiler.errors import Diagnostic, Level, ScoreError
 from compiler.ir.common import STRINGS_LOW_TO_HIGH, ScoreSeconds, String, note_name
 from compiler.ir.performance import Performance, PerfNote, PerfRest, Span, Stage
 from compiler.ir.score import Score
-from compiler.rig import Rig
+from compiler.passes.base import PassContext, PassResult
 
 # Gaps shorter than this in the score as written (before --tempo-scale) are timing jitter or
 # articulation of the MIDI file, not written rests: slowing a piece down must not make them rests.
@@ -31,9 +31,11 @@ class AssignStrings:
     and every written rest is an item."""
 
     name = "strings"
+    requires = None  # a Score
     stage = Stage.STRINGS
 
-    def run(self, score: Score, rig: Rig, profile: str, diags: list[Diagnostic]) -> Performance:
+    def run(self, score: Score, ctx: PassContext) -> PassResult:
+        rig, diags = ctx.rig, []
         items: list = []
         lowest = String.C.open_pitch
         for k, n in enumerate(score.notes):
@@ -68,4 +70,4 @@ class AssignStrings:
                 if gap * score.tempo_scale >= MIN_REST_S:
                     items.append(PerfRest(written=Span(ScoreSeconds(n.end_s), score.notes[k + 1].onset_s),
                                           after_note=k, lifted=gap >= rig.rests.lift_min_s))
-        return Performance(score=score, items=tuple(items), profile=profile)
+        return PassResult(Performance(score=score, items=tuple(items), profile=ctx.profile), tuple(diags))

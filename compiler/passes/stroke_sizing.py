@@ -13,6 +13,7 @@ from compiler.ir.common import Bow, BowMark
 from compiler.ir.performance import Performance, PerfNote, PerfRest, SizingCase, Stage, Stroke, bow_groups
 from compiler.legato.rolls import RollGeometry, RollPolicy
 from compiler.planning import STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S
+from compiler.passes.base import PassContext, PassResult
 from compiler.rig import Rig
 
 if TYPE_CHECKING:
@@ -111,9 +112,11 @@ class SizeStrokes:
     rolls: RollPolicy = RollPolicy()
     roll_geometry: RollGeometry | None = None
     name = "strokes"
+    requires = Stage.DYNAMICS
     stage = Stage.STROKES
 
-    def run(self, perf: Performance, rig: Rig, diags: list[Diagnostic]) -> Performance:
+    def run(self, perf: Performance, ctx: PassContext) -> PassResult:
+        rig, diags = ctx.rig, []
         u: float | None = None  # the first note's start: see first_place
         last_bow: Bow | None = None
         from compiler.bow_plan import BowPlan
@@ -140,7 +143,7 @@ class SizeStrokes:
             prev = item.with_strokes(strokes)
             items.append(prev)
             after_rest = False
-        return replace(perf, items=self._with_min_durations(items))
+        return PassResult(replace(perf, items=self._with_min_durations(items)), tuple(diags))
 
     def _with_min_durations(self, items: list) -> tuple:
         """items with every stroke's min_duration_s (one batch per string)."""

@@ -20,6 +20,7 @@ from compiler.ir.performance import Performance, PerfNote, PerfRest, Span, Stage
 from compiler.legato.rolls import RollGeometry, plan_roll, roll_room_s
 from compiler.motion_model import n_ticks
 from compiler.planning import STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S
+from compiler.passes.base import PassContext, PassResult
 from compiler.rig import Rig
 
 # A note this much late (or shortened) is worth telling the musician about.
@@ -66,9 +67,11 @@ class ScheduleTiming:
     policy: str = "recover"
     roll_geometry: RollGeometry | None = None
     name = "timing"
+    requires = Stage.TRANSITIONS
     stage = Stage.TIMING
 
-    def run(self, perf: Performance, rig: Rig, diags: list[Diagnostic]) -> Performance:
+    def run(self, perf: Performance, ctx: PassContext) -> PassResult:
+        rig, diags = ctx.rig, []
         if self.policy not in TIMING_POLICIES:
             raise TimingError(f"unknown timing policy {self.policy!r}; valid: {', '.join(TIMING_POLICIES)}")
         period = rig.limits.control_period_s
@@ -153,7 +156,7 @@ class ScheduleTiming:
                    f"lateness carried from the notes before, each kept at {fmin:.0%} of its length")
             diags.append(Diagnostic(Level.WARNING, "late", f"{pn.note.name} starts {lat * 1000:.0f} ms late: {why}",
                                     pn.where))
-        return replace(perf, items=tuple(items), timing_policy=self.policy)
+        return PassResult(replace(perf, items=tuple(items), timing_policy=self.policy), tuple(diags))
 
     def _plan_rolls(self, items: list, note_pos: list[int], rig: Rig) -> None:
         """Every roll's RollPlan, from the sounding lengths of the notes either side."""

@@ -19,6 +19,7 @@ from compiler.passes.stroke_sizing import SizeStrokes
 from compiler.passes.strings import AssignStrings
 from compiler.resources import default_target
 from compiler.rig import load_rig
+from compiler.passes.base import PassContext, run_pass
 
 ROOT = Path(__file__).resolve().parents[2]
 D, A, G, C = 50, 57, 43, 36
@@ -29,10 +30,10 @@ def bowed(path, rig, bowings=None, profile="default"):
     """(the performance after bowing, after stroke sizing)."""
     score, _ = read_score(path, limits=rig.score_limits)
     diags: list = []
-    perf = AssignStrings().run(score, rig, profile, diags)
-    perf = AssignBowing(parse_bowings(bowings) if bowings else None).run(perf, rig, diags)
+    perf = run_pass(AssignStrings(), score, PassContext(rig, profile), diags, verify=False)
+    perf = run_pass(AssignBowing(parse_bowings(bowings) if bowings else None), perf, PassContext(rig), diags, verify=False)
     perf.verify(Stage.BOWING)
-    sized = SizeStrokes().run(perf, rig, diags)
+    sized = run_pass(SizeStrokes(), perf, PassContext(rig), diags, verify=False)
     sized.verify(Stage.STROKES)
     return perf, sized
 
@@ -208,10 +209,10 @@ CHORDS = {"etude_open_strings": "double"}  # its double stops (tests/golden/rege
 
 def planned(path, rig):
     """The plan a compile makes (every pass up to timing), with the rig's bowing.unmarked."""
-    from compiler.driver import _plan
+    from compiler.pipeline import plan
     from compiler.planning import Planner
     opts = CompileOptions(tempo_scale=TEMPO.get(path.stem, 1.0), chords=CHORDS.get(path.stem, "error"))
-    return _plan(path, opts, rig, None, Planner(rig, opts.profile), [], lambda *a: None)[1]
+    return plan(path, opts, rig, None, Planner(rig, opts.profile), [], None)[1]
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])

@@ -29,6 +29,7 @@ from compiler.passes.bowing import AssignBowing
 from compiler.passes.strings import AssignStrings
 from compiler.resources import default_target
 from compiler.rig import load_rig
+from compiler.passes.base import PassContext, run_pass
 from tests.compiler.conftest import vlq
 
 SCORES = Path(__file__).resolve().parents[2] / "scores"
@@ -162,9 +163,9 @@ def frontend(path: Path, rig, bowings_text: str | None = None) -> tuple[int, str
     try:
         score, diags = read_midi(path, limits=rig.score_limits)
         score.verify()
-        perf = AssignStrings().run(score, rig, "default", diags)
+        perf = run_pass(AssignStrings(), score, PassContext(rig, "default"), diags, verify=False)
         bowings = parse_bowings(bowings_text, str(path.with_suffix(".bowings"))) if bowings_text else None
-        AssignBowing(bowings).run(perf, rig, diags)
+        run_pass(AssignBowing(bowings), perf, PassContext(rig), diags, verify=False)
     except CelloccError as exc:
         return 2, f"cellocc: error: {exc.one_line()}\n"  # as compiler.cli.main prints it
     return 0, ""

@@ -18,6 +18,7 @@ from compiler.passes.bowing import AssignBowing
 from compiler.passes.crossings import InsertTransitions
 from compiler.passes.stroke_sizing import SizeStrokes, alpha
 from compiler.passes.strings import AssignStrings, string_for_pitch
+from compiler.passes.base import PassContext, run_pass
 
 D, A, G, C = 50, 57, 43, 36
 
@@ -34,9 +35,9 @@ U_TOL = 1e-3
 def strokes_of(midi, rig, notes, bowings=None, profile="paper"):
     score, _ = read_midi(midi(notes, tempi=[(0, 60)]))
     diags = []
-    perf = AssignStrings().run(score, rig, profile, diags)
-    perf = AssignBowing(parse_bowings(bowings) if bowings else None).run(perf, rig, diags)
-    perf = SizeStrokes().run(perf, rig, diags)
+    perf = run_pass(AssignStrings(), score, PassContext(rig, profile), diags, verify=False)
+    perf = run_pass(AssignBowing(parse_bowings(bowings) if bowings else None), perf, PassContext(rig), diags, verify=False)
+    perf = run_pass(SizeStrokes(), perf, PassContext(rig), diags, verify=False)
     perf.verify(Stage.STROKES)
     return perf, diags
 
@@ -61,14 +62,14 @@ def test_out_of_range_pitches_are_errors_with_location(midi, rig):
     for pitch in (35, 84):
         score, _ = read_midi(midi([(0, 1, D), (1, 1, pitch)], tempi=[(0, 60)]))
         with pytest.raises(ScoreError) as exc:
-            AssignStrings().run(score, rig, "default", [])
+            run_pass(AssignStrings(), score, PassContext(rig, "default"), [], verify=False)
         assert exc.value.where.note == 1 and exc.value.where.bar == 1 and exc.value.where.beat == 2
 
 
 def test_fingered_notes_are_reported(midi, rig):
     score, _ = read_midi(midi([(0, 1, D), (1, 1, 52)], tempi=[(0, 60)]))
     diags = []
-    perf = AssignStrings().run(score, rig, "default", diags)
+    perf = run_pass(AssignStrings(), score, PassContext(rig, "default"), diags, verify=False)
     assert [pn.fingered for pn in perf.notes] == [False, True]
     assert [d.code for d in diags] == ["fingered-note"] and diags[0].where.note == 1
 
@@ -115,7 +116,7 @@ def test_reset_case_retakes_the_bow_when_the_direction_is_fixed(rig, midi):
     st = perf.notes[1].strokes[0]
     assert st.case is SizingCase.RESET and st.u_start == 0.0 and st.u_end == pytest.approx(0.25)
     assert any(d.code == "bow-reset" for d in diags)
-    perf = InsertTransitions().run(perf, rig, diags)
+    perf = run_pass(InsertTransitions(), perf, PassContext(rig), diags, verify=False)
     (tr,) = perf.transitions
     assert tr.kind is TransitionKind.RETAKE and tr.u_from == pytest.approx(alpha(2.5), abs=U_TOL) and tr.u_to == 0.0
 
@@ -136,7 +137,7 @@ def test_bowings_file_is_honoured(rig, midi):
 
 def test_crossing_inserted_at_every_string_change(rig, midi):
     perf, diags = strokes_of(midi, rig, [(0, 1, D), (1, 1, A), (2, 1, A), (3, 1, G)])
-    perf = InsertTransitions().run(perf, rig, diags)
+    perf = run_pass(InsertTransitions(), perf, PassContext(rig), diags, verify=False)
     perf.verify(Stage.TRANSITIONS)
     trs = perf.transitions
     assert [(t.from_string, t.to_string, t.before_note) for t in trs] == [(String.D, String.A, 1), (String.A, String.G, 3)]

@@ -7,7 +7,9 @@ from pathlib import Path
 import pytest
 
 import compiler.driver as driver
-from compiler.driver import CompileOptions, compile_score, crossing_floors_s
+import compiler.tempo_search as tempo_search
+from compiler.driver import CompileOptions, compile_score
+from compiler.tempo_search import crossing_floors_s
 from compiler.errors import TimingError
 from compiler.ir.performance import TransitionKind
 from compiler.planning import Planner
@@ -37,7 +39,7 @@ def test_feasibility_is_not_monotone_and_the_search_finds_the_highest_hundredth_
     assert r["late_notes"] == 1
     scale, search = r["max_tempo_scale"], r["tempo_search"]
     assert search["scale"] == scale and search["top"] == 0.82 and search["not_tried"] == []
-    assert search["exact_replans"] <= driver.MAX_TEMPO_REPLANS
+    assert search["exact_replans"] <= tempo_search.MAX_TEMPO_REPLANS
     assert compile_score(ETUDE_CROSSINGS, CompileOptions(tempo_scale=scale)).report["late_notes"] == 0
     # every hundredth between the proposal and the requested scale is late in the compile it makes
     for k in range(round(scale * 100) + 1, 83):
@@ -76,8 +78,8 @@ def test_the_crossing_floor_is_below_every_crossing_the_planner_makes():
 
 
 def test_a_search_out_of_rounds_and_re_plans_says_where_it_stopped(monkeypatch):
-    monkeypatch.setattr(driver, "MAX_SCAN_NOTE_ROUNDS", 0)
-    monkeypatch.setattr(driver, "MAX_TEMPO_REPLANS", 1)
+    monkeypatch.setattr(tempo_search, "MAX_SCAN_NOTE_ROUNDS", 0)
+    monkeypatch.setattr(tempo_search, "MAX_TEMPO_REPLANS", 1)
     r = compile_score(FAST, CompileOptions()).report
     search = r["tempo_search"]
     msg = next(d["message"] for d in r["diagnostics"] if d["code"] == "tempo")
@@ -100,8 +102,8 @@ def test_articulation_gaps_are_not_rests_at_any_tempo(midi):
 def test_check_says_when_no_scale_was_found(monkeypatch, capsys):
     from compiler.cli import main
 
-    monkeypatch.setattr(driver, "MAX_SCAN_NOTE_ROUNDS", 0)
-    monkeypatch.setattr(driver, "MAX_TEMPO_REPLANS", 0)
+    monkeypatch.setattr(tempo_search, "MAX_SCAN_NOTE_ROUNDS", 0)
+    monkeypatch.setattr(tempo_search, "MAX_TEMPO_REPLANS", 0)
     assert main(["check", str(FAST)]) == 0
     out = capsys.readouterr().out
     assert "tempo scale that holds every onset: none found" in out

@@ -25,6 +25,7 @@ from compiler.passes.strings import AssignStrings
 from compiler.resources import default_target
 from compiler.rig import load_rig
 from compiler.sim.verify import Verifier
+from compiler.passes.base import PassContext, run_pass
 
 FIXTURE = Path(__file__).resolve().parent / "fixtures" / "double_stop.musicxml"
 NEED = 0.9  # the issue: both strings sound for at least 90 % of the note
@@ -70,7 +71,7 @@ def _xml(tmp_path: Path, *measures: str) -> Path:
 
 
 def _strings(score, rig):
-    perf = AssignStrings().run(score, rig, "default", [])
+    perf = run_pass(AssignStrings(), score, PassContext(rig, "default"), [], verify=False)
     perf.verify(Stage.STRINGS)
     return [(pn.string, pn.double_stop) for pn in perf.notes]
 
@@ -216,7 +217,7 @@ def test_the_strings_pass_refuses_a_double_stop_on_strings_apart(rig):
                      bar=3, beat=1.0, double_stop_pitch=43)
     score = Score("x.musicxml", "0" * 64, "", 1, "", (note,))
     with pytest.raises(ScoreError, match="G2\\+A3 on the G and A strings, which are not adjacent") as exc:
-        AssignStrings().run(score, rig, "default", [])
+        run_pass(AssignStrings(), score, PassContext(rig, "default"), [], verify=False)
     assert exc.value.where.bar == 3
 
 

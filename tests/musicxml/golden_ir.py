@@ -16,6 +16,7 @@ from compiler.passes.bowing import AssignBowing  # noqa: E402
 from compiler.passes.strings import AssignStrings  # noqa: E402
 from compiler.resources import default_target  # noqa: E402
 from compiler.rig import load_rig  # noqa: E402
+from compiler.passes.base import PassContext, run_pass  # noqa: E402
 
 # relative paths, as the dump prints them -> the chords option each is read with
 SCORES = {"scores/twinkle_bowed.musicxml": "error", "scores/etude_open_strings.musicxml": "double"}
@@ -28,7 +29,9 @@ def dumps() -> dict[str, str]:
     out = {}
     for path, chords in SCORES.items():
         score, diags = read_musicxml(path, chords=chords, limits=rig.score_limits)
-        perf = AssignBowing().run(AssignStrings().run(score, rig, "default", diags), rig, diags)
+        ctx = PassContext(rig, "default")
+        perf = run_pass(AssignBowing(), run_pass(AssignStrings(), score, ctx, diags, verify=False), ctx, diags,
+                        verify=False)
         stem = Path(path).stem
         out[f"{stem}.frontend.txt"] = dump_score(score)
         out[f"{stem}.bowing.txt"] = dump_performance(perf)

@@ -24,6 +24,7 @@ from compiler.ir.score import VELOCITY_LEVELS, Dynamic, dynamic_of_velocity
 from compiler.passes.bowing import AssignBowing
 from compiler.passes.stroke_sizing import SizeStrokes, stroke_fraction
 from compiler.passes.strings import AssignStrings
+from compiler.passes.base import PassContext, run_pass
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "scores" / "twinkle_bowed.musicxml"
@@ -34,10 +35,10 @@ def bowed(score, rig, bowings=None):
     """Bowed with plain alternation where nothing is marked (the bowing search: tests/bowsearch)."""
     rig = replace(rig, bowing=replace(rig.bowing, unmarked="alternate"))
     diags = []
-    perf = AssignStrings().run(score, rig, "default", diags)
-    perf = AssignBowing(parse_bowings(bowings) if bowings else None).run(perf, rig, diags)
+    perf = run_pass(AssignStrings(), score, PassContext(rig, "default"), diags, verify=False)
+    perf = run_pass(AssignBowing(parse_bowings(bowings) if bowings else None), perf, PassContext(rig), diags, verify=False)
     perf.verify(Stage.BOWING)
-    sized = SizeStrokes().run(perf, rig, diags)
+    sized = run_pass(SizeStrokes(), perf, PassContext(rig), diags, verify=False)
     sized.verify(Stage.STROKES)
     return perf, sized, diags
 
