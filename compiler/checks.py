@@ -365,7 +365,7 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig) 
         peak_qd = np.maximum(peak_qd, qd_m)
         peak_qdd = np.maximum(peak_qdd, qdd_m)
         peak_tcp = max(peak_tcp, tcp)
-    clearances = [c for c in (pl.checked(t).min_clearance_m for t in perf.lifts) if c is not None]
+    clearances = [c for c in (t.path.min_clearance_m for t in perf.lifts) if c is not None]
     body = check_collisions(prog, perf, pl, starts, exts)
     # a flip anywhere raised above: a script that is written has none
     return MotionCheck(float(peak_qd.max()), float(peak_qdd.max()), peak_tcp, 0,
@@ -381,16 +381,12 @@ def check_collisions(prog: MotionProgram, perf: Performance, pl: Planner, starts
     raises KinematicsError at the first move that could touch, with its note.
 
     Each transition's moves were measured, and re-planned where too near, by the planner
-    (Planner.body_clearance); every other move (approach, seat, strokes, rest lifts, lift off,
+    (Planner.body_clearance, read from the transition's LiftPlan); every other move (approach, seat, strokes, rest lifts, lift off,
     retreat) is measured here along its path, all in one batch, and every trajectory along its
     spline (`trajectories_clearance`, another batch)."""
-    for t in perf.lifts:
-        try:
-            pl.body_clearance(t)
-        except KinematicsError as exc:
-            raise KinematicsError(exc.message, path=perf.score.source_path,
-                                  where=_where(perf, t.before_note)) from None
-    closest = min((pl.body_clearance(t).min_m for t in perf.lifts), default=np.inf)
+    # a transition's path was measured, and re-planned where too near, when the timing pass planned it
+    # (it refuses one that no path keeps clear): its LiftPlan holds the clearance
+    closest = min((t.path.body_clearance_m for t in perf.lifts), default=np.inf)
     note_at, others = _note_at(prog), []
     trs = [ins for ins in prog.instrs if isinstance(ins, Trajectory)]
     for tr, (c, at_s) in zip(trs, trajectories_clearance(pl.body, trs, prog.period_s, exts=exts)):

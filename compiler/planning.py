@@ -15,7 +15,7 @@ from compiler.bow_plan import BowPlan
 from compiler.errors import CelloccError, Diagnostic, KinematicsError, Level, RigError, Where
 from compiler.ir.common import String
 from compiler.ir.motion import MoveKind
-from compiler.ir.performance import Transition
+from compiler.ir.performance import LiftMove, LiftPlan, Transition
 from compiler.kinematics.pose import interpolate_frames, interpolate_pose, pose_to_matrix
 from compiler.kinematics.ur5e import MANIPULABILITY_MIN_M3, UR5eModel
 from compiler.motion_model import move_profile, movel_distance, n_ticks
@@ -58,7 +58,8 @@ class Planner:
     _solves: list = field(default_factory=lambda: [0])
     line_manipulability: dict = field(default_factory=dict)  # String -> smallest |det J| on its line [m^3]
     body: BodyModel = field(init=False)
-    _body: dict = field(default_factory=dict)  # TransitionKey -> PathClearance of its plan, or the refusal
+    _body: dict = field(default_factory=dict)  # TransitionKey -> PathClearance of its plan (first measured)
+    _refused: dict = field(default_factory=dict)  # TransitionKey -> why no path keeps clear of the solids
     _body_notes: dict = field(default_factory=dict)  # TransitionKey -> Diagnostic of its re-plan
     _clear: dict = field(default_factory=dict)  # TransitionKey -> its plan re-planned clear of the solids
     roll_geometry: object = None  # compiler.legato.rolls.geometry_of: the rolls' geometry on this bow plan
@@ -342,10 +343,9 @@ class Planner:
         if key not in self._body:
             self.transition(tr)
             self.check_bodies([tr])
-        c = self._body[key]
-        if isinstance(c, str):
-            raise KinematicsError(c)
-        return c
+        if key in self._refused:
+            raise KinematicsError(self._refused[key])
+        return self._body[key]
 
     def contact_text(self, c: PathClearance) -> str:
         """Which part comes how near which solid, for diagnostics."""
@@ -381,8 +381,8 @@ class Planner:
                 lift = min(MAX_LIFT_M, lift * 1.25)
         where = f"{tr.kind.value} {tr.from_string.value}->{tr.to_string.value} at u={tr.u_from:.2f}"
         if best is None:
-            self._body[key] = (f"{where}: {self.contact_text(was)}; no path family with a lift up to "
-                               f"{MAX_LIFT_M * 1000:.0f} mm keeps the arm and bow clear of the cello")
+            self._refused[key] = (f"{where}: {self.contact_text(was)}; no path family with a lift up to "
+                                  f"{MAX_LIFT_M * 1000:.0f} mm keeps the arm and bow clear of the cello")
             return
         timed, c = best
         first = self._plans[key]
@@ -755,6 +755,14 @@ class Planner:
         plan = self.checked(tr)
         return plan.duration_s, plan.lower_bound_s
 
+    def lift_plan(self, tr: Transition) -> LiftPlan:
+        """TransitionTimer protocol: tr's plan as the program runs it (`checked`), as IR data."""
+        plan = self.checked(tr)
+        return LiftPlan(tuple(LiftMove(sg.kind, sg.q_target_rad, sg.pose_target, sg.duration_s, sg.label,
+                                       sg.ramp_fraction) for sg in plan.segments),
+                        plan.duration_s, plan.lift_m, plan.min_clearance_m,
+                        self.body_clearance(tr).min_m if self.checks else None)
+
 
 @dataclass(frozen=True)
 class EstimatingTimer:
@@ -769,6 +777,10 @@ class EstimatingTimer:
         """Plan, as one batch, the anchors not planned yet."""
         self.planner.prepare({self.planner.bucket(tr): self.planner.anchor(tr) for tr in transitions}.values(),
                              body=False)
+
+    def lift_plan(self, tr: Transition) -> None:
+        """None: an estimating round is never lowered."""
+        return None
 
     def duration_s(self, tr: Transition) -> tuple[float, float | None]:
         """(the anchor's duration, None): an estimate has no bound."""

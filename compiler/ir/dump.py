@@ -68,6 +68,10 @@ def dump_performance(perf: Performance) -> str:
                 r = it.roll
                 lb += (f" lead_s={_f(r.lead_s)} trail_s={_f(r.trail_s)} band {r.band_lo:.3f}..{r.band_hi:.3f}"
                        f" rate={r.speed_per_s:.2f}/s")
+            if it.path is not None:
+                p = it.path
+                lb += (f" path {'+'.join(m.label for m in p.moves)} lift_m={p.lift_m:.4f}"
+                       f" clearance_m={_f(p.min_clearance_m, 4)} body_clearance_m={_f(p.body_clearance_m, 4)}")
             lines.append(f"  {it.kind.value} {frm}->{to} "
                          f"u {it.u_from:.4f}->{it.u_to:.4f} before note {it.before_note}{span}{lb}")
         elif isinstance(it, PerfRest):

@@ -8,11 +8,14 @@ line, 0 at the frog and 1 at the tip.
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Union
+
+import numpy as np
 
 from compiler.errors import IRVerificationError, Where
 from compiler.ir.common import Bow, BowMark, ScoreSeconds, String
+from compiler.ir.motion import MoveKind
 from compiler.ir.score import Score, ScoreNote
 
 _EPS = 1e-9
@@ -198,6 +201,54 @@ class TransitionKind(enum.Enum):
     ROLL = "roll"  # to an adjacent string in contact, through the double stop: zero time on the score clock
 
 
+def _frozen(a: np.ndarray | None) -> np.ndarray | None:
+    if a is None:
+        return None
+    a = np.array(a, dtype=float)
+    a.flags.writeable = False
+    return a
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class LiftMove:
+    """One move of a lifted transition's path: a joint move (movej) to q_target_rad (6,) [rad], or a
+    straight tool move (movel) to pose_target (6,) T_base_tcp, taking duration_s [s, whole ticks]
+    with ramp_fraction of it speeding up (and again slowing down)."""
+
+    kind: MoveKind
+    q_target_rad: np.ndarray
+    pose_target: np.ndarray | None
+    duration_s: float
+    label: str
+    ramp_fraction: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "q_target_rad", _frozen(self.q_target_rad))
+        object.__setattr__(self, "pose_target", _frozen(self.pose_target))
+        if (self.pose_target is None) != (self.kind is MoveKind.MOVEJ) or not self.duration_s > 0:
+            raise IRVerificationError(f"lift move {self.label}: {self.kind.value} of {self.duration_s} s "
+                                      f"{'without' if self.pose_target is None else 'with'} a pose target")
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class LiftPlan:
+    """The path a lifted transition (CROSSING, RETAKE) takes, as the planner chose it and re-planned it
+    clear of the cello's solids where need be (timing pass, exact round): its moves, lift [m], the
+    hair's least clearance from the strings while off them [m] and the arm's and bow's least
+    clearance from the cello's solids [m] (None: not checked). Lowering emits it; the checks read it."""
+
+    moves: tuple[LiftMove, ...]
+    duration_s: float
+    lift_m: float
+    min_clearance_m: float | None
+    body_clearance_m: float | None
+
+    def __post_init__(self) -> None:
+        if not self.moves or abs(sum(m.duration_s for m in self.moves) - self.duration_s) > 1e-9:
+            raise IRVerificationError(f"lift plan of {self.duration_s} s has moves of "
+                                      f"{sum(m.duration_s for m in self.moves)} s")
+
+
 @dataclass(frozen=True, slots=True)
 class RollPlan:
     """How a roll turns the bow about the strings around the next note's onset (compiler.legato.rolls).
@@ -249,6 +300,7 @@ class Transition:
     from_contact: tuple[float | None, float | None] = (None, None)
     to_contact: tuple[float | None, float | None] = (None, None)
     roll: RollPlan | None = None  # ROLL only, after timing
+    path: LiftPlan | None = field(default=None, compare=False)  # lifted only, after the exact timing round
 
     def __post_init__(self) -> None:
         same = (self.from_string, self.from_double_stop) == (self.to_string, self.to_double_stop)
@@ -261,6 +313,8 @@ class Transition:
             if self.span is not None and self.span.duration_s > _EPS:
                 raise IRVerificationError(f"roll to note {self.before_note} takes {self.span.duration_s} s of the "
                                           "score clock: a roll's span has zero length")
+            if self.path is not None:
+                raise IRVerificationError(f"roll to note {self.before_note} carries a lift's path")
         elif self.roll is not None:
             raise IRVerificationError(f"{self.kind.value} to note {self.before_note} carries a roll plan")
 
@@ -269,10 +323,11 @@ class Transition:
         """The bow leaves the strings (the planner's motion, between notes)."""
         return self.kind is not TransitionKind.ROLL
 
-    def timed(self, span: Span, lower_bound_s: float | None, roll: RollPlan | None = None) -> Transition:
+    def timed(self, span: Span, lower_bound_s: float | None, roll: RollPlan | None = None,
+              path: LiftPlan | None = None) -> Transition:
         return Transition(self.kind, self.from_string, self.to_string, self.u_from, self.u_to, self.before_note,
                           span, lower_bound_s, self.from_double_stop, self.to_double_stop, self.from_contact,
-                          self.to_contact, roll)
+                          self.to_contact, roll, path)
 
     def at(self, u_from: float, u_to: float) -> Transition:
         """The same transition leaving and landing at other bow places, untimed."""

@@ -327,7 +327,7 @@ class Lower:
             elif isinstance(item, PerfRest):
                 self._rest(b, item, at, pl, rig)
             elif isinstance(item, Transition):
-                self._transition(b, item, at, pl)
+                self._transition(b, item, at)
         if too_fast:
             raise RollsTooFast(frozenset(too_fast), too_fast)
 
@@ -466,8 +466,10 @@ class Lower:
         return [x for ins in b.instrs for x in (lowered[id(ins)] if isinstance(ins, _RestLift) else (ins,))]
 
     @staticmethod
-    def _transition(b: _Builder, tr: Transition, at, pl: Planner) -> None:
-        plan = pl.checked(tr)
+    def _transition(b: _Builder, tr: Transition, at) -> None:
+        plan = tr.path  # the timing pass's exact round chose it
+        if plan is None:
+            raise IRVerificationError(f"{tr.kind.value} to note {tr.before_note}: no planned path to lower")
         b.wait(at(tr.span.start_s), f"before the {tr.kind.value} to note {tr.before_note}")
         crossing = tr.kind is not TransitionKind.RETAKE
         a, z = crossing_strings(tr)
@@ -479,7 +481,7 @@ class Lower:
         if end - b.tick != round(plan.duration_s / b.period_s):
             raise IRVerificationError(f"{tr.kind.value} to note {tr.before_note}: {end - b.tick} ticks planned "
                                       f"for a {plan.duration_s:.3f} s motion")
-        for seg in plan.segments:
+        for seg in plan.moves:
             b.move(seg.kind, seg.q_target_rad, seg.pose_target, b.tick + round(seg.duration_s / b.period_s),
                    f"{tr.kind.value} {seg.label}", seg.ramp_fraction)
         if crossing:  # in the period of the next note's START, which is what RTDE shows (as in the group's logs)

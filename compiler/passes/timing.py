@@ -38,6 +38,10 @@ class TransitionTimer(Protocol):
         """(duration to plan [s], lower bound of the motion [s] or None if not computed)."""
         ...
 
+    def lift_plan(self, t: Transition) -> LiftPlan | None:
+        """The path the program takes (after duration_s), or None: an estimate, not lowered."""
+        ...
+
 
 @dataclass(frozen=True, slots=True)
 class TimingSummary:
@@ -115,6 +119,7 @@ class ScheduleTiming:
                 tr: Transition = items[t_idx]
                 try:
                     planned, lower = self.timer.duration_s(tr)
+                    path = self.timer.lift_plan(tr)
                 except CelloccError as exc:  # give the planner's refusal its musical place
                     if exc.where is not None:
                         raise
@@ -142,8 +147,9 @@ class ScheduleTiming:
                 lifted = rest.lifted and rest_end - end >= 2 * rig.rests.lift_time_s + period
                 items[r_idx] = rest.timed(Span(ScoreSeconds(end), ScoreSeconds(max(end, rest_end))), lifted)
             if t_idx is not None:
-                lower = lower if items[t_idx].lifted else None
-                items[t_idx] = items[t_idx].timed(Span(ScoreSeconds(next_start - cross), ScoreSeconds(next_start)), lower)
+                lower, path = (lower, path) if items[t_idx].lifted else (None, None)
+                items[t_idx] = items[t_idx].timed(Span(ScoreSeconds(next_start - cross), ScoreSeconds(next_start)), lower,
+                                                  path=path)
             lateness = next_start - onset_next
             if lateness > REPORT_THRESHOLD_S:
                 late.append((notes[k + 1], lateness, cross))
