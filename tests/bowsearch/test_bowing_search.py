@@ -209,10 +209,10 @@ CHORDS = {"etude_open_strings": "double"}  # its double stops (tests/golden/rege
 
 def planned(path, rig):
     """The plan a compile makes (every pass up to timing), with the rig's bowing.unmarked."""
-    from compiler.pipeline import plan
+    from compiler import pipeline
     from compiler.planning import Planner
     opts = CompileOptions(tempo_scale=TEMPO.get(path.stem, 1.0), chords=CHORDS.get(path.stem, "error"))
-    return plan(path, opts, rig, None, Planner(rig, opts.profile), [], None)[1]
+    return pipeline.plan(path, opts, rig, None, Planner(rig, opts.profile), [], None)[1]
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])

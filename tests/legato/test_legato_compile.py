@@ -10,7 +10,7 @@ import pytest
 
 from compiler import contract
 from compiler.driver import CompileOptions, compile_score
-from compiler.pipeline import plan
+from compiler import pipeline
 from compiler.ir.motion import Mark, Trajectory
 from compiler.ir.performance import TransitionKind
 from compiler.legato.rolls import RollGeometry, roll_phase, roll_room_s
@@ -61,7 +61,7 @@ def test_a_roll_takes_no_time_on_the_score_clock_and_the_onset_holds(midi, loose
     path = midi(CROSSING)
     rig = load_rig(loose_rig)
     pl = Planner(rig, "default")
-    _, perf = plan(path, CompileOptions(motion="legato"), rig, None, pl, [], None)
+    _, perf = pipeline.plan(path, CompileOptions(motion="legato"), rig, None, pl, [], None)
     rolls = [t for t in perf.transitions if t.kind is TransitionKind.ROLL]
     assert len(rolls) == 1 and not perf.lifts
     roll = rolls[0]
@@ -87,7 +87,7 @@ def test_moves_and_lifts_choose_no_roll(midi, rig):
     pl = Planner(rig, "default")
     for opts in (CompileOptions(), CompileOptions(motion="moves"), CompileOptions(motion="legato", crossings="lift"),
                  CompileOptions(motion="legato", profile="paper")):
-        _, perf = plan(midi(CROSSING), opts, rig, None, pl, [], None)
+        _, perf = pipeline.plan(midi(CROSSING), opts, rig, None, pl, [], None)
         assert [t.kind for t in perf.transitions] == [TransitionKind.CROSSING], opts
 
 
@@ -114,7 +114,7 @@ def test_the_roll_crosses_the_double_stop_band_at_the_crossing_force_within_the_
     from compiler.roll import double_stop_band
 
     pl = Planner(rig, "default")
-    _, perf = plan(midi(CROSSING), CompileOptions(motion="legato"), rig, None, pl, [], None)
+    _, perf = pipeline.plan(midi(CROSSING), CompileOptions(motion="legato"), rig, None, pl, [], None)
     roll = next(t for t in perf.transitions if t.kind is TransitionKind.ROLL)
     f, tol = rig.crossing.crossing_force_n, rig.crossing.double_stop_tolerance_s
     sp = roll.from_contact[1]  # the note's own sounding point (the dynamics pass's)
@@ -132,7 +132,7 @@ def test_the_force_tapers_to_the_crossing_force_inside_the_strings_window(midi, 
     from compiler.legato.rolls import roll_force
 
     pl = Planner(rig, "default")
-    _, perf = plan(midi(CROSSING), CompileOptions(motion="legato"), rig, None, pl, [], None)
+    _, perf = pipeline.plan(midi(CROSSING), CompileOptions(motion="legato"), rig, None, pl, [], None)
     plan = next(t for t in perf.transitions if t.kind is TransitionKind.ROLL).roll
     t = np.linspace(-plan.lead_s, plan.trail_s, 2001)
     phase = roll_phase(plan, t)
