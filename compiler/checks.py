@@ -97,15 +97,15 @@ def _line_derivs(pl: Planner, s: String, contact=(None, None)) -> _LineDerivs:
     """The derivatives along string s's bow curve at a note's (force, sounding point) (None: the
     defaults; memoised in the planner: the curve never changes)."""
     key = ("line-derivs", s, *contact)
-    if key not in pl._cache:
+    if key not in pl.curves:
         u = np.linspace(0.0, 1.0, LINE_SAMPLES)
         res = pl.model.ik_path(pl.bow_plan.poses(s, u, *contact), pl.q_ref(s))
         length = pl.bow_length_m(s)
         ds = length / (LINE_SAMPLES - 1)
         d1 = np.gradient(res.q, ds, axis=0)
         d2 = np.gradient(d1, ds, axis=0)
-        pl._cache[key] = _LineDerivs(d1, d2, length)
-    return pl._cache[key]
+        pl.curves[key] = _LineDerivs(d1, d2, length)
+    return pl.curves[key]
 
 
 def stroke_profiles(distance_m: np.ndarray, duration_s: np.ndarray) -> MoveProfile:
@@ -128,10 +128,10 @@ def stroke_line_bound(pl: Planner, s: String, distance_m: float, duration_s: flo
     |qdd| <= max|dq/ds| a + max|d2q/ds2| v^2 with the profile's cruise speed v and ramp
     acceleration a. Cheap: the sizing pass screens strokes with it before the exact check."""
     key = ("line-bound", s, *contact)
-    if key not in pl._cache:
+    if key not in pl.curves:
         d = _line_derivs(pl, s, contact)
-        pl._cache[key] = (np.abs(d.dq_ds).max(axis=0).tolist(), np.abs(d.d2q_ds2).max(axis=0).tolist())
-    g1, g2 = pl._cache[key]
+        pl.curves[key] = (np.abs(d.dq_ds).max(axis=0).tolist(), np.abs(d.d2q_ds2).max(axis=0).tolist())
+    g1, g2 = pl.curves[key]
     lim = pl.rig.limits
     distance_m, duration_s = distance_m / pieces, duration_s / pieces
     ramp = min(STROKE_RAMP_FRACTION * duration_s, STROKE_RAMP_MAX_S)
@@ -365,7 +365,7 @@ def check_motion(prog: MotionProgram, perf: Performance, pl: Planner, rig: Rig) 
         peak_qd = np.maximum(peak_qd, qd_m)
         peak_qdd = np.maximum(peak_qdd, qdd_m)
         peak_tcp = max(peak_tcp, tcp)
-    clearances = [c for c in (pl.checked(t).min_clearance_m for t in perf.lifts) if c is not None]
+    clearances = [c for c in (t.path.min_clearance_m for t in perf.lifts) if c is not None]
     body = check_collisions(prog, perf, pl, starts, exts)
     # a flip anywhere raised above: a script that is written has none
     return MotionCheck(float(peak_qd.max()), float(peak_qdd.max()), peak_tcp, 0,
@@ -381,16 +381,12 @@ def check_collisions(prog: MotionProgram, perf: Performance, pl: Planner, starts
     raises KinematicsError at the first move that could touch, with its note.
 
     Each transition's moves were measured, and re-planned where too near, by the planner
-    (Planner.body_clearance); every other move (approach, seat, strokes, rest lifts, lift off,
+    (Planner.body_clearance, read from the transition's LiftPlan); every other move (approach, seat, strokes, rest lifts, lift off,
     retreat) is measured here along its path, all in one batch, and every trajectory along its
     spline (`trajectories_clearance`, another batch)."""
-    for t in perf.lifts:
-        try:
-            pl.body_clearance(t)
-        except KinematicsError as exc:
-            raise KinematicsError(exc.message, path=perf.score.source_path,
-                                  where=_where(perf, t.before_note)) from None
-    closest = min((pl.body_clearance(t).min_m for t in perf.lifts), default=np.inf)
+    # a transition's path was measured, and re-planned where too near, when the timing pass planned it
+    # (it refuses one that no path keeps clear): its LiftPlan holds the clearance
+    closest = min((t.path.body_clearance_m for t in perf.lifts), default=np.inf)
     note_at, others = _note_at(prog), []
     trs = [ins for ins in prog.instrs if isinstance(ins, Trajectory)]
     for tr, (c, at_s) in zip(trs, trajectories_clearance(pl.body, trs, prog.period_s, exts=exts)):

@@ -19,11 +19,12 @@ from compiler.choices import DEFAULT_MOTION
 from compiler.errors import CelloccError, Diagnostic, IRVerificationError, KinematicsError, Level
 from compiler.ir.common import String, note_name
 from compiler.ir.motion import Comment, Mark, MotionProgram, Move, MoveKind, Wait
-from compiler.ir.performance import Performance, PerfNote, PerfRest, Transition, TransitionKind
+from compiler.ir.performance import Performance, PerfNote, PerfRest, Stage, Transition, TransitionKind
 from compiler.kinematics.pose import matrix_to_pose
 from compiler.passes.stroke_sizing import press_force_n
 from compiler.planning import (JOINT_RAMP_FRACTION, MIN_DISTANCE, STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S,
                                Planner, trapezoid_av)
+from compiler.passes.base import PassContext, PassResult
 from compiler.rig import Rig
 from compiler.timing.bounds import trapezoid_time
 
@@ -287,8 +288,11 @@ class Lower:
     # lifts a roll changes only some phrases); None: none kept
     builds: dict | None = field(default=None, compare=False)
     name = "lowering"
+    requires = Stage.TIMING
+    stage = None  # MotionProgram.verify
 
-    def run(self, perf: Performance, rig: Rig, diags: list[Diagnostic]) -> MotionProgram:
+    def run(self, perf: Performance, ctx: PassContext) -> PassResult:
+        rig, diags = ctx.rig, []
         pl = self.planner
         period = rig.limits.control_period_s
         lim = rig.limits
@@ -341,7 +345,7 @@ class Lower:
             elif isinstance(item, PerfRest):
                 self._rest(b, item, at, pl, rig)
             elif isinstance(item, Transition):
-                self._transition(b, item, at, pl)
+                self._transition(b, item, at)
         if too_fast:
             raise RollsTooFast(frozenset(too_fast), too_fast)
 
@@ -362,10 +366,10 @@ class Lower:
         b.move(MoveKind.MOVEJ, rig.safe_joints_rad.copy(), None, b.tick + max(1, math.ceil(t_ret / period)),
                "retreat", JOINT_RAMP_FRACTION)
         b.mark(ev.NO_NOTE, ev.PROGRAM_END, "end")
-        return MotionProgram(name="", period_s=period, q_start_rad=rig.safe_joints_rad.copy(),
-                             tcp_pose=rig.tool.tcp_pose.copy(), payload_kg=rig.tool.payload_kg,
-                             payload_cog_m=rig.tool.payload_cog_m.copy(), program_start_tick=start_tick,
-                             instrs=tuple(b.instrs))
+        return PassResult(MotionProgram(name="", period_s=period, q_start_rad=rig.safe_joints_rad.copy(),
+                                        tcp_pose=rig.tool.tcp_pose.copy(), payload_kg=rig.tool.payload_kg,
+                                        payload_cog_m=rig.tool.payload_cog_m.copy(), program_start_tick=start_tick,
+                                        instrs=tuple(b.instrs)), tuple(diags))
 
     @staticmethod
     def _phrase(b: _Builder, group: list, at, pl: Planner, rig: Rig, diags: list[Diagnostic],
@@ -502,8 +506,10 @@ class Lower:
         return [x for ins in b.instrs for x in (lowered[id(ins)] if isinstance(ins, _RestLift) else (ins,))]
 
     @staticmethod
-    def _transition(b: _Builder, tr: Transition, at, pl: Planner) -> None:
-        plan = pl.checked(tr)
+    def _transition(b: _Builder, tr: Transition, at) -> None:
+        plan = tr.path  # the timing pass's exact round chose it
+        if plan is None:
+            raise IRVerificationError(f"{tr.kind.value} to note {tr.before_note}: no planned path to lower")
         b.wait(at(tr.span.start_s), f"before the {tr.kind.value} to note {tr.before_note}")
         crossing = tr.kind is not TransitionKind.RETAKE
         a, z = crossing_strings(tr)
@@ -515,7 +521,7 @@ class Lower:
         if end - b.tick != round(plan.duration_s / b.period_s):
             raise IRVerificationError(f"{tr.kind.value} to note {tr.before_note}: {end - b.tick} ticks planned "
                                       f"for a {plan.duration_s:.3f} s motion")
-        for seg in plan.segments:
+        for seg in plan.moves:
             b.move(seg.kind, seg.q_target_rad, seg.pose_target, b.tick + round(seg.duration_s / b.period_s),
                    f"{tr.kind.value} {seg.label}", seg.ramp_fraction)
         if crossing:  # in the period of the next note's START, which is what RTDE shows (as in the group's logs)

@@ -13,6 +13,7 @@ from compiler.ir.common import Bow, BowMark
 from compiler.ir.performance import Performance, PerfNote, PerfRest, SizingCase, Stage, Stroke, bow_groups
 from compiler.legato.rolls import RollGeometry, RollPolicy
 from compiler.planning import STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S
+from compiler.passes.base import PassContext, PassResult
 from compiler.rig import Rig
 
 if TYPE_CHECKING:
@@ -200,9 +201,11 @@ class SizeStrokes:
     # --motion moves: a note's bowed time leaves the press at its bow change (presses_s) out
     presses: bool = False
     name = "strokes"
+    requires = Stage.DYNAMICS
     stage = Stage.STROKES
 
-    def run(self, perf: Performance, rig: Rig, diags: list[Diagnostic]) -> Performance:
+    def run(self, perf: Performance, ctx: PassContext) -> PassResult:
+        rig, diags = ctx.rig, []
         u: float | None = None  # the first note's start: see first_place
         last_bow: Bow | None = None
         from compiler.bow_plan import BowPlan
@@ -236,7 +239,7 @@ class SizeStrokes:
             items = tuple(it.with_strokes((replace(it.strokes[0], min_duration_s=it.strokes[0].min_duration_s
                                                    + drawn[it.note.index]),) + it.strokes[1:])
                           if isinstance(it, PerfNote) and it.note.index in drawn else it for it in items)
-        return replace(perf, items=items)
+        return PassResult(replace(perf, items=items), tuple(diags))
 
     def _with_min_durations(self, items: list) -> tuple:
         """items with every stroke's min_duration_s (one batch per string)."""

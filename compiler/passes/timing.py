@@ -16,11 +16,12 @@ from typing import Protocol
 from compiler.choices import TIMING_POLICIES
 from compiler.errors import CelloccError, Diagnostic, Level, TimingError
 from compiler.ir.common import ScoreSeconds
-from compiler.ir.performance import Performance, PerfNote, PerfRest, Span, Stage, Transition, TransitionKind
+from compiler.ir.performance import LiftPlan, Performance, PerfNote, PerfRest, Span, Stage, Transition, TransitionKind
 from compiler.legato.rocks import plan_rolls
 from compiler.legato.rolls import RollGeometry, roll_room_s
 from compiler.motion_model import n_ticks
 from compiler.planning import STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S
+from compiler.passes.base import PassContext, PassResult
 from compiler.rig import Rig
 
 # A note this much late (or shortened) is worth telling the musician about.
@@ -36,6 +37,10 @@ class TransitionTimer(Protocol):
 
     def duration_s(self, t: Transition) -> tuple[float, float | None]:
         """(duration to plan [s], lower bound of the motion [s] or None if not computed)."""
+        ...
+
+    def lift_plan(self, t: Transition) -> LiftPlan | None:
+        """The path the program takes (after duration_s), or None: an estimate, not lowered."""
         ...
 
 
@@ -67,9 +72,11 @@ class ScheduleTiming:
     policy: str = "recover"
     roll_geometry: RollGeometry | None = None
     name = "timing"
+    requires = Stage.TRANSITIONS
     stage = Stage.TIMING
 
-    def run(self, perf: Performance, rig: Rig, diags: list[Diagnostic]) -> Performance:
+    def run(self, perf: Performance, ctx: PassContext) -> PassResult:
+        rig, diags = ctx.rig, []
         if self.policy not in TIMING_POLICIES:
             raise TimingError(f"unknown timing policy {self.policy!r}; valid: {', '.join(TIMING_POLICIES)}")
         period = rig.limits.control_period_s
@@ -113,6 +120,7 @@ class ScheduleTiming:
                 tr: Transition = items[t_idx]
                 try:
                     planned, lower = self.timer.duration_s(tr)
+                    path = self.timer.lift_plan(tr)
                 except CelloccError as exc:  # give the planner's refusal its musical place
                     if exc.where is not None:
                         raise
@@ -140,8 +148,9 @@ class ScheduleTiming:
                 lifted = rest.lifted and rest_end - end >= 2 * rig.rests.lift_time_s + period
                 items[r_idx] = rest.timed(Span(ScoreSeconds(end), ScoreSeconds(max(end, rest_end))), lifted)
             if t_idx is not None:
-                lower = lower if items[t_idx].lifted else None
-                items[t_idx] = items[t_idx].timed(Span(ScoreSeconds(next_start - cross), ScoreSeconds(next_start)), lower)
+                lower, path = (lower, path) if items[t_idx].lifted else (None, None)
+                items[t_idx] = items[t_idx].timed(Span(ScoreSeconds(next_start - cross), ScoreSeconds(next_start)), lower,
+                                                  path=path)
             lateness = next_start - onset_next
             if lateness > REPORT_THRESHOLD_S:
                 late.append((notes[k + 1], lateness, cross))
@@ -154,7 +163,7 @@ class ScheduleTiming:
                    f"lateness carried from the notes before, each kept at {fmin:.0%} of its length")
             diags.append(Diagnostic(Level.WARNING, "late", f"{pn.note.name} starts {lat * 1000:.0f} ms late: {why}",
                                     pn.where))
-        return replace(perf, items=tuple(items), timing_policy=self.policy)
+        return PassResult(replace(perf, items=tuple(items), timing_policy=self.policy), tuple(diags))
 
     def _plan_rolls(self, items: list, note_pos: list[int], rig: Rig) -> None:
         """Every roll's RollPlan, from the sounding lengths of the notes either side."""

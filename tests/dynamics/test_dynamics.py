@@ -217,10 +217,12 @@ def test_the_dynamics_ir_dump(compiled):
 def _bowed_levels(rig_obj):
     """levels.musicxml through the frontend, strings and bowing: what the dynamics pass takes."""
     from compiler.frontend.score_file import read_score
+    from compiler.passes.base import PassContext, run_pass
     from compiler.passes.bowing import AssignBowing
     from compiler.passes.strings import AssignStrings
     score, _ = read_score(DATA / "levels.musicxml", limits=rig_obj.score_limits)
-    return AssignBowing(None).run(AssignStrings().run(score, rig_obj, "default", []), rig_obj, [])
+    ctx = PassContext(rig_obj, "default")
+    return run_pass(AssignBowing(None), run_pass(AssignStrings(), score, ctx, [], verify=False), ctx, [], verify=False)
 
 
 def test_a_short_stroke_is_pressed_for_the_speed_it_reaches_not_the_levels():
@@ -233,8 +235,10 @@ def test_a_short_stroke_is_pressed_for_the_speed_it_reaches_not_the_levels():
     written = [pn.note.duration_s for pn in bowed.notes]
     short = 5  # f, D, before the crossing to A: give it 0.17 s of bow, as a crossing would
     times = tuple(0.17 if i == short else t for i, t in enumerate(written))
-    plain = AssignDynamics().run(bowed, rig_obj, []).notes
-    cut = AssignDynamics(bow_time_s=times).run(bowed, rig_obj, []).notes
+    from compiler.passes.base import PassContext, run_pass
+    ctx = PassContext(rig_obj, "default")
+    plain = run_pass(AssignDynamics(), bowed, ctx, [], verify=False).notes
+    cut = run_pass(AssignDynamics(bow_time_s=times), bowed, ctx, [], verify=False).notes
     reach = reachable_speed_m_s(0.17, rig_obj.bowing.max_bow_accel_m_s2)
     assert reach == pytest.approx(2.0 * 0.17 / 4)  # T / 4 at 2 m/s^2: the ramps are a quarter each
     p0, p1 = plain[short].playing, cut[short].playing
