@@ -33,7 +33,11 @@ def test_pass_ir_before_and_after(traces, name, case):
 
 
 def test_every_pass_changes_its_ir(traces):
-    """A golden whose before and after agree would test nothing of its pass."""
+    """A pass whose goldens' before and after agree in every case would test nothing of it. (A pass
+    the compile runs again may keep its IR in a case: the dynamics pass's second run, on the bow
+    times of the sizing rounds, changes only the forces of strokes too short for their level.)"""
+    changed: dict[str, bool] = {}
     for (name, case), text in traces.items():
         before, after = text.split(pass_golden.SEPARATOR)
-        assert before.split("\n", 1)[1] != after, (name, case)
+        changed[name] = changed.get(name, False) or before.split("\n", 1)[1] != after
+    assert all(changed.values()), [name for name, c in changed.items() if not c]
