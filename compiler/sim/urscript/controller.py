@@ -93,7 +93,7 @@ class Controller:
         self.q = _frozen(q0)
         self.target_q = self.q
         self.qd = self.qdd = self.tcp_speed = self.target_qd = self._zero
-        self.tcp_pose = self._pose_of(self.q)
+        self._tcp_pose: NDArray[np.float64] | None = None  # FK of q, computed when first read (tcp_pose)
         self._motion: Motion | None = None
         self._motion_tcp_pose: NDArray[np.float64] | None = None  # (n, 6), once step() shows the move
         self._k = 0
@@ -129,10 +129,18 @@ class Controller:
         """T_base_tcp of the active TCP (4, 4) -> T_base_tcp of the model's TCP."""
         return T_base_active @ np.linalg.inv(self._C)
 
+    @property
+    def tcp_pose(self) -> NDArray[np.float64]:
+        """The active TCP's pose (6,) after the last tick: FK of q, once asked for (a replay stepping
+        whole speedj stretches reads it only where a move starts)."""
+        if self._tcp_pose is None:
+            self._tcp_pose = self._pose_of(self.q)
+        return self._tcp_pose
+
     def set_active_tcp(self, tcp_pose: NDArray[np.float64]) -> None:
         self.tcp_offset = _frozen(tcp_pose.copy())
         self._C = self._T_model_tcp_inv @ pose_to_matrix(tcp_pose)
-        self.tcp_pose = self._pose_of(self.q)
+        self._tcp_pose = None
 
     def enter_speed_mode(self) -> SpeedState:
         if self.speed_state is None:
@@ -150,7 +158,7 @@ class Controller:
                                "rad/s): end speed motion at rest (speedj to zero, or stopj) first")
         self.speed_state = None
         self.q = self.target_q = _frozen(st.q_rad.copy())
-        self.tcp_pose = self._pose_of(self.q)
+        self._tcp_pose = None
 
     @property
     def tcp_correction(self) -> NDArray[np.float64]:
@@ -175,7 +183,7 @@ class Controller:
             self.target_q = m.q[k] if m.target_q is None else m.target_q[k]
             self.qd, self.qdd = m.qd[k], m.qdd[k]
             self.target_qd = m.qd[k] if m.target_qd is None else m.target_qd[k]
-            self.tcp_pose, self.tcp_speed = self._motion_tcp_pose[k], m.tcp_speed[k]
+            self._tcp_pose, self.tcp_speed = self._motion_tcp_pose[k], m.tcp_speed[k]
             self.current_move = m.info
             self._k = k + 1
             if self._k == m.n_ticks:
@@ -207,7 +215,7 @@ class Controller:
             self.target_q = m.q[-1] if m.target_q is None else m.target_q[-1]
             self.qd, self.qdd = m.qd[-1], m.qdd[-1]
             self.target_qd = m.qd[-1] if m.target_qd is None else m.target_qd[-1]
-            self.tcp_pose, self.tcp_speed = self._poses_of(m.q[-1:])[0], m.tcp_speed[-1]
+            self._tcp_pose, self.tcp_speed = None, m.tcp_speed[-1]
             self.current_move = m.info
             self._motion = None
         else:

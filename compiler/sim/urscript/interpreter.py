@@ -245,7 +245,7 @@ class Interpreter:
         if t is n.ListExpr:
             return [self.value(i, local) for i in e.items]
         if t is n.NumberList:
-            return list(e.values)
+            return e.items()
         if t is n.Unary:
             return self.unary_op(e, self.value(e.operand, local))
         if t is n.PoseExpr:

@@ -29,7 +29,10 @@ KEYWORDS = frozenset(
 # RecursionError nor 10 million tokens. Emitted scripts nest 2 deep.
 MAX_NESTING = 100
 # More tokens than this are refused: it bounds the memory (tokens and tree, about 150 bytes a
-# token) of any script under 10 MB to a few hundred MB. A compiled 10 MB program has 2.5 million.
+# token) of any script under 10 MB to a few hundred MB. A compiled 10 MB program of moves has 2.5
+# million. A NUMBERS run is one token (its numbers take 8 bytes each in the tree, less than their
+# text): a trajectory's data lines cost no more than the script itself, whatever its length. A run
+# the parser has to split (a list that is not all numbers) counts its tokens again (`too_many`).
 MAX_TOKENS = 4_000_000
 # A longer literal is refused: it bounds int()/float() (and no emitted number comes near it).
 MAX_NUMBER_CHARS = 100
@@ -81,6 +84,12 @@ _LONG_NUMBER = re.compile(rf"[0-9.][0-9.eE+-]{{{MAX_NUMBER_CHARS}}}")  # a run's
 _RUN = re.compile(rf"[ \t]*(?P<run>{_NUM}(?:[ \t]*,[ \t]*{_NUM})*)[ \t]*(?P<comma>,)?[ \t]*")
 
 
+def too_many() -> str:
+    """The message for a script over MAX_TOKENS."""
+    return (f"the script has more than {MAX_TOKENS:,} tokens (a compiled 10 MB program has about "
+            "2.5 million); split it")
+
+
 def run_tokens(run: Token) -> list[Token]:
     """The NUMBER, '-' and ',' tokens a NUMBERS token stands for (as the general scan gives them)."""
     out = []
@@ -101,7 +110,6 @@ def tokenize_lines(lines: Sequence[str], path: str) -> list[Token]:
     append = tokens.append
     depth = 0  # bracket nesting: newlines inside brackets are not statement ends
     lists = [False]  # per open bracket: is it a list literal's (not an index, call, group or pose)
-    runs = 0  # tokens NUMBERS tokens stand for, beyond one each (MAX_TOKENS counts them all)
     NUMBER, NAME, KEYWORD, OP = Tok.NUMBER, Tok.NAME, Tok.KEYWORD, Tok.OP
     too_deep = f"brackets nested more than {MAX_NESTING} deep; split the expression"
     token = partial(tuple.__new__, Token)  # Token(*fields) without NamedTuple's Python-level __new__
@@ -117,17 +125,13 @@ def tokenize_lines(lines: Sequence[str], path: str) -> list[Token]:
             r = _RUN.fullmatch(text)
             if r is not None:
                 run = r.group("run")
-                # its tokens: the numbers, the commas between them and the minus signs (not the exponents')
-                n = (2 * run.count(",") + 1 + run.count("-") - run.count("e-") - run.count("E-")
-                     + (r.group("comma") is not None))
-                if (len(tokens) + runs + n <= MAX_TOKENS  # else as usual: it fails where it should
-                        and (max(map(len, run.split(","))) <= MAX_NUMBER_CHARS or _LONG_NUMBER.search(run) is None)):
+                if len(tokens) + 2 <= MAX_TOKENS and (  # else as usual: it fails where it should
+                        max(map(len, run.split(","))) <= MAX_NUMBER_CHARS or _LONG_NUMBER.search(run) is None):
                     append(token((Tok.NUMBERS, run, lineno, r.start("run") + 1)))
                     if r.group("comma") is not None:
                         append(token((OP, ",", lineno, r.start("comma") + 1)))
-                    runs += n - 1 - (r.group("comma") is not None)
                     continue
-        for m in islice(_TOKEN.finditer(text), MAX_TOKENS + 1 - len(tokens) - runs):
+        for m in islice(_TOKEN.finditer(text), MAX_TOKENS + 1 - len(tokens)):
             kind = m.lastgroup  # most frequent first: numbers, operators, names
             if kind == "number":
                 word = m.group(kind)
@@ -172,9 +176,8 @@ def tokenize_lines(lines: Sequence[str], path: str) -> list[Token]:
                 raise fail(f"unexpected character {m.group(kind)!r}", lineno, m.start(kind) + 1)
             else:  # a comment, or None: the blanks before the end of the line
                 break
-        if len(tokens) + runs > MAX_TOKENS:  # islice stopped the line there
-            raise fail(f"the script has more than {MAX_TOKENS:,} tokens (a compiled 10 MB program has about "
-                       "2.5 million); split it", tokens[-1].line, tokens[-1].col)
+        if len(tokens) > MAX_TOKENS:  # islice stopped the line there
+            raise fail(too_many(), tokens[-1].line, tokens[-1].col)
         if depth == 0 and tokens and tokens[-1].kind is not Tok.NEWLINE:
             append(Token(Tok.NEWLINE, "", lineno, len(text) + 1))
     tokens.append(Token(Tok.EOF, "", len(lines), len(lines[-1]) + 1))

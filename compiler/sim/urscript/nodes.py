@@ -4,6 +4,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Union
 
+import numpy as np
+
 
 @dataclass(frozen=True, slots=True)
 class Number:
@@ -33,14 +35,26 @@ class ListExpr:
     col: int
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)
 class NumberList:
     """A list literal of number literals only, with lines of them (a compiled trajectory's data): its
-    values, read in one go (the lexer's NUMBERS runs)."""
+    values, read in one go (the lexer's NUMBERS runs). All floats (the data's) or all ints within
+    int64 are kept as one numpy array, 8 bytes a number (less than their text: a long trajectory's
+    tree grows no faster than its script); a mix of the two as a tuple."""
 
-    values: tuple[int | float, ...]
+    values: np.ndarray | tuple[int | float, ...]
     line: int
     col: int
+
+    def items(self) -> list[int | float]:
+        """The values as a URScript list (Python ints and floats, as the literals read)."""
+        return self.values.tolist() if isinstance(self.values, np.ndarray) else list(self.values)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, NumberList):
+            return NotImplemented
+        return ((self.line, self.col) == (other.line, other.col) and len(self.values) == len(other.values)
+                and self.items() == other.items() and list(map(type, self.items())) == list(map(type, other.items())))
 
 
 @dataclass(frozen=True, slots=True)
@@ -179,13 +193,28 @@ class FuncDef:
 Stmt = Union[Assign, ExprStmt, If, While, Return, Break, Continue, Halt, FuncDef]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)
 class Program:
-    """A parsed script: its one top-level `def` and the source, kept for error messages."""
+    """A parsed script: its one top-level `def` and the source, kept for error messages (the text
+    itself and where each line starts: a long script is not held a second time as lines)."""
 
     path: str
     main: FuncDef
-    source_lines: tuple[str, ...]
+    source: str
+    line_starts: np.ndarray  # (lines + 1,) offsets into source: line k (1-based) is [k-1, k) less its "\n"
+
+    @classmethod
+    def of_lines(cls, path: str, main: FuncDef, source: str, lines: tuple[str, ...]) -> Program:
+        """With `lines`, source.split("\n")."""
+        starts = np.zeros(len(lines) + 1, dtype=np.int64)
+        np.cumsum(np.fromiter(map(len, lines), dtype=np.int64, count=len(lines)) + 1, out=starts[1:])
+        return cls(path, main, source, starts)
+
+    @property
+    def n_lines(self) -> int:
+        return len(self.line_starts) - 1
 
     def source_line(self, line: int) -> str:
-        return self.source_lines[line - 1] if 0 < line <= len(self.source_lines) else ""
+        if not 0 < line <= self.n_lines:
+            return ""
+        return self.source[int(self.line_starts[line - 1]):int(self.line_starts[line]) - 1]

@@ -21,9 +21,11 @@ from __future__ import annotations
 import gc
 import re
 
+import numpy as np
+
 from compiler.sim.urscript import nodes as n
 from compiler.sim.urscript.errors import URScriptSyntaxError
-from compiler.sim.urscript.lexer import MAX_NESTING, Tok, Token, run_tokens, tokenize_lines
+from compiler.sim.urscript.lexer import MAX_NESTING, MAX_TOKENS, Tok, Token, run_tokens, too_many, tokenize_lines
 
 _COMPARISONS = frozenset(("==", "!=", "<", "<=", ">", ">="))
 # Binding power of the binary operators, loosest first (the grammar's levels above);
@@ -100,6 +102,17 @@ def _number(text: str) -> int | float:
     return float(text) if "." in text or "e" in text or "E" in text else int(text)
 
 
+def _compact(values: list[int | float], floats: bool) -> np.ndarray | tuple[int | float, ...]:
+    """A NumberList's values: one array if all are floats, or all ints that int64 holds (tolist() gives
+    them back as they were read), else a tuple."""
+    if floats:
+        return np.array(values, dtype=np.float64)
+    if all(type(v) is int for v in values) and -_INT64 <= min(values) and max(values) < _INT64:
+        return np.array(values, dtype=np.int64)
+    return tuple(values)
+
+
+_INT64 = 2**63
 # An item of a NUMBERS run with neither a point nor an exponent: an int literal.
 _INT_ITEM = re.compile(r"(?:^|,)[ \t]*-?[0-9]+[ \t]*(?:,|$)")
 
@@ -107,6 +120,7 @@ _INT_ITEM = re.compile(r"(?:^|,)[ \t]*-?[0-9]+[ \t]*(?:,|$)")
 class _Parser:
     def __init__(self, text: str, path: str):
         self.path = path
+        self.text = text
         self.lines = tuple(text.split("\n"))
         self.toks = tokenize_lines(self.lines, path)
         self.i = 0
@@ -180,7 +194,7 @@ class _Parser:
         self.skip_newlines()
         if not self.at(Tok.EOF):
             raise self.error(f"expected end of file after the program's 'end', found {self.describe(self.tok)}")
-        return n.Program(self.path, main, self.lines)
+        return n.Program.of_lines(self.path, main, self.text, self.lines)
 
     def check_supported(self) -> None:
         if self.tok.kind is Tok.KEYWORD and self.tok.text in _UNSUPPORTED:
@@ -344,7 +358,10 @@ class _Parser:
         toks, i = self.toks, self.i
         t = toks[i]
         if t.kind is Tok.NUMBERS:  # a run in a list that is not all numbers: its tokens one by one
-            toks[i:i + 1] = run_tokens(t)
+            split = run_tokens(t)
+            if len(toks) + len(split) - 1 > MAX_TOKENS:
+                raise self.error(too_many(), t)
+            toks[i:i + 1] = split
             t = toks[i]
         if t.kind is Tok.NUMBER:
             nxt = toks[i + 1]
@@ -426,6 +443,7 @@ class _Parser:
         toks, i = self.toks, self.i
         values: list[int | float] = []
         runs = False
+        floats = True  # every value so far a float (the data's)
         while True:
             t = toks[i]
             if t.kind is Tok.NUMBERS:
@@ -435,15 +453,18 @@ class _Parser:
                 if t.text.count(".") == len(pieces) or _INT_ITEM.search(t.text) is None:
                     values.extend(map(float, pieces))
                 else:
+                    floats = False
                     values.extend(-_number(x[1:].strip()) if x[0] == "-" else _number(x)
                                   for x in (x.strip() for x in pieces))
                 i += 1
             elif t.kind is Tok.NUMBER and toks[i + 1].kind is Tok.OP and toks[i + 1].text in ",]":
                 values.append(_number(t.text))
+                floats = floats and type(values[-1]) is float
                 i += 1
             elif (t.kind is Tok.OP and t.text == "-" and toks[i + 1].kind is Tok.NUMBER
                   and toks[i + 2].kind is Tok.OP and toks[i + 2].text in ",]"):
                 values.append(-_number(toks[i + 1].text))
+                floats = floats and type(values[-1]) is float
                 i += 2
             else:
                 return None
@@ -459,7 +480,7 @@ class _Parser:
             return None
         self.i = i
         self.depth = 2  # as items() of number literals leaves it
-        return n.NumberList(tuple(values), opener.line, opener.col)
+        return n.NumberList(_compact(values, floats), opener.line, opener.col)
 
     def items(self, close: str) -> tuple[n.Expr, ...]:
         out: list[n.Expr] = []

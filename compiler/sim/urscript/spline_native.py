@@ -56,10 +56,11 @@ class SplineNative:
         key = (id(amax), id(fdef))
         ok = self._checked.get(key)
         if ok is None:
-            first = amax.line - 1 - _AMAX
-            lines = interp.program.source_lines
-            ok = (first >= 0 and fdef.line == amax.line + _SPLINE - _AMAX
-                  and tuple(lines[first:first + len(HELPER_LINES)]) == HELPER_LINES)
+            first = amax.line - _AMAX  # 1-based
+            prog = interp.program
+            ok = (first >= 1 and first + len(HELPER_LINES) - 1 <= prog.n_lines
+                  and fdef.line == amax.line + _SPLINE - _AMAX
+                  and all(prog.source_line(first + k) == ln for k, ln in enumerate(HELPER_LINES)))
             self._checked[key] = ok
         return ok
 
