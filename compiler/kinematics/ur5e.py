@@ -199,9 +199,16 @@ class UR5eModel:
 
     def tcp_velocity_batch(self, Q: ArrayLike, QD: ArrayLike) -> NDArray[np.float64]:
         """TCP linear velocity (n, 3) [m/s] in base axes, J_v(q)·qd, for joints Q (n, 6) [rad] and
-        rates QD (n, 6) [rad/s] (vectorised DH, equal to `jacobian(q)[:3] @ qd`).
+        rates QD (n, 6) [rad/s] (vectorised DH, equal to `jacobian(q)[:3] @ qd`)."""
+        return self.twist_batch(Q, QD, self._T_flange_tcp, angular=False)
 
-        Joint i turns about z of DH frame i-1, so its column is z_{i-1} × (p_tcp - o_{i-1})."""
+    def twist_batch(self, Q: ArrayLike, QD: ArrayLike, T_flange_frame: ArrayLike | None = None,
+                    angular: bool = True) -> NDArray[np.float64]:
+        """Twist (n, 6) [m/s, rad/s] in base axes of a frame fixed to the flange (T_flange_frame (4, 4);
+        None: the TCP), J(q)·qd, for joints Q (n, 6) [rad] and rates QD (n, 6) [rad/s]; (n, 3), its
+        linear velocity alone, without `angular`.
+
+        Joint i turns about z of DH frame i-1, so its column is [z_{i-1} × (p - o_{i-1}); z_{i-1}]."""
         Q, QD = _as_q(Q, "Q"), _as_q(QD, "QD")
         dh = ur_ik.UR5E_DH
         T = np.broadcast_to(np.eye(4), Q.shape[:-1] + (4, 4))
@@ -209,12 +216,22 @@ class UR5eModel:
         for i in range(6):
             T = T @ ur_ik._dh(Q[..., i], dh.d_m[i], dh.a_m[i], dh.alpha_rad[i])
             frames.append(T)
-        p_tcp = (T @ self._T_flange_tcp)[..., :3, 3]
-        v = np.zeros(Q.shape[:-1] + (3,))
+        F = self._T_flange_tcp if T_flange_frame is None else np.asarray(T_flange_frame, dtype=float)
+        p_tcp = (T @ F)[..., :3, 3]
+        out = np.zeros(Q.shape[:-1] + ((6,) if angular else (3,)))
+        v, w = out[..., :3], out[..., 3:]
+        zxr = np.empty(Q.shape[:-1] + (3,))
         for i in range(6):
             z, o = frames[i][..., :3, 2], frames[i][..., :3, 3]
-            v += QD[..., i:i + 1] * np.cross(z, p_tcp - o)
-        return v
+            r = p_tcp - o
+            # z × r component by component, as np.cross computes it (without its axis handling)
+            zxr[..., 0] = z[..., 1] * r[..., 2] - z[..., 2] * r[..., 1]
+            zxr[..., 1] = z[..., 2] * r[..., 0] - z[..., 0] * r[..., 2]
+            zxr[..., 2] = z[..., 0] * r[..., 1] - z[..., 1] * r[..., 0]
+            v += QD[..., i:i + 1] * zxr
+            if angular:
+                w += QD[..., i:i + 1] * z
+        return out
 
     def manipulability(self, q: ArrayLike) -> float:
         """Yoshikawa's sqrt(det(J Jᵀ)) = |det J| [m^3] of the full 6x6 Jacobian.

@@ -8,8 +8,10 @@ controller's incremental IK; a branch change or a joint jump is an error.
 movej's joint speeds and accelerations are the profile's, exactly; movel's
 are three-point differences of the IK solutions on the tick grid. TCP speeds
 (the base frame's [vx, vy, vz, ωx, ωy, ωz]) are exact for movel (the line's
-direction times the path speed) and central differences of the TCP pose
-over ±DIFF_STEP_S for movej.
+direction times the path speed), central differences of the TCP pose over ±DIFF_STEP_S for movej
+(at the peak of a short triangular profile they read up to h / (2 t_accel) low, 0.3 % for a 34 ms
+lift: kept, so that verify's reports stay as they were) and J(q)·qd for speedj (the directional
+derivative its central differences along qd approximated, to 1e-8 m/s, at half the cost).
 """
 from __future__ import annotations
 
@@ -21,11 +23,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from compiler import motion_model as mm
 from compiler.kinematics.pose import matrix_to_rotvec, pose_to_matrix, rotvec_to_matrix
+from compiler.sim.urscript import twist_native
 from compiler.sim.urscript.functions import Wait
 from compiler.sim.urscript.speed_control import Frames
 from compiler.sim.urscript.values import BuiltinError
 
-# Time step [s] of the central differences for joint and TCP speeds.
+# Time step [s] of movej's central differences for the TCP speed.
 DIFF_STEP_S = 1e-4
 # A joint moving more than this many times its speed limit (π rad/s) within one
 # tick is a jump (a configuration flip), not motion the arm can make.
@@ -50,6 +53,7 @@ class Kinematics(Protocol):
     @property
     def q_max_rad(self) -> NDArray[np.float64]: ...
     def fk_batch(self, Q: ArrayLike) -> NDArray[np.float64]: ...
+    def twist_batch(self, Q: ArrayLike, QD: ArrayLike, T_flange_frame: ArrayLike | None = None) -> NDArray[np.float64]: ...
     def ik_near(self, T_base_tcp: ArrayLike, q_near: ArrayLike) -> NDArray[np.float64]: ...
     def ik_path(self, poses: ArrayLike, q_start: ArrayLike, *, max_step_rad: float, within_limits: bool) -> IKPath: ...
 
@@ -211,12 +215,11 @@ def plan_movel(
 
 def plan_speedj(kin: Kinematics, C: NDArray[np.float64], frames: "Frames", qd_cmd: NDArray[np.float64],
                 t_s: float, start_s: float, line: int) -> Motion:
-    """A speedj's frames (speed_control.Frames) as a Motion, with the TCP's speed by central differences
-    along the arm's joint speed, cut at the joint limits like a move."""
+    """A speedj's frames (speed_control.Frames) as a Motion, with the TCP's speed at the arm's joint
+    speed, cut at the joint limits like a move."""
     info = MoveInfo("speedj", line, tuple(float(x) for x in qd_cmd), start_s, None, t_s)
     q, qd = frames.q, frames.qd
-    T = kin.fk_batch(np.concatenate([q - DIFF_STEP_S * qd, q + DIFF_STEP_S * qd])) @ C
-    speed = tcp_twist(T[:len(q)], T[len(q):], DIFF_STEP_S)
+    speed = twist_native.twist(kin, q, qd, kin.T_flange_tcp @ C)  # the active TCP's
     m = Motion(info, q, qd, frames.qdd, speed, None, frames.target_q, frames.target_qd)
     return _cut_at_joint_limits(kin, m, None, "speedj")
 

@@ -24,6 +24,7 @@ import numpy as np
 from compiler import contract
 from compiler.backend.spline_source import KNOT_ITEMS, MARK_ITEMS, helper_source
 from compiler.sim.urscript import nodes as n
+from compiler.sim.urscript import twist_native
 from compiler.sim.urscript.errors import JointLimitError
 from compiler.sim.urscript.moves import plan_speedj
 from compiler.sim.urscript.speed_control import Frames
@@ -229,5 +230,6 @@ def _valid_marks(m: object) -> bool:
 
 
 def warm() -> None:
-    """Load (or compile) the native kernel now."""
+    """Load (or compile) the native kernels now: this one and speedj's TCP twist (twist_native)."""
     _kernel()
+    twist_native.warm()
