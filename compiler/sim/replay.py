@@ -106,10 +106,13 @@ class Replay:
                 buffered += take
                 i += take
                 if buffered == self._chunk:
-                    yield self._join(parts)
-                    parts, buffered = [], 0
+                    # the parts (views that keep whole moves alive) are let go before verify measures the chunk
+                    chunk, parts, buffered = self._join(parts), [], 0
+                    yield chunk
+                    del chunk
         if parts:
-            yield self._join(parts)
+            chunk, parts = self._join(parts), []
+            yield chunk
         if self.samples == 0:
             raise ScriptError("the program makes no move", path=self._path)
         self.error = ctl.error

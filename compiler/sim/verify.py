@@ -655,11 +655,14 @@ class Verifier:
         planned = _planned_onsets(header)
         t_replay = t_parse
         t_mark = time.perf_counter()
-        last: Trace | None = None
+        # the last chunk's first sample and note registers (for a runtime error's note): not the chunk
+        # itself, which would stay alive beside the next one while the replay builds it
+        last: tuple[int, NDArray[np.int64]] | None = None
         for chunk in chunks:
             t_replay += time.perf_counter() - t_mark
             self._chunk(st, chunk, header, sinks)
-            last = chunk
+            last = (chunk.k0, chunk.note_index)
+            del chunk
             t_mark = time.perf_counter()
         t_replay += time.perf_counter() - t_mark
         meas = self._finish(st, error(), last, header, planned)
@@ -942,9 +945,10 @@ class Verifier:
                          f"TCP at {v_tcp[k]:.2f} m/s exceeds {lim.tcp_speed_max_m_s:.2f} m/s")
         st.over["tcp_speed"] = bool(over[-1])
 
-    def _finish(self, st: _Run, error: URScriptRuntimeError | None, last: Trace | None, header: ScriptHeader,
-                planned: dict[int, float]) -> Measurements:
-        """Close the last segment, then the per-note checks, the contact events and the runtime error."""
+    def _finish(self, st: _Run, error: URScriptRuntimeError | None, last: tuple[int, NDArray[np.int64]] | None,
+                header: ScriptHeader, planned: dict[int, float]) -> Measurements:
+        """Close the last segment, then the per-note checks, the contact events and the runtime error
+        (last: the last chunk's k0 and note registers)."""
         self._close(st, header)
         if st.pending_note is not None:
             self._strings(st, st.pending_note, None, header)
@@ -952,8 +956,9 @@ class Verifier:
             self._idle(st, idle, before, (), header)
         fails, dt = st.fails, self.rig.limits.control_period_s
         if error is not None and last is not None:
-            k = min(max(int(round(error.time_s / dt)), last.k0), last.k0 + last.n - 1)
-            fails.add("runtime", self._where(header, int(last.note_index[k - last.k0]), error.time_s),
+            k0, notes = last
+            k = min(max(int(round(error.time_s / dt)), k0), k0 + len(notes) - 1)
+            fails.add("runtime", self._where(header, int(notes[k - k0]), error.time_s),
                       f"the program stops: {error.one_line()}")
         need = self.rig.bowing.min_sounding_fraction
         for row in header.notes:

@@ -125,8 +125,8 @@ def tokenize_lines(lines: Sequence[str], path: str) -> list[Token]:
             r = _RUN.fullmatch(text)
             if r is not None:
                 run = r.group("run")
-                if len(tokens) + 2 <= MAX_TOKENS and (  # else as usual: it fails where it should
-                        max(map(len, run.split(","))) <= MAX_NUMBER_CHARS or _LONG_NUMBER.search(run) is None):
+                # else as usual: it fails where it should
+                if len(tokens) + 2 <= MAX_TOKENS and _LONG_NUMBER.search(run) is None:
                     append(token((Tok.NUMBERS, run, lineno, r.start("run") + 1)))
                     if r.group("comma") is not None:
                         append(token((OP, ",", lineno, r.start("comma") + 1)))
