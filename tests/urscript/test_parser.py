@@ -303,3 +303,26 @@ def test_a_function_records_how_deep_its_body_nests():
     shallow, deep = (s for s in stmts("def f():", "  return 1", "end", "def g():", "  if True:",
                                       "    return " + "1+" * 50 + "1", "  end", "end"))
     assert deep.depth >= shallow.depth + 51  # one block and 50 operators deeper
+
+
+# -- data lines (NUMBERS runs): one array per list, the values and types the literals read --------
+@pytest.mark.parametrize(
+    "lines, values, kind",
+    [
+        (["1.5, -2.0, 3e-3,", "-0.000001, 10.0"], [1.5, -2.0, 0.003, -1e-06, 10.0], "float64"),
+        (["12, 3, 4,", "-1"], [12, 3, 4, -1], "int64"),
+        (["1.5, 2,", "-3"], [1.5, 2, -3], "tuple"),  # a mix: each as written
+        (["9223372036854775808, 1"], [9223372036854775808, 1], "tuple"),  # beyond int64
+    ],
+    ids=["floats", "ints", "mixed", "big_int"],
+)
+def test_a_data_list_keeps_its_literals_values_and_types(lines, values, kind):
+    (s,) = stmts("x = [", *(f"    {ln}" for ln in lines), "  ]")
+    e = s.value
+    assert isinstance(e, n.NumberList)
+    got = e.items()
+    assert got == values and [type(v) for v in got] == [type(v) for v in values]
+    assert (type(e.values).__name__ if kind == "tuple" else e.values.dtype.name) == kind
+    # the same list written on one line is read item by item (no run): the same values
+    (one,) = stmts("x = [" + " ".join(lines) + "]")
+    assert [i.value for i in one.value.items] == values
