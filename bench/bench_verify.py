@@ -14,8 +14,10 @@ Memory: the synthetic score of bench_compile.py (open strings at 50 bpm) with
 (0.79, the tempo scale the compiler proposes for it: every onset holds), then
 compiled with the last --motion, verified in a fresh process each: its peak RSS (ru_maxrss, the whole process:
 Python, numpy, MuJoCo) and, with --tracemalloc, the peak of Python and numpy
-allocations (slower). Figures, not assertions. Run:
+allocations (slower). With --tempi, the memory figures are of --score compiled at each tempo scale
+instead (a legato script's knots grow with the program). Figures, not assertions. Run:
     .venv/bin/python bench/bench_verify.py [--runs N] [--notes 1000,3000,10000] [--skip-speed|--skip-memory]
+    .venv/bin/python bench/bench_verify.py --motion legato --skip-speed --tempi 1,0.25,0.125 --tracemalloc
 """
 from __future__ import annotations
 
@@ -62,7 +64,11 @@ def speed(args) -> None:
 
 def _speed(args, verifier, script: str, name: str) -> None:
     verifier.verify(script, "bench.script")  # warm-up
-    reports = [verifier.verify(script, "bench.script").report for _ in range(args.runs)]
+    reports, cpu = [], []
+    for _ in range(args.runs):  # CPU time beside the wall time: on a shared machine the wall time waits for a core
+        c0 = time.process_time()
+        reports.append(verifier.verify(script, "bench.script").report)
+        cpu.append(time.process_time() - c0)
     best = min(reports, key=lambda r: r["compute_s"])
     b = best["compute_breakdown_s"]
     print(f"{name}: {best['duration_s']:.1f} s of program, "
@@ -70,7 +76,7 @@ def _speed(args, verifier, script: str, name: str) -> None:
     print(f"verified in {best['compute_s']:.3f} s: replay {b['replay']:.3f} s, checks {b['checks']:.3f} s")
     print(f"realtime factor {best['realtime_factor']:.0f}x (checks alone {best['duration_s'] / b['checks']:.0f}x), "
           f"median of {args.runs} runs {statistics.median(r['realtime_factor'] for r in reports):.0f}x; "
-          f"ok={best['ok']}")
+          f"in CPU time {min(cpu):.3f} s, {best['duration_s'] / min(cpu):.0f}x (best run); ok={best['ok']}")
     print(f"sound: each note at least {best['min_sounding_fraction']:.1%} of its length (median "
           f"{best['median_sounding_fraction']:.1%}), force {best['min_force_n']}-{best['max_force_n']} N")
     if args.margin:
@@ -127,6 +133,26 @@ def memory(args) -> None:
                   f"peak RSS {f['maxrss_kb'] / 1024:.0f} MB{peak}; ok={f['ok']}", flush=True)
 
 
+def memory_tempi(args) -> None:
+    """--score at each of --tempi with the last --motion (slower: a longer program of the same notes;
+    under legato the script's knots grow with it), verified in a fresh process each."""
+    motion = args.motion.split(",")[-1]
+    with tempfile.TemporaryDirectory() as d:
+        for scale in (float(x) for x in args.tempi.split(",")):
+            script = Path(d) / f"tempo_{scale:g}.script"
+            t0 = time.perf_counter()
+            result = compile_score(args.score, CompileOptions(tempo_scale=scale, motion=motion))
+            script.write_text(result.script)
+            t_compile = time.perf_counter() - t0
+            cmd = [sys.executable, __file__, "--child", str(script)] + (["--tracemalloc"] if args.tracemalloc else [])
+            f = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.strip().splitlines()[-1])
+            peak = "" if f["tracemalloc_peak"] is None else f", tracemalloc peak {f['tracemalloc_peak'] / 1e6:.0f} MB"
+            print(f"{Path(args.score).name} at tempo scale {scale:g}, --motion {motion} "
+                  f"({len(result.script) / 1e6:.2f} MB, compiled in {t_compile:.0f} s): {f['duration_s']:.0f} s of "
+                  f"program, verified in {f['compute_s']:.2f} s = {f['realtime_factor']:.0f}x real time, "
+                  f"peak RSS {f['maxrss_kb'] / 1024:.0f} MB{peak}; ok={f['ok']}", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=3)
@@ -137,6 +163,8 @@ def main() -> None:
     ap.add_argument("--script", help="time this script instead of compiling --score")
     ap.add_argument("--notes", default="1000,3000,10000", help="synthetic program sizes for the memory figures")
     ap.add_argument("--syn-scale", type=float, default=0.79, help="tempo scale of the synthetic programs")
+    ap.add_argument("--tempi", help="memory against length from --score at these tempo scales instead of the "
+                                    "synthetic score (e.g. 1,0.25,0.125 with --motion legato)")
     ap.add_argument("--tracemalloc", action="store_true", help="also trace Python/numpy allocations (slower)")
     ap.add_argument("--margin", action="store_true", help="also time --margin on the speed script")
     ap.add_argument("--skip-speed", action="store_true")
@@ -151,7 +179,7 @@ def main() -> None:
     if not args.skip_speed:
         speed(args)
     if not args.skip_memory:
-        memory(args)
+        (memory_tempi if args.tempi else memory)(args)
     print(f"calibration: 5M Python additions in {calibration_s():.3f} s, load average "
           + " ".join(f"{x:.2f}" for x in os.getloadavg()))
 
