@@ -119,9 +119,7 @@ def tokenize_lines(lines: Sequence[str], path: str) -> list[Token]:
 
     for lineno, raw in enumerate(lines, start=1):
         text = raw.rstrip("\r")
-        if text.lstrip().startswith("$"):
-            continue
-        if lists[-1]:
+        if lists[-1]:  # first: a data line (never a '$' line), the commonest in a trajectory's script
             r = _RUN.fullmatch(text)
             if r is not None:
                 run = r.group("run")
@@ -131,6 +129,8 @@ def tokenize_lines(lines: Sequence[str], path: str) -> list[Token]:
                     if r.group("comma") is not None:
                         append(token((OP, ",", lineno, r.start("comma") + 1)))
                     continue
+        if text.lstrip().startswith("$"):
+            continue
         for m in islice(_TOKEN.finditer(text), MAX_TOKENS + 1 - len(tokens)):
             kind = m.lastgroup  # most frequent first: numbers, operators, names
             if kind == "number":
