@@ -94,6 +94,7 @@ class Controller:
         self.target_q = self.q
         self.qd = self.qdd = self.tcp_speed = self.target_qd = self._zero
         self._tcp_pose: NDArray[np.float64] | None = None  # FK of q, computed when first read (tcp_pose)
+        self._tcp_pose_batched = False  # computed as a batch of one (a block's last frame, as a move's frames)
         self._motion: Motion | None = None
         self._motion_tcp_pose: NDArray[np.float64] | None = None  # (n, 6), once step() shows the move
         self._k = 0
@@ -134,13 +135,15 @@ class Controller:
         """The active TCP's pose (6,) after the last tick: FK of q, once asked for (a replay stepping
         whole speedj stretches reads it only where a move starts)."""
         if self._tcp_pose is None:
-            self._tcp_pose = self._pose_of(self.q)
+            # the arithmetic of where it was left (a batch of one is not always the single pose to the bit,
+            # and the next movel starts from it: the emulator's tick-by-tick run must match the replay's)
+            self._tcp_pose = self._poses_of(self.q[None])[0] if self._tcp_pose_batched else self._pose_of(self.q)
         return self._tcp_pose
 
     def set_active_tcp(self, tcp_pose: NDArray[np.float64]) -> None:
         self.tcp_offset = _frozen(tcp_pose.copy())
         self._C = self._T_model_tcp_inv @ pose_to_matrix(tcp_pose)
-        self._tcp_pose = None
+        self._tcp_pose, self._tcp_pose_batched = None, False
 
     def enter_speed_mode(self) -> SpeedState:
         if self.speed_state is None:
@@ -158,7 +161,7 @@ class Controller:
                                "rad/s): end speed motion at rest (speedj to zero, or stopj) first")
         self.speed_state = None
         self.q = self.target_q = _frozen(st.q_rad.copy())
-        self._tcp_pose = None
+        self._tcp_pose, self._tcp_pose_batched = None, False
 
     @property
     def tcp_correction(self) -> NDArray[np.float64]:
@@ -215,7 +218,7 @@ class Controller:
             self.target_q = m.q[-1] if m.target_q is None else m.target_q[-1]
             self.qd, self.qdd = m.qd[-1], m.qdd[-1]
             self.target_qd = m.qd[-1] if m.target_qd is None else m.target_qd[-1]
-            self._tcp_pose, self.tcp_speed = None, m.tcp_speed[-1]
+            self._tcp_pose, self._tcp_pose_batched, self.tcp_speed = None, True, m.tcp_speed[-1]
             self.current_move = m.info
             self._motion = None
         else:
