@@ -24,6 +24,7 @@ import numpy as np
 from compiler import contract
 from compiler.backend.spline_source import KNOT_ITEMS, MARK_ITEMS, helper_source
 from compiler.sim.urscript import nodes as n
+from compiler.sim.urscript import twist_native
 from compiler.sim.urscript.errors import JointLimitError
 from compiler.sim.urscript.moves import plan_speedj
 from compiler.sim.urscript.speed_control import Frames
@@ -56,10 +57,11 @@ class SplineNative:
         key = (id(amax), id(fdef))
         ok = self._checked.get(key)
         if ok is None:
-            first = amax.line - 1 - _AMAX
-            lines = interp.program.source_lines
-            ok = (first >= 0 and fdef.line == amax.line + _SPLINE - _AMAX
-                  and tuple(lines[first:first + len(HELPER_LINES)]) == HELPER_LINES)
+            first = amax.line - _AMAX  # 1-based
+            prog = interp.program
+            ok = (first >= 1 and first + len(HELPER_LINES) - 1 <= prog.n_lines
+                  and fdef.line == amax.line + _SPLINE - _AMAX
+                  and all(prog.source_line(first + k) == ln for k, ln in enumerate(HELPER_LINES)))
             self._checked[key] = ok
         return ok
 
@@ -228,5 +230,6 @@ def _valid_marks(m: object) -> bool:
 
 
 def warm() -> None:
-    """Load (or compile) the native kernel now."""
+    """Load (or compile) the native kernels now: this one and speedj's TCP twist (twist_native)."""
     _kernel()
+    twist_native.warm()
