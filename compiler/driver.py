@@ -249,7 +249,7 @@ def _size_and_time(bowed: Performance, bow_time, timer, rig: Rig, opts: CompileO
     geometry = geometry_of(planner) if rolls.enabled else None
     planned = geometry if (verify if plan_rolls is None else plan_rolls) else None
     for p in (SizeStrokes(bow_time, planner, rolls, geometry), InsertTransitions(rolls, geometry),
-              ScheduleTiming(timer, opts.timing, planned)):
+              ScheduleTiming(timer, opts.timing, planned, opts.motion)):
         t0 = time.perf_counter()
         perf = p.run(perf, rig, diags)
         if verify:

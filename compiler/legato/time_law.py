@@ -108,6 +108,24 @@ class StrokeLaw:
             return 0.5 * tau + v_m_s / A
         return self.r0_s - math.sqrt(2.0 * tau * (self.cruise_m_s - v_m_s) / A)
 
+    def slow_s(self, min_speed_m_s: float, period_s: float) -> float:
+        """How long [s] the bow slides slower than min_speed_m_s (verify's silent bow) in this stroke, as
+        a replay sampling once a period sees it: the slow samples of each end's ramp, rounded up to whole
+        periods, plus one period for where the grid falls (as the moves floor counts it)."""
+        T, V = self.duration_s, self.cruise_m_s
+        if V <= min_speed_m_s:
+            return T
+        slow = 0.0
+        for kind, r, v_edge, at_end in ((self.start, self.r0_s, self.v_in_m_s, False),
+                                        (self.end, self.r1_s, self.v_out_m_s, True)):
+            if r <= 0.0 or v_edge >= min_speed_m_s:
+                continue
+            x = np.arange(0.0, r + period_s, period_s / 8.0)  # from the ramp's slow edge
+            below = x[_ramp_speed(kind, r, V, v_edge, np.minimum(x, r)) < min_speed_m_s]
+            last = float(below.max()) if below.size else 0.0
+            slow += (math.ceil(last / period_s - 1e-9) + 1) * period_s
+        return min(slow, T)
+
     def speed_m_s(self, t_s: np.ndarray) -> np.ndarray:
         """h'(t) [m/s] (for tests and reports)."""
         T, V = self.duration_s, self.cruise_m_s

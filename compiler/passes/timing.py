@@ -13,11 +13,12 @@ import math
 from dataclasses import dataclass, replace
 from typing import Protocol
 
-from compiler.choices import TIMING_POLICIES
+from compiler.choices import DEFAULT_MOTION, TIMING_POLICIES
 from compiler.errors import CelloccError, Diagnostic, Level, TimingError
 from compiler.ir.common import ScoreSeconds
 from compiler.ir.performance import Performance, PerfNote, PerfRest, Span, Stage, Transition, TransitionKind
 from compiler.legato.rolls import RollGeometry, plan_roll, roll_room_s
+from compiler.legato.time_law import End, StrokeLaw
 from compiler.motion_model import n_ticks
 from compiler.planning import STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S
 from compiler.rig import Rig
@@ -65,6 +66,7 @@ class ScheduleTiming:
     timer: TransitionTimer
     policy: str = "recover"
     roll_geometry: RollGeometry | None = None
+    motion: str = DEFAULT_MOTION  # legato: a note's floor is also its phrase's time law's (sounding_floor_s)
     name = "timing"
     stage = Stage.TIMING
 
@@ -96,13 +98,26 @@ class ScheduleTiming:
         self.timer.prepare([it for it in items if isinstance(it, Transition) and it.lifted])
         late: list[tuple[PerfNote, float, float]] = []
         start = grid(notes[0].note.onset_s)
+        dead_s = None
+        if self.motion == "legato":
+            from compiler.sim.urscript.speed_control import SpeedControlModel
+            dead_s = SpeedControlModel.of_rig(rig).dead_time_ticks * period
+        rest_before = True  # the note starts a phrase from rest (legato)
+
+        def floor_s(pn: PerfNote, rest_after: bool) -> float:
+            """sounding_floor_s; under legato also its time law's (a phrase falling back is drawn with moves)."""
+            out = sounding_floor_s(pn, fmin, min_speed, period)
+            if dead_s is None:
+                return out
+            return max(out, sounding_floor_s(pn, fmin, min_speed, period, (rest_before, rest_after, dead_s)))
+
         for k, pn in enumerate(notes):
             n = pn.note
             written_end = grid(pn.written_sounding_end_s)
             # every note sounds for at least one tick, and long enough to draw its strokes within the limits
             drawable = start + (math.ceil(pn.min_sounding_s / period - 1e-9) + len(pn.strokes)) * period
             if k + 1 == len(notes):
-                end = max(written_end, start + sounding_floor_s(pn, fmin, min_speed, period), start + period, drawable)
+                end = max(written_end, start + floor_s(pn, True), start + period, drawable)
                 items[note_pos[k]] = pn.with_sounding(Span(ScoreSeconds(start), ScoreSeconds(end)))
                 break
             nxt = notes[k + 1].note
@@ -120,7 +135,8 @@ class ScheduleTiming:
                 cross = n_ticks(planned, period) * period  # never shorter than the motion
             onset_next = grid(nxt.onset_s)
             end = min(written_end, onset_next - cross)
-            end = max(end, start + sounding_floor_s(pn, fmin, min_speed, period), start + period)
+            rest_after = r_idx is not None or (t_idx is not None and items[t_idx].lifted)
+            end = max(end, start + floor_s(pn, rest_after), start + period)
             if drawable > end + REPORT_THRESHOLD_S:
                 diags.append(Diagnostic(Level.INFO, "stroke-lengthened",
                                         f"{n.name} sounds {(drawable - start) * 1000:.0f} ms, not "
@@ -141,6 +157,7 @@ class ScheduleTiming:
             if t_idx is not None:
                 lower = lower if items[t_idx].lifted else None
                 items[t_idx] = items[t_idx].timed(Span(ScoreSeconds(next_start - cross), ScoreSeconds(next_start)), lower)
+            rest_before = rest_after
             lateness = next_start - onset_next
             if lateness > REPORT_THRESHOLD_S:
                 late.append((notes[k + 1], lateness, cross))
@@ -174,19 +191,31 @@ class ScheduleTiming:
             items[j] = items[j].timed(items[j].span, None, roll)
 
 
-def sounding_floor_s(pn: PerfNote, fmin: float, min_speed_m_s: float, period_s: float) -> float:
-    """The shortest event [s, whole ticks] that lets pn *sound* fmin of its written length: each of its
-    strokes starts and ends at rest (STROKE_RAMP_FRACTION ramps, at most STROKE_RAMP_MAX_S), and a bow
-    slower than min_speed_m_s is silent (verify's rule), which at 0.1 m/s costs 10 % of each ramp;
-    the note's last period stands still for its END flag (lowering), and the replay samples once a
-    period. A fixed point of event = fmin·written + silent(event) + one period, from the strokes'
-    lengths as sized."""
+def sounding_floor_s(pn: PerfNote, fmin: float, min_speed_m_s: float, period_s: float,
+                     legato: tuple[bool, bool, float] | None = None) -> float:
+    """The shortest event [s, whole ticks] that lets pn *sound* fmin of its written length, a bow
+    slower than min_speed_m_s being silent (verify's rule). With moves each of its strokes starts and
+    ends at rest (STROKE_RAMP_FRACTION ramps, at most STROKE_RAMP_MAX_S), which at 0.1 m/s costs 10 %
+    of each ramp. legato (rest before, rest after, the controller's dead time [s]): its strokes are
+    drawn with the phrase's time law (legato.time_law.StrokeLaw: from and to rest at a phrase's ends,
+    bow changes between), slower out of rest than a trapezoid (the moves estimate left the fast
+    étude's notes before a lift 28.8 % where 30 % was due), and a phrase from rest starts the dead
+    time late. The note's last period stands still for its END flag (lowering), and the replay
+    samples once a period. A fixed point of event = fmin·written + silent(event) + one period, from
+    the strokes' lengths as sized."""
     need = fmin * pn.note.duration_s
     event = need
     for _ in range(4):
         silent = 0.0
-        for st in pn.strokes:
+        last = len(pn.strokes) - 1
+        for i, st in enumerate(pn.strokes):
             d = st.share * event
+            if legato is not None:
+                rest_before, rest_after, dead_s = legato
+                law = StrokeLaw.make(d, st.length_m, End.REST if i == 0 and rest_before else End.CHANGE,
+                                     End.REST if i == last and rest_after else End.CHANGE)
+                silent += law.slow_s(min_speed_m_s, period_s) + (dead_s if i == 0 and rest_before else 0.0)
+                continue
             ramp = min(STROKE_RAMP_FRACTION * d, STROKE_RAMP_MAX_S)
             v = st.length_m / max(d - ramp, 1e-9)
             # each slow end rounds up to whole samples of the replay (one per period)
