@@ -25,6 +25,7 @@ from compiler.ir.performance import Performance
 from compiler.kinematics.pose import interpolate_frames, pose_to_matrix
 from compiler.kinematics.ur5e_urdf import JOINT_NAMES
 from compiler.kinematics.ur_ik import UR5E_DH
+from compiler.legato.replay import commanded
 from compiler.motion_model import (MoveProfile, SplineExtrema, move_profile, move_profiles, movel_distance,
                                    quintic_extrema, stack_profiles)
 from compiler.planning import PLAN_MARGIN, STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S, Planner
@@ -487,9 +488,10 @@ def check_trajectories(trs: list[Trajectory], period_s: float, pl: Planner, rig:
                        exts: list[SplineExtrema] | None = None) -> list[TrajectoryPeaks]:
     """Check trajectories against the rig's limits, as the moves are (the same limits, no margin):
     joint positions, speeds, accelerations and jerks at the quintics' exact extrema
-    (motion_model.quintic_extrema), which bound what the controller is commanded (per tick it
-    ramps to qd at the tick's end: its speeds are the quintic's at the ticks, its accelerations
-    the mean over a tick, its jerks a mean of the quintic's), then the TCP speed (FK) and the
+    (motion_model.quintic_extrema), then the speeds and accelerations the controller is commanded
+    per tick as the script follows it (legato.replay.commanded: each segment refitted from where the
+    last ended, from the knots as written; what verify measures, up to 1 % above the quintics'
+    peaks in a roll's short segments), then the TCP speed (FK) and the
     torques (RNEA, with the payload) sampled every TRAJECTORY_SAMPLE_TICKS ticks and where each
     segment's leading joint peaks in speed and in acceleration (all trajectories in one batch). Raises at a
     trajectory's worst violation, naming the note (the last mark at or before it, `note_at`), the
@@ -522,6 +524,18 @@ def check_trajectories(trs: list[Trajectory], period_s: float, pl: Planner, rig:
                 t = seg_s[k] + at[k, j]
                 raise TimingError(f"{tr.label} exceeds the rig's limits {t:.3f} s into it: joint {j + 1} "
                                   f"({JOINT_NAMES[j]}) {what} {peak[k, j]:.2f} {unit} (max {cap[j]:g})",
+                                  path=path, where=where(tr, t))
+        # what the controller is commanded as the script follows it (legato.replay), which verify measures:
+        # each segment refitted from where the last one ended, the knots as written
+        qd_cmd, qdd_cmd = commanded(tr, period_s)
+        for what, x, cap, unit in (("speed", np.abs(qd_cmd), lim.joint_speed_max_rad_s, "rad/s"),
+                                   ("acceleration", np.abs(qdd_cmd), lim.joint_accel_max_rad_s2, "rad/s^2")):
+            ratio = x / cap
+            if ratio.max() > 1.0:
+                k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+                t = (k + 1) * period_s
+                raise TimingError(f"{tr.label} exceeds the rig's limits {t:.3f} s into it as the controller follows "
+                                  f"it: joint {j + 1} ({JOINT_NAMES[j]}) {what} {x[k, j]:.2f} {unit} (max {cap[j]:g})",
                                   path=path, where=where(tr, t))
         grid = np.arange(0, tr.duration_ticks, TRAJECTORY_SAMPLE_TICKS) * period_s
         rows = np.arange(len(seg_s))

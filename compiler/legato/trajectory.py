@@ -28,6 +28,7 @@ from compiler.errors import KinematicsError
 from compiler.ir.common import String
 from compiler.ir.motion import Mark, Trajectory
 from compiler.ir.performance import PerfNote, Transition, TransitionKind
+from compiler.legato.replay import segment_peaks
 from compiler.legato.rolls import roll_force, roll_phase
 from compiler.legato.time_law import End, StrokeLaw
 from compiler.motion_model import quintic_extrema
@@ -195,11 +196,13 @@ def build(items: list, pl, rig, start_tick: int, q_start: np.ndarray, label: str
 
 def limit_fractions(traj: Trajectory, rig) -> np.ndarray:
     """(segments, 3): each segment's peak joint speed, acceleration and jerk over the joint's limit,
-    the worst joint's, from the exact peaks compiler.checks judges the trajectory by."""
+    the worst joint's, from what compiler.checks judges the trajectory by: the exact peaks, and the
+    speeds and accelerations the controller is commanded following it (legato.replay)."""
     period, lim = rig.limits.control_period_s, rig.limits
     ext = quintic_extrema(traj.coefficients(period), np.diff(traj.knot_ticks) * period)
-    return np.stack([(ext.qd_peak / lim.joint_speed_max_rad_s).max(axis=1),
-                     (ext.qdd_peak / lim.joint_accel_max_rad_s2).max(axis=1),
+    qd_cmd, qdd_cmd = segment_peaks(traj, period)
+    return np.stack([(np.maximum(ext.qd_peak, qd_cmd) / lim.joint_speed_max_rad_s).max(axis=1),
+                     (np.maximum(ext.qdd_peak, qdd_cmd) / lim.joint_accel_max_rad_s2).max(axis=1),
                      (ext.jerk_peak / lim.joint_jerk_max_rad_s3).max(axis=1)], axis=1)
 
 

@@ -88,7 +88,9 @@ def phrase_build(builds: dict | None, group: list, pl: Planner, rig: Rig, start_
             out = (built, f"its joint {worst[0]} would reach {worst[1]:.0%} of the rig's limit at note {built.worst_note}")
         else:
             thin = thinned(built.trajectory, rig.limits.control_period_s)
-            out = (replace(built, trajectory=thin, segment_fractions=limit_fractions(thin, rig)), None)
+            frac = limit_fractions(thin, rig)
+            # thinning keeps the quintics' peaks; the controller's refits (legato.replay) may differ
+            out = (replace(built, trajectory=thin, segment_fractions=frac) if frac.max() <= 1.0 else built, None)
     except KinematicsError as exc:
         out = (None, exc.message)
     if builds is not None:
