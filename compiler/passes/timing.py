@@ -103,13 +103,16 @@ class ScheduleTiming:
             from compiler.sim.urscript.speed_control import SpeedControlModel
             dead_s = SpeedControlModel.of_rig(rig).dead_time_ticks * period
         rest_before = True  # the note starts a phrase from rest (legato)
+        rolled_before = False  # a roll reaches it
+        tol = rig.crossing.double_stop_tolerance_s
 
-        def floor_s(pn: PerfNote, rest_after: bool) -> float:
+        def floor_s(pn: PerfNote, rest_after: bool, rolled_after: bool) -> float:
             """sounding_floor_s; under legato also its time law's (a phrase falling back is drawn with moves)."""
             out = sounding_floor_s(pn, fmin, min_speed, period)
             if dead_s is None:
                 return out
-            return max(out, sounding_floor_s(pn, fmin, min_speed, period, (rest_before, rest_after, dead_s)))
+            rolls_s = tol * (int(rolled_before) + int(rolled_after))
+            return max(out, sounding_floor_s(pn, fmin, min_speed, period, (rest_before, rest_after, dead_s, rolls_s)))
 
         for k, pn in enumerate(notes):
             n = pn.note
@@ -117,7 +120,7 @@ class ScheduleTiming:
             # every note sounds for at least one tick, and long enough to draw its strokes within the limits
             drawable = start + (math.ceil(pn.min_sounding_s / period - 1e-9) + len(pn.strokes)) * period
             if k + 1 == len(notes):
-                end = max(written_end, start + floor_s(pn, True), start + period, drawable)
+                end = max(written_end, start + floor_s(pn, True, False), start + period, drawable)
                 items[note_pos[k]] = pn.with_sounding(Span(ScoreSeconds(start), ScoreSeconds(end)))
                 break
             nxt = notes[k + 1].note
@@ -133,10 +136,15 @@ class ScheduleTiming:
                     raise type(exc)(f"{tr.kind.value} to {nxt.name}: {exc.message}",
                                     path=perf.score.source_path, where=nxt.where) from None
                 cross = n_ticks(planned, period) * period  # never shorter than the motion
+            # legato: a lift lands this early (from the note before, down to its floor: no onset is made
+            # later for it), so that the phrase after it starts from rest in time to sound at its onset
+            # (lowering takes the wait before a phrase as its lead)
+            land = land_lead_s(notes[k + 1], min_speed, dead_s, period) if dead_s is not None and cross else 0.0
             onset_next = grid(nxt.onset_s)
-            end = min(written_end, onset_next - cross)
+            end = min(written_end, onset_next - cross - land)
             rest_after = r_idx is not None or (t_idx is not None and items[t_idx].lifted)
-            end = max(end, start + floor_s(pn, rest_after), start + period)
+            rolled_after = t_idx is not None and items[t_idx].kind is TransitionKind.ROLL
+            end = max(end, start + floor_s(pn, rest_after, rolled_after), start + period)
             if drawable > end + REPORT_THRESHOLD_S:
                 diags.append(Diagnostic(Level.INFO, "stroke-lengthened",
                                         f"{n.name} sounds {(drawable - start) * 1000:.0f} ms, not "
@@ -148,16 +156,18 @@ class ScheduleTiming:
                                         f"{n.name} shortened by {(written_end - end) * 1000:.0f} ms for the "
                                         f"{items[t_idx].kind.value} to note {nxt.index}", n.where))
             next_start = max(onset_next, end + cross)
+            land = max(0.0, min(land, next_start - end - cross))  # none taken from a note at its floor
             items[note_pos[k]] = pn.with_sounding(Span(ScoreSeconds(start), ScoreSeconds(end)))
             if r_idx is not None:
                 rest: PerfRest = items[r_idx]
-                rest_end = next_start - cross
+                rest_end = next_start - cross - land
                 lifted = rest.lifted and rest_end - end >= 2 * rig.rests.lift_time_s + period
                 items[r_idx] = rest.timed(Span(ScoreSeconds(end), ScoreSeconds(max(end, rest_end))), lifted)
             if t_idx is not None:
                 lower = lower if items[t_idx].lifted else None
-                items[t_idx] = items[t_idx].timed(Span(ScoreSeconds(next_start - cross), ScoreSeconds(next_start)), lower)
-            rest_before = rest_after
+                items[t_idx] = items[t_idx].timed(Span(ScoreSeconds(next_start - land - cross),
+                                                       ScoreSeconds(next_start - land)), lower)
+            rest_before, rolled_before = rest_after, rolled_after
             lateness = next_start - onset_next
             if lateness > REPORT_THRESHOLD_S:
                 late.append((notes[k + 1], lateness, cross))
@@ -191,16 +201,30 @@ class ScheduleTiming:
             items[j] = items[j].timed(items[j].span, None, roll)
 
 
+def land_lead_s(pn: PerfNote, min_speed_m_s: float, dead_s: float, period_s: float) -> float:
+    """How long [s, whole ticks] before pn's onset a lift lands under legato: the phrase's start from rest
+    (legato.trajectory.start_lead_s: the dead time, a sample, and its first stroke's ramp up to
+    min_speed_m_s), estimated from the stroke at its written length (lowering takes what it needs of
+    it). Landing at the onset, the bow sounded 14-18 ms after it."""
+    from compiler.legato.trajectory import start_lead_s
+
+    st = pn.strokes[0]
+    law = StrokeLaw.make(st.share * pn.note.duration_s, st.length_m, End.REST,
+                         End.CHANGE if len(pn.strokes) > 1 else End.REST)
+    return math.ceil(start_lead_s(law, min_speed_m_s, dead_s + period_s) / period_s - 1e-9) * period_s
+
+
 def sounding_floor_s(pn: PerfNote, fmin: float, min_speed_m_s: float, period_s: float,
-                     legato: tuple[bool, bool, float] | None = None) -> float:
+                     legato: tuple[bool, bool, float, float] | None = None) -> float:
     """The shortest event [s, whole ticks] that lets pn *sound* fmin of its written length, a bow
     slower than min_speed_m_s being silent (verify's rule). With moves each of its strokes starts and
     ends at rest (STROKE_RAMP_FRACTION ramps, at most STROKE_RAMP_MAX_S), which at 0.1 m/s costs 10 %
-    of each ramp. legato (rest before, rest after, the controller's dead time [s]): its strokes are
-    drawn with the phrase's time law (legato.time_law.StrokeLaw: from and to rest at a phrase's ends,
-    bow changes between), slower out of rest than a trapezoid (the moves estimate left the fast
-    étude's notes before a lift 28.8 % where 30 % was due), and a phrase from rest starts the dead
-    time late. The note's last period stands still for its END flag (lowering), and the replay
+    of each ramp. legato (rest before, rest after, the controller's dead time [s], the rolls' silence
+    [s]): its strokes are drawn with the phrase's time law (legato.time_law.StrokeLaw: from and to
+    rest at a phrase's ends, bow changes between), slower out of rest than a trapezoid (the moves
+    estimate left the fast étude's notes before a lift 28.8 % where 30 % was due), the dead time
+    counts at each end from or to rest, and a roll's double stop is silent up to the rig's tolerance on
+    either note (verify's rule). The note's last period stands still for its END flag (lowering), and the replay
     samples once a period. A fixed point of event = fmin·written + silent(event) + one period, from
     the strokes' lengths as sized."""
     need = fmin * pn.note.duration_s
@@ -211,10 +235,14 @@ def sounding_floor_s(pn: PerfNote, fmin: float, min_speed_m_s: float, period_s: 
         for i, st in enumerate(pn.strokes):
             d = st.share * event
             if legato is not None:
-                rest_before, rest_after, dead_s = legato
+                rest_before, rest_after, dead_s, rolls_s = legato
+                silent += rolls_s if i == 0 else 0.0
                 law = StrokeLaw.make(d, st.length_m, End.REST if i == 0 and rest_before else End.CHANGE,
                                      End.REST if i == last and rest_after else End.CHANGE)
-                silent += law.slow_s(min_speed_m_s, period_s) + (dead_s if i == 0 and rest_before else 0.0)
+                # the dead time at each end from or to rest: the arm starts it late, and the clock's lead is
+                # given back over the end ramp (measured: 20 ms slow where the law alone has 19)
+                silent += law.slow_s(min_speed_m_s, period_s) + dead_s * (int(i == 0 and rest_before)
+                                                                          + int(i == last and rest_after))
                 continue
             ramp = min(STROKE_RAMP_FRACTION * d, STROKE_RAMP_MAX_S)
             v = st.length_m / max(d - ramp, 1e-9)
