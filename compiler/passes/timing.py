@@ -19,6 +19,7 @@ from compiler.ir.common import ScoreSeconds
 from compiler.ir.performance import Performance, PerfNote, PerfRest, Span, Stage, Transition, TransitionKind
 from compiler.legato.rolls import RollGeometry, plan_roll, roll_room_s
 from compiler.legato.time_law import End, StrokeLaw
+from compiler.legato.trajectory import SOUNDING_LEAD_S, start_lead_s
 from compiler.motion_model import n_ticks
 from compiler.planning import STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S
 from compiler.rig import Rig
@@ -206,8 +207,6 @@ def land_lead_s(pn: PerfNote, min_speed_m_s: float, dead_s: float, period_s: flo
     (legato.trajectory.start_lead_s: the dead time, a sample, and its first stroke's ramp up to
     min_speed_m_s), estimated from the stroke at its written length (lowering takes what it needs of
     it). Landing at the onset, the bow sounded 14-18 ms after it."""
-    from compiler.legato.trajectory import start_lead_s
-
     st = pn.strokes[0]
     law = StrokeLaw.make(st.share * pn.note.duration_s, st.length_m, End.REST,
                          End.CHANGE if len(pn.strokes) > 1 else End.REST)
@@ -243,6 +242,8 @@ def sounding_floor_s(pn: PerfNote, fmin: float, min_speed_m_s: float, period_s: 
                 # given back over the end ramp (measured: 20 ms slow where the law alone has 19)
                 silent += law.slow_s(min_speed_m_s, period_s) + dead_s * (int(i == 0 and rest_before)
                                                                           + int(i == last and rest_after))
+                if i == last and not rest_after:  # the motion runs SOUNDING_LEAD_S ahead of the marks: the
+                    silent += SOUNDING_LEAD_S     # next stroke's slow start reaches into this note's event
                 continue
             ramp = min(STROKE_RAMP_FRACTION * d, STROKE_RAMP_MAX_S)
             v = st.length_m / max(d - ramp, 1e-9)
