@@ -323,7 +323,7 @@ class Lower:
                 for pn in group:
                     self._note(b, pn, at, pl, ends)
             elif isinstance(item, PerfRest):
-                self._rest(b, item, at, pl, rig)
+                self._rest(b, item, at, pl, rig, round(START_LEAD_MAX_S / period) if self.motion == "legato" else 0)
             elif isinstance(item, Transition):
                 self._transition(b, item, at, pl)
         if too_fast:
@@ -438,7 +438,9 @@ class Lower:
         b.wait(at(span.end_s), f"end of note {n.index}")
 
     @staticmethod
-    def _rest(b: _Builder, rest: PerfRest, at, pl: Planner, rig: Rig) -> None:
+    def _rest(b: _Builder, rest: PerfRest, at, pl: Planner, rig: Rig, land_ticks: int = 0) -> None:
+        """land_ticks (legato): a lifted rest reseats up to this early where it has the time, so that the
+        phrase after it can start from rest before its onset (its lead, taken from the wait)."""
         end = at(rest.span.end_s)
         if end <= b.tick:
             return
@@ -451,8 +453,10 @@ class Lower:
         up = on.copy()
         up[:3] += rig.crossing.lift_direction * rig.rests.lift_clearance_m
         # the lift's time is planned for all rests at once (_RestLift.lowered); the rest ends reseated
-        b.instrs.append(_RestLift(b.tick, end, nxt, b.q, on, up))
-        b.tick = end
+        land = min(land_ticks, max(0, end - b.tick - round(4 * rig.rests.lift_time_s / b.period_s)))
+        b.instrs.append(_RestLift(b.tick, end - land, nxt, b.q, on, up))
+        b.tick = end - land
+        b.wait(end, f"seated before note {nxt}")
 
     @staticmethod
     def _rest_lifts(b: _Builder, pl: Planner, rig: Rig) -> list:

@@ -100,3 +100,13 @@ def test_the_replay_is_what_verify_measures_and_the_build_judges_it(midi, rig):
         caps[j] = 0.5 * (hi + lo)
         tight = replace(rig, limits=replace(rig.limits, joint_accel_max_rad_s2=caps))
         assert limit_fractions(tr, tight)[:, 1].max() > 1.0
+
+
+def test_a_lifted_rest_reseats_early_enough_for_the_note_after_it_to_sound_at_its_onset(midi, rig):
+    """A 1.5 s rest on D, lifted: the reseat ends before the onset and the phrase after it starts from rest
+    in time (it sounded 20 ms late when the reseat ended at the onset)."""
+    res = compile_score(midi([(0, 1, D3), (1, 1, D3), (4, 1, D3), (5, 2, D3)]), CompileOptions(motion="legato"))
+    assert [r.lifted for r in res.performance.rests] == [True]
+    out = Verifier(rig.raw, rig.path).verify(res.script, "score.script")
+    assert out.ok, [f.line("score.script") for f in out.failures]
+    assert abs(out.report["note_results"][2]["onset_error_s"]) <= 0.005
