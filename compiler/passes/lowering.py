@@ -90,7 +90,9 @@ def phrase_build(builds: dict | None, group: list, pl: Planner, rig: Rig, start_
             thin = thinned(built.trajectory, rig.limits.control_period_s)
             frac = limit_fractions(thin, rig)
             # thinning keeps the quintics' peaks; the controller's refits (legato.replay) may differ
-            out = (replace(built, trajectory=thin, segment_fractions=frac) if frac.max() <= 1.0 else built, None)
+            if frac.max() <= 1.0:
+                built = replace(built, trajectory=thin, segment_fractions=frac)
+            out = (built, None)
     except KinematicsError as exc:
         out = (None, exc.message)
     if builds is not None:
