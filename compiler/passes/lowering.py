@@ -91,7 +91,11 @@ def phrase_build(builds: dict | None, group: list, pl: Planner, rig: Rig, start_
             out = (built, f"its joint {worst[0]} would reach {worst[1]:.0%} of the rig's limit at note {built.worst_note}")
         else:
             thin = thinned(built.trajectory, rig.limits.control_period_s)
-            out = (replace(built, trajectory=thin, segment_fractions=limit_fractions(thin, rig)), None)
+            frac = limit_fractions(thin, rig)
+            # thinning keeps the quintics' peaks; the controller's refits (legato.replay) may differ
+            if frac.max() <= 1.0:
+                built = replace(built, trajectory=thin, segment_fractions=frac)
+            out = (built, None)
     except KinematicsError as exc:
         out = (None, exc.message)
     if builds is not None:
@@ -343,7 +347,7 @@ class Lower:
                     nxt = group[k + 1] if k + 1 < len(group) and isinstance(group[k + 1], PerfNote) else None
                     pressed_at = self._note(b, pn, at, pl, ends, nxt if self.motion == "moves" else None, pressed_at)
             elif isinstance(item, PerfRest):
-                self._rest(b, item, at, pl, rig)
+                self._rest(b, item, at, pl, rig, round(START_LEAD_MAX_S / period) if self.motion == "legato" else 0)
             elif isinstance(item, Transition):
                 self._transition(b, item, at)
         if too_fast:
@@ -480,7 +484,9 @@ class Lower:
         return pn.playing.sounding_point_m if press_ticks else None
 
     @staticmethod
-    def _rest(b: _Builder, rest: PerfRest, at, pl: Planner, rig: Rig) -> None:
+    def _rest(b: _Builder, rest: PerfRest, at, pl: Planner, rig: Rig, land_ticks: int = 0) -> None:
+        """land_ticks (legato): a lifted rest reseats up to this early where it has the time, so that the
+        phrase after it can start from rest before its onset (its lead, taken from the wait)."""
         end = at(rest.span.end_s)
         if end <= b.tick:
             return
@@ -493,8 +499,10 @@ class Lower:
         up = on.copy()
         up[:3] += rig.crossing.lift_direction * rig.rests.lift_clearance_m
         # the lift's time is planned for all rests at once (_RestLift.lowered); the rest ends reseated
-        b.instrs.append(_RestLift(b.tick, end, nxt, b.q, on, up))
-        b.tick = end
+        land = min(land_ticks, max(0, end - b.tick - round(4 * rig.rests.lift_time_s / b.period_s)))
+        b.instrs.append(_RestLift(b.tick, end - land, nxt, b.q, on, up))
+        b.tick = end - land
+        b.wait(end, f"seated before note {nxt}")
 
     @staticmethod
     def _rest_lifts(b: _Builder, pl: Planner, rig: Rig) -> list:

@@ -78,7 +78,7 @@ def size_and_time(bowed: Performance, bow_time: BowTimes | None, timer, ctx: Pas
     planned = geometry if (verify if plan_rolls is None else plan_rolls) else None
     for p in (SizeStrokes(bow_time, planner, rolls, geometry, presses=opts.motion == "moves"),
               InsertTransitions(rolls, geometry),
-              ScheduleTiming(timer, opts.timing, planned)):
+              ScheduleTiming(timer, opts.timing, planned, opts.motion)):
         perf = run_pass(p, perf, ctx, diags, observe, verify=verify)
     return perf
 
