@@ -38,11 +38,11 @@ def front(score_path: str | Path, opts: CompileOptions, rig: Rig, bowings: Bowin
 
 
 def plan(score_path: str | Path, opts: CompileOptions, rig: Rig, bowings: Bowings | None, planner: Planner,
-         diags: list[Diagnostic], observe: Observer | None, plan_rolls: bool = True) -> tuple[Score, Performance]:
+         diags: list[Diagnostic], observe: Observer | None) -> tuple[Score, Performance]:
     """Every pass up to timing, verified after each one (the estimated sizing rounds' IR only
     yields bow times, and is not): the plan a compile at opts.tempo_scale makes."""
     score, played = front(score_path, opts, rig, bowings, diags, observe)
     # its rounds' passes verify (and are observed) as they run
-    timed = run_pass(SizingRounds(planner, opts, bowings, plan_rolls, observe), played, context(opts, rig), diags,
+    timed = run_pass(SizingRounds(planner, opts, bowings, observe), played, context(opts, rig), diags,
                      verify=False)
     return score, timed

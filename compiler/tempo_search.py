@@ -21,7 +21,7 @@ from compiler.ir.common import String
 from compiler.ir.performance import Performance, TransitionKind
 from compiler.ir.score import ScoreNote
 from compiler.options import CompileOptions
-from compiler.passes.sizing import MAX_SIZING_ROUNDS, bow_times, rebowed, size, size_and_time
+from compiler.passes.sizing import MAX_SIZING_ROUNDS, bow_times, exact_round, size, size_and_time
 from compiler.passes.timing import summarise
 from compiler.pipeline import context, front
 from compiler.planning import EstimatingTimer, Planner
@@ -231,8 +231,7 @@ def search_tempo_scale(score_path: str | Path, opts: CompileOptions, rig: Rig, b
                 if est is None:  # reached by a jump: the rounds a compile here makes
                     bow_time, est = size(bowed, planner, ctx, trial, None)
                 replans += 1
-                bowed, bow_time = rebowed(bowed, bow_time, bowings, planner, ctx, trial, None)
-                exact = size_and_time(bowed, bow_time, planner, ctx, trial, None, [], plan_rolls=False)
+                exact = exact_round(bowed, bow_time, bowings, planner, ctx, trial, None, [], plan_rolls=False)
                 held = summarise(exact, rig)
                 if held.late_notes == 0:
                     return found(scale)

@@ -35,14 +35,11 @@ BowTimes = tuple[float, ...]  # per note, how long its bow is drawn [s]
 @dataclass(frozen=True)
 class SizingRounds:
     """Needs dynamics; guarantees timing: the sizing rounds (`size`), the bowing search again on their
-    bow times (`rebowed`), and the exact round (`size_and_time` with the planner as timer), whose
-    diagnostics are the pass's. plan_rolls: give the rolls their RollPlans (False: a trial plan,
-    whose times are all it needs)."""
+    bow times and the exact round (`exact_round`), whose diagnostics are the pass's."""
 
     planner: Planner
     opts: CompileOptions
     bowings: Bowings | None = None
-    plan_rolls: bool = True
     observe: Observer | None = field(default=None, compare=False)  # each round's passes, as they run
     name = "sizing"
     requires = Stage.DYNAMICS
@@ -50,14 +47,21 @@ class SizingRounds:
 
     def run(self, played: Performance, ctx: PassContext) -> PassResult:
         bow_time, _ = size(played, self.planner, ctx, self.opts, self.observe)
-        bowed, bow_time = rebowed(played, bow_time, self.bowings, self.planner, ctx, self.opts, self.observe)
-        if bow_time is not None:  # forces for the speeds the strokes reach in their bow times
-            # (its diagnostics are the first dynamics run's)
-            bowed = run_pass(AssignDynamics(bow_time_s=bow_time), bowed, ctx, None, self.observe)
         diags: list[Diagnostic] = []
-        perf = size_and_time(bowed, bow_time, self.planner, ctx, self.opts, self.observe, diags,
-                             plan_rolls=self.plan_rolls)
+        perf = exact_round(played, bow_time, self.bowings, self.planner, ctx, self.opts, self.observe, diags)
         return PassResult(perf, tuple(diags))
+
+
+def exact_round(played: Performance, bow_time: BowTimes | None, bowings: Bowings | None, planner: Planner,
+                ctx: PassContext, opts: CompileOptions, observe: Observer | None, diags: list[Diagnostic],
+                plan_rolls: bool = True) -> Performance:
+    """After the sizing rounds: the bowing search again on their bow times, the forces for the speeds
+    the strokes reach in them, and the round timed by the planner itself (the compile's plan, and the
+    tempo search's confirmation of a scale: one function, so the two cannot differ)."""
+    bowed, bow_time = rebowed(played, bow_time, bowings, planner, ctx, opts, observe)
+    if bow_time is not None:  # its diagnostics are the first dynamics run's
+        bowed = run_pass(AssignDynamics(bow_time_s=bow_time), bowed, ctx, None, observe)
+    return size_and_time(bowed, bow_time, planner, ctx, opts, observe, diags, plan_rolls=plan_rolls)
 
 
 def bow_times(perf: Performance) -> BowTimes:
