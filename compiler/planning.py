@@ -22,7 +22,7 @@ from compiler.motion_model import move_profile, movel_distance, n_ticks
 # the rules and data the batches share (importers of these names from here keep working)
 from compiler.plans import (ANCHOR_CELL, CLEARANCE_SAMPLES, AnchorChoice, Candidate, CellKey, TransitionKey, CLEARANCE_SAMPLING_MARGIN_M,  # noqa: F401
                             JOINT_RAMP_FRACTION, LIFT_STEP_M, MAX_LIFT_M, MIN_BODY_CLEARANCE_M, MIN_CLEARANCE_M,
-                            MIN_DISTANCE, PATH_SAMPLES_PER_M, PLAN_MARGIN, SEATED_TOLERANCE_M, STROKE_RAMP_FRACTION,
+                            MIN_DISTANCE, PATH_SAMPLES_PER_M, PLAN_MARGIN, STROKE_RAMP_FRACTION,
                             STROKE_RAMP_MAX_S, TCP_GAIN_SAMPLES, TOOL_PATH_SAMPLES, TOOL_RAMP_FRACTIONS,
                             TORQUE_SAMPLES, Segment, TransitionPlan, double_stop_orders, path_clearance,
                             trapezoid_av)
@@ -393,11 +393,6 @@ class Planner:
             Level.INFO, "replanned-clear",
             f"{where}: the planned path took {self.contact_text(was)}: re-planned as {timed.family} with a "
             f"{timed.lift_m * 1000:.0f} mm lift, {c.lower_m * 1000:.1f} mm clear")
-
-    @staticmethod
-    def bucket(tr: Transition) -> CellKey:
-        """The ANCHOR_CELL-wide cells of the bow both ends of tr fall in, with its strings."""
-        return CellKey.of(tr)
 
     def anchor(self, tr: Transition) -> Transition:
         """The transition between the same strings at the centres of tr's bucket."""
@@ -775,7 +770,7 @@ class EstimatingTimer:
 
     def prepare(self, transitions) -> None:
         """Plan, as one batch, the anchors not planned yet."""
-        self.planner.prepare({self.planner.bucket(tr): self.planner.anchor(tr) for tr in transitions}.values(),
+        self.planner.prepare({CellKey.of(tr): self.planner.anchor(tr) for tr in transitions}.values(),
                              body=False)
 
     def lift_plan(self, tr: Transition) -> None:

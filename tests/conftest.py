@@ -1,5 +1,5 @@
-"""Fixtures shared by every test folder: the shipped rig (as parsed YAML), its arm model, and MIDI files written
-on the fly."""
+"""Fixtures shared by every test folder: the shipped rig (as parsed YAML), its arm model, MIDI files written
+on the fly, and scores compiled once per run."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -37,3 +37,17 @@ def midi(tmp_path):
         build_midi([Track(track_name, tuple(notes))], **kw).save(str(path))
         return path
     return make
+
+
+@pytest.fixture(scope="session")
+def compile_once():
+    """(path, **options) -> CompileResult, each (path, options) compiled once per run."""
+    from compiler.driver import CompileOptions, compile_score
+    cache = {}
+
+    def get(path: Path, **opts):
+        key = (Path(path), tuple(sorted(opts.items())))
+        if key not in cache:
+            cache[key] = compile_score(path, CompileOptions(**opts))
+        return cache[key]
+    return get

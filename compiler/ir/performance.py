@@ -19,6 +19,9 @@ from compiler.ir.motion import MoveKind
 from compiler.ir.score import Score, ScoreNote
 
 _EPS = 1e-9
+# Two notes are one phrase (lowering.phrases, the rocks' runs, the presses) when the first one stops
+# sounding within this of the second's start.
+PHRASE_JOIN_S = 1e-9
 
 
 class SizingCase(enum.Enum):

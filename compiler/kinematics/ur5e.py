@@ -200,7 +200,7 @@ class UR5eModel:
     def tcp_velocity_batch(self, Q: ArrayLike, QD: ArrayLike) -> NDArray[np.float64]:
         """TCP linear velocity (n, 3) [m/s] in base axes, J_v(q)·qd, for joints Q (n, 6) [rad] and
         rates QD (n, 6) [rad/s] (vectorised DH, equal to `jacobian(q)[:3] @ qd`)."""
-        return self.twist_batch(Q, QD, self._T_flange_tcp, angular=False)
+        return self.twist_batch(Q, QD, angular=False)
 
     def twist_batch(self, Q: ArrayLike, QD: ArrayLike, T_flange_frame: ArrayLike | None = None,
                     angular: bool = True) -> NDArray[np.float64]:

@@ -31,14 +31,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from compiler.ir.common import String
-from compiler.ir.performance import PerfNote, PerfRest, RollPlan, Transition
+from compiler.ir.performance import PHRASE_JOIN_S, PerfNote, PerfRest, RollPlan, Transition
 from compiler.roll import ROCK_CLEARANCE_M
 from compiler.legato.rolls import _AREA, plan_roll, roll_force, roll_phase
 
 # A rock's end this close to a full roll's is a full roll (the hold buys nothing there).
 ROCK_MAX_PHASE = 0.9
-# Notes whose sounding spans meet within this [s] are one phrase (passes.lowering.phrases' rule).
-PHRASE_JOIN_S = 1e-9
 # The clearance a rock's ends are planned for beyond compiler.roll.ROCK_CLEARANCE_M [m]: the ends are bisected
 # on the still bow, and the held note between two of them came 0.02 um nearer the other string (G-D, the test).
 CLEARANCE_MARGIN_M = 1e-5

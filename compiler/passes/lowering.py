@@ -19,7 +19,7 @@ from compiler.choices import DEFAULT_MOTION
 from compiler.errors import CelloccError, Diagnostic, IRVerificationError, KinematicsError, Level
 from compiler.ir.common import String, note_name
 from compiler.ir.motion import Comment, Mark, MotionProgram, Move, MoveKind, Wait
-from compiler.ir.performance import Performance, PerfNote, PerfRest, Stage, Transition, TransitionKind
+from compiler.ir.performance import PHRASE_JOIN_S, Performance, PerfNote, PerfRest, Stage, Transition, TransitionKind
 from compiler.kinematics.pose import matrix_to_pose
 from compiler.passes.stroke_sizing import press_force_n
 from compiler.planning import (JOINT_RAMP_FRACTION, MIN_DISTANCE, STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S,
@@ -56,7 +56,7 @@ def phrases(perf: Performance) -> list[list]:
         if isinstance(item, PerfNote):
             joined = open_phrase is not None and (
                 isinstance(open_phrase[-1], Transition)
-                or abs(open_phrase[-1].sounding.end_s - item.sounding.start_s) < 1e-9)
+                or abs(open_phrase[-1].sounding.end_s - item.sounding.start_s) < PHRASE_JOIN_S)
             if joined:
                 open_phrase.append(item)
             else:

@@ -10,7 +10,7 @@ import numpy as np
 
 from compiler.errors import Diagnostic, Level
 from compiler.ir.common import Bow, BowMark
-from compiler.ir.performance import Performance, PerfNote, PerfRest, SizingCase, Stage, Stroke, bow_groups
+from compiler.ir.performance import PHRASE_JOIN_S, Performance, PerfNote, PerfRest, SizingCase, Stage, Stroke, bow_groups
 from compiler.legato.rolls import RollGeometry, RollPolicy
 from compiler.planning import STROKE_RAMP_FRACTION, STROKE_RAMP_MAX_S
 from compiler.passes.base import PassContext, PassResult
@@ -133,7 +133,7 @@ def presses_s(perf: Performance, plan, rig: Rig, bowed_s) -> tuple[dict[int, flo
         if t <= 0:
             continue
         left = bowed_s(a) - t
-        if (abs(a.note.onset_s + a.playing.sounding_fraction * a.note.duration_s - z.note.onset_s) < 1e-9
+        if (abs(a.note.onset_s + a.playing.sounding_fraction * a.note.duration_s - z.note.onset_s) < PHRASE_JOIN_S
                 and left >= 1.25 * rig.bowing.min_sounding_fraction * a.note.duration_s
                 and reachable_speed_m_s(left, rig.bowing.max_bow_accel_m_s2)
                 >= (1.0 - PRESS_SPEED_COST) * a.playing.bow_speed_m_s):

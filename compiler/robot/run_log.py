@@ -107,7 +107,7 @@ class Labeller:
 
     Each line is one `%` format of its numbers into a template per (note, event) pair, the
     label columns already in it: the numbers are written as `f"{v:.6f}"` writes them (the same
-    C conversion), the text fields quoted as csv.writer quotes them (tests/robot/test_run_log.py
+    C conversion), the text fields quoted as csv.writer quotes them (tests/batch/test_log_lines.py
     holds the line byte for byte against csv.writer of the fields)."""
 
     def __init__(self, header: ScriptHeader):

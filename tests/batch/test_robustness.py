@@ -137,6 +137,6 @@ def test_progress_is_shown_on_a_terminal(tmp_path):
     os.close(controller)
     text = seen.decode()
     assert "\rcellocc batch: 0/2 done, 0 failed" in text
-    # the longest first: Twinkle (0 failed, or 1 where verify fails it), then the bad file
+    # one done, whichever it was (the order is not read here), then both
     assert re.search(r"\rcellocc batch: 1/2 done, [01] failed, [0-9.]+ scores/min", text), text
     assert re.search(r"\rcellocc batch: 2/2 done, [12] failed, ", text)

@@ -16,6 +16,7 @@ from compiler.ir.common import String
 from compiler.ir.motion import MoveKind
 from compiler.ir.performance import Transition, TransitionKind
 from compiler.planning import LIFT_STEP_M, MIN_CLEARANCE_M, Planner
+from compiler.plans import CellKey
 
 
 def _transitions(n: int, seed: int) -> list[Transition]:
@@ -128,7 +129,7 @@ def test_places_within_the_memos_rounding_share_one_plan_in_either_order(rig):
     first, second = Planner(rig, "default"), Planner(rig, "default")
     first.prepare([a, b])
     second.prepare([b, a])
-    assert first.bucket(a) == first.bucket(b)
+    assert CellKey.of(a) == CellKey.of(b)
     for tr in (a, b):
         assert _same(first.transition(tr), second.transition(tr))
     alone = Planner(rig, "default")

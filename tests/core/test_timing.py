@@ -9,6 +9,7 @@ from compiler.driver import CompileOptions, compile_score
 from compiler.errors import TimingError
 from compiler.ir.motion import Move, MoveKind
 from compiler.ir.performance import TransitionKind
+from compiler.plans import CellKey
 from compiler.planning import Planner, trapezoid_av
 from compiler.resources import default_target
 from compiler.rig import load_rig
@@ -142,7 +143,7 @@ def test_an_anchors_path_choice_is_close_to_a_fresh_search():
     for a, b in ((String.A, String.D), (String.D, String.G), (String.G, String.C), (String.C, String.A)):
         for u in (0.30 - 0.49 * ANCHOR_CELL, 0.29, 0.30, 0.31, 0.30 + 0.49 * ANCHOR_CELL):
             tr = Transition(TransitionKind.CROSSING, a, b, u, u, 1)
-            assert pl.bucket(tr) == pl.bucket(pl.anchor(tr)) and pl.anchor(tr).u_from == pytest.approx(0.30)
+            assert CellKey.of(tr) == CellKey.of(pl.anchor(tr)) and pl.anchor(tr).u_from == pytest.approx(0.30)
             planned = pl.transition(tr)
             fresh = pl._search(tr, pl.q_from(tr))[0]
             assert planned.min_clearance_m >= MIN_CLEARANCE_M

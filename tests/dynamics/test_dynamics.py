@@ -25,17 +25,9 @@ NOTE_TABLE_KEYS = {"index", "pitch", "name", "string", "bowing", "onset_s", "dur
 
 
 @pytest.fixture(scope="module")
-def compiled():
+def compiled(compile_once):
     """name -> CompileResult of each fixture (compiled once)."""
-    cache = {}
-
-    def get(name: str, **opts):
-        key = (name, tuple(sorted(opts.items())))
-        if key not in cache:
-            path = DATA / name
-            cache[key] = compile_score(path, CompileOptions(**opts))
-        return cache[key]
-    return get
+    return lambda name, **opts: compile_once(DATA / name, **opts)
 
 
 @pytest.fixture(scope="module")

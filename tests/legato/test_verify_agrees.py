@@ -94,12 +94,12 @@ def test_the_replay_is_what_verify_measures_and_the_build_judges_it(midi, rig):
     # a cap between the exact peak and the commanded one: the build's fractions say it is over
     j = int(np.argmax(per_segment.max(axis=0) - exact.max(axis=0)))
     hi, lo = per_segment[:, j].max(), exact[:, j].max()
-    if hi > lo:
-        caps = rig.limits.joint_accel_max_rad_s2.copy()
-        caps[:] = np.maximum(caps, 1e3)
-        caps[j] = 0.5 * (hi + lo)
-        tight = replace(rig, limits=replace(rig.limits, joint_accel_max_rad_s2=caps))
-        assert limit_fractions(tr, tight)[:, 1].max() > 1.0
+    assert hi > lo
+    caps = rig.limits.joint_accel_max_rad_s2.copy()
+    caps[:] = np.maximum(caps, 1e3)
+    caps[j] = 0.5 * (hi + lo)
+    tight = replace(rig, limits=replace(rig.limits, joint_accel_max_rad_s2=caps))
+    assert limit_fractions(tr, tight)[:, 1].max() > 1.0
 
 
 def test_a_lifted_rest_reseats_early_enough_for_the_note_after_it_to_sound_at_its_onset(midi, rig):

@@ -28,16 +28,9 @@ def verifier(rig) -> Verifier:
 
 
 @pytest.fixture(scope="module")
-def compiled():
+def compiled(compile_once):
     """(path, options) -> CompileResult, each compiled once."""
-    cache = {}
-
-    def get(path: Path, **opts):
-        key = (path, tuple(sorted(opts.items())))
-        if key not in cache:
-            cache[key] = compile_score(path, CompileOptions(**opts))
-        return cache[key]
-    return get
+    return compile_once
 
 
 def _loudness(pn) -> float:

@@ -19,7 +19,7 @@ def test_twist_batch_is_the_jacobian_times_the_rates(arm):
     q, qd = _random(30)
     tw = arm.twist_batch(q, qd)
     assert np.allclose(tw, [arm.jacobian(x) @ y for x, y in zip(q, qd)], rtol=0.0, atol=1e-12)
-    assert np.array_equal(tw[:, :3], arm.tcp_velocity_batch(q, qd))
+    assert np.allclose(arm.tcp_velocity_batch(q, qd), [arm.jacobian(x)[:3] @ y for x, y in zip(q, qd)], rtol=0.0, atol=1e-12)
 
 
 def test_twist_of_an_offset_frame_is_the_derivative_of_its_pose(arm):
